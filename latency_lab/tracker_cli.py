@@ -1,0 +1,238 @@
+"""``latency-lab tracker ...``: emulate a device, record a trace, inspect a trace."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+from typing import Any
+from urllib.parse import parse_qsl, urlencode, urlsplit, urlunsplit
+
+from latency_lab.cli import CLIError
+
+__all__ = ["register"]
+
+
+def register(sub: Any) -> None:
+    p = sub.add_parser("tracker", help="tracker devices and traces: emulate, record, inspect",
+                       description="Tracker devices and traces.")
+    tsub = p.add_subparsers(dest="tracker_command", metavar="SUBCOMMAND")
+    tsub.required = True
+
+    e = tsub.add_parser(
+        "emulate", help="play a tracker device speaking HCI or the stream frame",
+        description="Play a MicroScribe-like arm on a serial link, paced at the baud rate. "
+                    "With --pty the device path is the first line of stdout; a JSON summary "
+                    "is the last.")
+    e.add_argument("--protocol", required=True, choices=("hci", "stream"))
+    e.add_argument("--rate", type=float, default=5000.0, metavar="HZ",
+                   help="sample rate of synthetic motion (default 5000; a trace keeps its own)")
+    e.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="stop after S seconds (default: when the motion ends; endless for "
+                        "synthetic motion without a duration)")
+    e.add_argument("--motion", default="synthetic://sway", metavar="URL-or-trace",
+                   help="a synthetic:// URL, replay://PATH or a trace file "
+                        "(default synthetic://sway)")
+    g = e.add_mutually_exclusive_group(required=True)
+    g.add_argument("--pty", action="store_true", help="open a pseudo-terminal and print its path")
+    g.add_argument("--url", metavar="URL", help="a serial device or any pyserial URL")
+    e.add_argument("--link", metavar="PATH",
+                   help="with --pty: also make PATH a symlink to the device (stable across "
+                        "restarts)")
+    e.add_argument("--baud", type=int, default=None,
+                   help="link speed (default 2000000 for stream, 115200 for hci)")
+    f = e.add_argument_group("faults")
+    f.add_argument("--flip-rate", type=float, default=0.0, metavar="P",
+                   help="per-byte probability of a flipped bit")
+    f.add_argument("--drop-rate", type=float, default=0.0, metavar="P",
+                   help="per-byte probability of a dropped byte")
+    f.add_argument("--insert-rate", type=float, default=0.0, metavar="P",
+                   help="per-byte probability of an inserted byte")
+    f.add_argument("--burst-every", type=float, default=0.0, metavar="S",
+                   help="a burst of garbage every S seconds")
+    f.add_argument("--burst-bytes", type=int, default=32, metavar="N")
+    f.add_argument("--dropout-at", type=float, default=0.0, metavar="S",
+                   help="go silent at S seconds ...")
+    f.add_argument("--dropout-for", type=float, default=0.0, metavar="S", help="... for S seconds")
+    f.add_argument("--disconnect-after", type=float, default=0.0, metavar="S",
+                   help="close the link after S seconds")
+    f.add_argument("--seed", type=int, default=0, help="seed of the fault generator")
+    e.set_defaults(func=_emulate)
+
+    r = tsub.add_parser("record", help="record a tracker source into a trace file",
+                        description="Record a tracker source (synthetic://, replay://, "
+                                    "serial:// or a pyserial URL) into a trace file.")
+    r.add_argument("--source", required=True, metavar="URL")
+    r.add_argument("--duration", required=True, type=float, metavar="S",
+                   help="seconds of stream time to record")
+    r.add_argument("--out", required=True, metavar="FILE")
+    r.add_argument("--overwrite", action="store_true", help="replace FILE if it exists")
+    r.set_defaults(func=_record)
+
+    i = tsub.add_parser("inspect", help="summarise a trace file",
+                        description="Summarise a trace: rate, gaps, dropped frames, range of "
+                                    "motion.")
+    i.add_argument("file", metavar="FILE")
+    i.add_argument("--json", action="store_true", help="print the summary as JSON")
+    i.add_argument("--allow-truncated", action="store_true",
+                   help="drop a cut-off last line instead of failing")
+    i.set_defaults(func=_inspect)
+
+
+# --------------------------------------------------------------------------- emulate
+def _motion_url(motion: str, rate: float) -> str:
+    if "://" not in motion:
+        return f"replay://{motion}"
+    parts = urlsplit(motion)
+    if parts.scheme == "synthetic":
+        q = dict(parse_qsl(parts.query, keep_blank_values=True))
+        q.setdefault("rate_hz", str(int(rate)))
+        return urlunsplit(parts._replace(query=urlencode(q)))
+    return motion
+
+
+def _emulate(args: argparse.Namespace) -> int:
+    from tracker import open_source
+    from tracker.emulator import Emulator, Faults, SerialPort, open_pty
+
+    if args.rate <= 0:
+        raise CLIError("tracker emulate: --rate must be positive")
+    if args.duration is not None and args.duration <= 0:
+        raise CLIError("tracker emulate: --duration must be positive")
+    if args.link and not args.pty:
+        raise CLIError("tracker emulate: --link needs --pty")
+    try:
+        faults = Faults(flip_rate=args.flip_rate, drop_rate=args.drop_rate,
+                        insert_rate=args.insert_rate, burst_every_s=args.burst_every,
+                        burst_bytes=args.burst_bytes, dropout_at_s=args.dropout_at,
+                        dropout_s=args.dropout_for, disconnect_after_s=args.disconnect_after,
+                        seed=args.seed)
+    except ValueError as exc:
+        raise CLIError(f"tracker emulate: {exc}") from None
+    baud = args.baud or (2_000_000 if args.protocol == "stream" else 115200)
+    if baud <= 0:
+        raise CLIError("tracker emulate: --baud must be positive")
+    motion = open_source(_motion_url(args.motion, args.rate))
+    port = open_pty(args.link) if args.pty else SerialPort(args.url, baud)
+    if args.pty:
+        print(port.path, flush=True)
+
+    stop = {"now": False}
+
+    def _on_signal(signum: int, frame: Any) -> None:
+        stop["now"] = True
+        raise KeyboardInterrupt
+
+    old = signal.signal(signal.SIGTERM, _on_signal)
+    emu = Emulator(args.protocol, port, motion, baud=baud, duration_s=args.duration,
+                   faults=faults)
+    code = 0
+    try:
+        emu.run()
+    except KeyboardInterrupt:
+        code = 0 if stop["now"] else 130
+    finally:
+        signal.signal(signal.SIGTERM, old)
+        port.close(drain_s=0.0 if emu.stats.disconnected else 1.0)
+        summary = {"emulator": {"protocol": args.protocol, "baud": baud, "device": port.path,
+                                **emu.stats.as_dict()}}
+        print(json.dumps(summary), flush=True)
+    return code
+
+
+# --------------------------------------------------------------------------- record
+def _record(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from tracker import DisconnectedError, TraceWriter, open_source
+
+    if not args.duration > 0:
+        raise CLIError("tracker record: --duration must be positive")
+    src = open_source(args.source)
+    limit_ns = int(args.duration * 1e9)
+    t_first: int | None = None
+    ended = "duration"
+    writer = TraceWriter(args.out, rig=src.rig, rate_hz=src.rate_hz, source=args.source,
+                         overwrite=args.overwrite,
+                         extra_meta={"device": getattr(src, "device_info", None) or None})
+    err: Exception | None = None
+    try:
+        while True:
+            s = src.read(timeout_s=0.05)
+            if len(s):
+                if t_first is None:
+                    t_first = int(s.t_ns[0])
+                keep = (s.t_ns - t_first) < limit_ns
+                part = s[np.flatnonzero(keep)] if not keep.all() else s
+                if len(part):
+                    left, right, _ = src.rig.eyes_from_counts(part.counts)
+                    writer.write(part, left, right)
+                if not keep.all():
+                    break
+            if src.exhausted:
+                ended = "source exhausted"
+                break
+    except DisconnectedError as exc:
+        ended = f"disconnected: {exc}"
+        err = exc
+    except KeyboardInterrupt:
+        ended = "interrupted"
+        err = KeyboardInterrupt()
+    finally:
+        stats = dict(src.stats)
+        src.close()
+        writer.close(stats={"ended": ended, **stats})
+    print(f"recorded {writer.samples_written} samples to {args.out} ({ended})",
+          file=sys.stderr)
+    if err is not None:
+        raise err
+    return 0
+
+
+# --------------------------------------------------------------------------- inspect
+def _inspect(args: argparse.Namespace) -> int:
+    from tracker import read_trace, summarize_trace
+
+    trace = read_trace(args.file, allow_truncated=args.allow_truncated)
+    s = summarize_trace(trace)
+    if args.json:
+        print(json.dumps(s, indent=2))
+        return 0
+    print(_format_summary(s))
+    return 0
+
+
+def _fmt(v: float | None, spec: str) -> str:
+    return "n/a" if v is None else format(v, spec)
+
+
+def _format_summary(s: dict[str, Any]) -> str:
+    lines = [f"trace     {s['path']}",
+             f"source    {s['source']}  (software {s['software_version']})",
+             f"samples   {s['samples']} over {s['duration_s']:.3f} s",
+             f"rate      {_fmt(s['rate_hz'], '.1f')} Hz measured, {s['nominal_rate_hz']:g} Hz "
+             "nominal",
+             f"gaps      {s['gaps']['count']} intervals over 1.5x the median"
+             + (f" (longest {s['gaps']['max_ms']:.3f} ms)" if s["gaps"]["count"] else ""),
+             f"dropped   {s['dropped_frames']} frames (sequence gaps)"]
+    if s.get("head_range_m"):
+        hr = s["head_range_m"]
+        lines.append("head      " + "  ".join(
+            f"{ax} {hr[ax][0]:+.3f}..{hr[ax][1]:+.3f} m" for ax in "xyz"))
+        lines.append(f"speed     peak lateral {_fmt(s['peak_lateral_speed_mps'], '.3f')} m/s, "
+                     f"peak yaw {_fmt(s['peak_yaw_rate_dps'], '.1f')} deg/s")
+        lat = s["transport_latency_ms"]
+        lines.append(f"latency   receive minus sample: median {lat['median']:.3f} ms, "
+                     f"p99 {lat['p99']:.3f} ms")
+    for j in s.get("joints", []):
+        travel = "" if j["travel_deg"] is None else f" ({j['travel_deg']:.2f} deg travel)"
+        lines.append(f"joint {j['joint']}   counts {j['count_min']}..{j['count_max']}{travel}")
+    if s["complete"]:
+        ended = (s["end"] or {}).get("stats", {}).get("ended")
+        lines.append("complete  yes" + (f" (ended: {ended})" if ended else ""))
+    else:
+        lines.append("complete  NO: no #end line, the recording was cut short"
+                     + (f"; dropped {s['dropped_lines']} truncated line"
+                        if s["dropped_lines"] else ""))
+    return "\n".join(lines)

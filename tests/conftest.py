@@ -1,0 +1,34 @@
+"""Shared test configuration.
+
+Hypothesis runs under a derandomized profile by default (``ci``), so that every run, in CI
+and locally, tries the same examples; ``HYPOTHESIS_PROFILE=dev`` explores with fresh random
+examples. Warnings are errors (pyproject.toml), and numpy floating-point faults raise.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, settings
+
+settings.register_profile(
+    "ci", derandomize=True, deadline=None, database=None,
+    suppress_health_check=[HealthCheck.too_slow],
+)
+settings.register_profile("dev", deadline=None, max_examples=500)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
+
+
+@pytest.fixture(autouse=True)
+def _numpy_errors_raise():
+    with np.errstate(all="raise"):
+        yield
+
+
+@pytest.fixture(scope="session")
+def rig():
+    from tracker import Rig
+
+    return Rig.default()

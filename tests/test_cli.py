@@ -1,0 +1,157 @@
+"""The latency-lab CLI: version, one-line errors with exit codes, record and inspect."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from latency_lab import __version__
+from latency_lab.cli import main
+
+SYNTH = "synthetic://sway?amplitude_m=0.15&freq_hz=0.5&rate_hz=1000&duration_s=1"
+
+
+def run(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "latency_lab", *args], capture_output=True,
+                          text=True, timeout=120)
+
+
+def test_version_through_python_dash_m():
+    r = run("--version")
+    assert r.returncode == 0 and r.stdout.strip() == f"latency-lab {__version__}"
+
+
+@pytest.mark.parametrize("args", [["--help"], ["tracker", "--help"], ["tracker", "emulate",
+                                  "--help"], ["tracker", "record", "--help"], ["demo", "--help"],
+                                  ["bench", "--help"], ["tracker", "inspect", "--help"]])
+def test_every_subcommand_has_help(args, capsys):
+    assert main(args) == 0
+    assert "usage:" in capsys.readouterr().out
+
+
+def _one_line_error(capsys, code, args, *needles):
+    assert main(args) == code
+    err = capsys.readouterr().err
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1, err
+    assert "Traceback" not in err
+    for n in needles:
+        assert n in lines[0], lines[0]
+    return lines[0]
+
+
+def test_usage_errors_are_one_line_exit_2(capsys):
+    _one_line_error(capsys, 2, ["tracker", "emulate", "--protocol", "hci"], "--pty", "--url")
+    _one_line_error(capsys, 2, ["frobnicate"], "invalid choice")
+    _one_line_error(capsys, 2, ["tracker", "record", "--source", SYNTH, "--duration", "x",
+                                "--out", "a"], "--duration")
+
+
+def test_unknown_scheme_lists_valid_ones(capsys, tmp_path):
+    line = _one_line_error(capsys, 2, ["tracker", "record", "--source", "ftp://x",
+                                       "--duration", "1", "--out", str(tmp_path / "t.csv")],
+                           "unknown source scheme", "synthetic://", "replay://", "serial://",
+                           "loop://")
+    assert not (tmp_path / "t.csv").exists()
+    assert line.startswith("latency-lab: error:")
+
+
+def test_missing_port_exit_2(capsys, tmp_path):
+    _one_line_error(capsys, 2, ["tracker", "record", "--source",
+                                "serial:///dev/ttyNOPE9?protocol=hci", "--duration", "1",
+                                "--out", str(tmp_path / "t.csv")], "/dev/ttyNOPE9",
+                    "no such serial port")
+
+
+@pytest.fixture(scope="module")
+def trace_file(tmp_path_factory):
+    out = tmp_path_factory.mktemp("cli") / "rec.trace.csv"
+    assert main(["tracker", "record", "--source", SYNTH, "--duration", "0.5",
+                 "--out", str(out)]) == 0
+    return out
+
+
+def test_record_then_inspect(trace_file, capsys):
+    capsys.readouterr()
+    assert main(["tracker", "inspect", str(trace_file), "--json"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    assert s["samples"] == 500 and s["complete"] and s["rate_hz"] == pytest.approx(1000)
+    assert s["end"]["stats"]["ended"] == "duration"
+    assert main(["tracker", "inspect", str(trace_file)]) == 0
+    text = capsys.readouterr().out
+    assert "1000.0 Hz measured" in text and "complete  yes" in text
+
+
+def test_record_refuses_to_overwrite(trace_file, capsys):
+    before = trace_file.read_bytes()
+    _one_line_error(capsys, 2, ["tracker", "record", "--source", SYNTH, "--duration", "0.1",
+                                "--out", str(trace_file)], str(trace_file))
+    assert trace_file.read_bytes() == before
+
+
+@pytest.mark.parametrize(("mutate", "needle"), [
+    (lambda ls: ls.__setitem__(9, ls[10]), ":11: t_ns does not increase (7000000 then 7000000)"),
+    (lambda ls: ls.__setitem__(5, ls[5].rsplit(",", 1)[0] + ",nan"),
+     ":6: non-finite value 'nan' (field 'right_z_m')"),
+    (lambda ls: ls.__setitem__(7, ls[7][:20]), ":8: expected"),
+    (lambda ls: ls.__setitem__(1, "#meta {"), ":2: #meta line is not valid JSON"),
+])
+def test_inspect_bad_traces_exit_2_naming_line_and_field(trace_file, tmp_path, capsys, mutate,
+                                                         needle):
+    lines = trace_file.read_text().split("\n")
+    mutate(lines)
+    bad = tmp_path / "bad.csv"
+    bad.write_text("\n".join(lines))
+    _one_line_error(capsys, 2, ["tracker", "inspect", str(bad)], f"{bad}{needle}")
+
+
+def test_inspect_truncated_trace(trace_file, tmp_path, capsys):
+    text = trace_file.read_text()
+    cut = tmp_path / "cut.csv"
+    cut.write_text(text[: text.rindex("#end") - 5])
+    _one_line_error(capsys, 2, ["tracker", "inspect", str(cut)], "truncated last line")
+    assert main(["tracker", "inspect", str(cut), "--allow-truncated"]) == 0
+    assert "cut short" in capsys.readouterr().out
+
+
+@pytest.mark.serial
+def test_record_from_emulated_device_over_pty_and_disconnect_keeps_data(tmp_path):
+    emu = subprocess.Popen([sys.executable, "-m", "latency_lab", "tracker", "emulate",
+                            "--protocol", "stream", "--pty", "--disconnect-after", "1.0"],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        path = emu.stdout.readline().strip()
+        assert path.startswith("/dev/")
+        out = tmp_path / "dev.trace.csv"
+        r = run("tracker", "record", "--source", f"serial://{path}?protocol=stream",
+                "--duration", "10", "--out", str(out))
+        assert r.returncode == 1, r.stderr
+        err = [ln for ln in r.stderr.splitlines() if ln.startswith("latency-lab:")]
+        assert len(err) == 1 and "disconnected" in err[0] and "Traceback" not in r.stderr
+        from tracker import read_trace
+
+        tr = read_trace(out)
+        assert tr.complete and tr.end["stats"]["ended"].startswith("disconnected")
+        assert 3000 < len(tr.samples) <= 5001
+    finally:
+        emu.kill()
+        emu.communicate()
+
+
+def test_demo_runs_and_passes_its_checks(capsys):
+    assert main(["demo", "--duration", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "all checks passed" in out and "recovered" in out
+
+
+def test_bench_quick_parser_json(tmp_path, capsys):
+    js = tmp_path / "b.json"
+    assert main(["bench", "--quick", "--repeat", "1", "--only", "tracker.stream_parse",
+                 "--json", str(js)]) == 0
+    data = json.loads(js.read_text())
+    m = data["benchmarks"]["tracker.stream_parse"]
+    assert m["recovered_frames_exact"] and m["damaged_counted"] == m["damaged_frames"]
+    _one_line_error(capsys, 2, ["bench", "--only", "nope"], "unknown benchmark")

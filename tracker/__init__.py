@@ -1,0 +1,71 @@
+"""tracker: arm encoder streams from synthetic, recorded and serial sources, with latency.
+
+The data flow is ``source -> Samples (t_ns, counts) -> Rig.eyes_from_counts -> DelayLine``:
+
+* :func:`open_source` opens a stream by URL: ``synthetic://sway?...``, ``replay://PATH``,
+  ``serial://DEVICE?baud=...&protocol=hci|stream`` or any pyserial URL;
+* :class:`Rig` is the arm model (Denavit-Hartenberg chain, encoder resolutions), the head
+  mount and the arm's place in display coordinates; it maps counts to eye positions and, by
+  inverse kinematics, eye paths back to counts;
+* :class:`DelayLine` injects latency, exactly, in integer nanoseconds;
+* :mod:`tracker.hci` and :mod:`tracker.stream` are the two serial framings (pure: bytes in,
+  frames out); :mod:`tracker.emulator` plays a device speaking either;
+* :mod:`tracker.trace` reads and writes the versioned trace-file format.
+"""
+
+from tracker._errors import (
+    DisconnectedError,
+    IKError,
+    PortError,
+    SourceURLError,
+    TraceFormatError,
+    TrackerError,
+)
+from tracker.arm import MICROSCRIBE_3DX, ArmModel, HeadMount, Rig
+from tracker.delay import Delayed, DelayLine
+from tracker.framing import Frames, ParseStats
+from tracker.motion import MOTION_MODELS, MinJerk, Motion, RandomSway, Still, Sway
+from tracker.samples import Samples
+from tracker.sources import (
+    ReplaySource,
+    SerialSource,
+    Source,
+    SyntheticSource,
+    open_source,
+    parse_source_url,
+)
+from tracker.trace import Trace, TraceWriter, read_trace, summarize_trace
+
+__all__ = [
+    "MICROSCRIBE_3DX",
+    "MOTION_MODELS",
+    "ArmModel",
+    "DelayLine",
+    "Delayed",
+    "DisconnectedError",
+    "Frames",
+    "HeadMount",
+    "IKError",
+    "MinJerk",
+    "Motion",
+    "ParseStats",
+    "PortError",
+    "RandomSway",
+    "ReplaySource",
+    "Rig",
+    "Samples",
+    "SerialSource",
+    "Source",
+    "SourceURLError",
+    "Still",
+    "Sway",
+    "SyntheticSource",
+    "Trace",
+    "TraceFormatError",
+    "TraceWriter",
+    "TrackerError",
+    "open_source",
+    "parse_source_url",
+    "read_trace",
+    "summarize_trace",
+]
