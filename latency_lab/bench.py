@@ -15,7 +15,10 @@ Benchmarks
 ``tracker.pty_stream``
     The emulator in a child process sends the stream protocol at 5 kHz over a real
     pseudo-terminal for 10 s (2 s with ``--quick``); the serial source receives it. Frames sent
-    against frames received, and the jitter of their arrival.
+    against frames received in the steady state (from 1 s on; before the host reads, the
+    device's frames overrun the pty as a UART's would, and that loss is reported apart), and
+    the jitter of their arrival: the delay of each frame beyond the fastest one
+    (``recv_t_ns - t_ns``) and the interval between reads.
 """
 
 from __future__ import annotations
@@ -274,27 +277,35 @@ def bench_pty_stream(*, quick: bool = False, repeat: int = 1) -> dict[str, Any]:
     from tracker import Samples
 
     s = Samples.concat(parts, 5)
-    recv = s.recv_t_ns
-    late_us = (recv - s.t_ns) / 1e3
-    reads = np.unique(recv)
+    # The device streams from power-up, so frames sent before the host opened the port and
+    # began reading overrun the pty's buffer (a real UART loses them too). Steady state is
+    # everything from 1 s of device time on: there, every frame sent should arrive.
+    dev0 = int(s.device_t_ns[0] - s.seq[0] * 200_000)
+    steady = (s.device_t_ns - dev0) >= 1_000_000_000
+    ss = s[np.flatnonzero(steady)]
+    expected = int(ss.seq[-1] - ss.seq[0] + 1) if len(ss) else 0
+    late_us = (ss.recv_t_ns - ss.t_ns) / 1e3
+    reads = np.unique(ss.recv_t_ns)
     gaps_us = np.diff(reads) / 1e3 if reads.size > 1 else np.zeros(1)
-    dev_dt = np.diff(s.device_t_ns)
+    dev_dt = np.diff(ss.device_t_ns)
     return {
         "duration_s": duration,
         "frames_sent": summary["frames_sent"],
         "frames_received": len(s),
-        "frames_lost": summary["frames_sent"] - len(s),
+        "startup_frames_overrun": summary["frames_sent"] - len(s) - (expected - len(ss)),
+        "steady_frames_expected": expected,
+        "steady_frames_received": len(ss),
+        "steady_frames_lost": expected - len(ss),
         "frames_skipped_by_emulator": summary["frames_skipped_baud"],
-        "pty_overrun_bytes": summary["bytes_overrun"],
         "parser_frames_bad": stats.get("frames_bad", 0),
-        "received_rate_hz": round(len(s) / duration, 1),
+        "steady_rate_hz": round(len(ss) / max(1e-9, (duration - 1.0)), 1),
         "device_interval_us_median": float(np.median(dev_dt) / 1e3) if dev_dt.size else None,
         "arrival_delay_us_p50": round(float(np.percentile(late_us, 50)), 1),
         "arrival_delay_us_p99": round(float(np.percentile(late_us, 99)), 1),
         "arrival_delay_us_max": round(float(late_us.max()), 1),
         "read_interval_us_p50": round(float(np.percentile(gaps_us, 50)), 1),
         "read_interval_us_p99": round(float(np.percentile(gaps_us, 99)), 1),
-        "frames_per_read_mean": round(len(s) / max(1, reads.size), 2),
+        "frames_per_read_mean": round(len(ss) / max(1, reads.size), 2),
     }
 
 

@@ -155,3 +155,25 @@ def test_bench_quick_parser_json(tmp_path, capsys):
     m = data["benchmarks"]["tracker.stream_parse"]
     assert m["recovered_frames_exact"] and m["damaged_counted"] == m["damaged_frames"]
     _one_line_error(capsys, 2, ["bench", "--only", "nope"], "unknown benchmark")
+
+
+@pytest.mark.serial
+def test_busy_port_exit_2(tmp_path):
+    from tracker import SerialSource
+
+    emu = subprocess.Popen([sys.executable, "-m", "latency_lab", "tracker", "emulate",
+                            "--protocol", "stream", "--pty", "--duration", "20"],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        path = emu.stdout.readline().strip()
+        holder = SerialSource(path, protocol="stream")
+        r = run("tracker", "record", "--source", f"serial://{path}?protocol=stream",
+                "--duration", "1", "--out", str(tmp_path / "x.csv"))
+        holder.close()
+        assert r.returncode == 2
+        assert r.stderr.strip() == f"latency-lab: error: {path}: port is busy (opened by " \
+                                   "another program)"
+        assert not (tmp_path / "x.csv").exists()
+    finally:
+        emu.kill()
+        emu.communicate()

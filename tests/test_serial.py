@@ -225,3 +225,43 @@ def test_hci_handshake_timeout_when_nothing_answers():
 def test_emulator_faults_validate():
     with pytest.raises(ValueError, match="flip_rate"):
         Faults(flip_rate=2.0)
+
+
+def test_emulator_plays_a_recorded_trace(emu_factory, tmp_path):
+    from tracker import TraceWriter
+
+    url = "synthetic://minjerk?amplitude_m=0.12&rate_hz=2000&duration_s=1.5"
+    gen = open_source(url)
+    s = gen.read_all()
+    left, right, _ = gen.rig.eyes_from_counts(s.counts)
+    trace = tmp_path / "mj.trace.csv"
+    with TraceWriter(trace, rig=gen.rig, rate_hz=2000, source=url) as w:
+        w.write(s, left, right)
+    emu = emu_factory("--protocol", "stream", "--motion", str(trace))
+    src = SerialSource(emu.path, protocol="stream", timeout_s=2.0)
+    got = _read_until_disconnect(src)
+    assert emu.summary()["frames_sent"] == len(s)
+    # Counts arrive exactly as recorded, at the recorded timing (2 kHz, 500 us apart).
+    np.testing.assert_array_equal(got.counts, s.counts[got.seq])
+    np.testing.assert_array_equal(np.diff(got.device_t_ns), 500_000 * np.diff(got.seq))
+
+
+def test_hci_with_injected_marker_bytes_counts_damage_and_keeps_good_packets(emu_factory):
+    emu = emu_factory("--protocol", "hci", "--duration", "2", "--insert-rate", "0.01",
+                      "--seed", "3")
+    # The handshake itself may be hit by a fault; a real host retries, so do we.
+    for _attempt in range(5):
+        try:
+            src = SerialSource(emu.path, protocol="hci", timeout_s=1.0)
+            break
+        except Exception:  # noqa: BLE001 - retry any garbled handshake
+            time.sleep(0.05)
+    else:
+        pytest.fail("no clean HCI handshake in 5 attempts")
+    s = _read_until_disconnect(src)
+    summ = emu.summary()
+    assert summ["bytes_inserted"] > 0
+    assert src.stats["frames_bad"] > 0
+    assert len(s) < summ["frames_sent"]
+    # Good packets are continuous in time: device ticks never go backwards.
+    assert np.all(np.diff(s.device_t_ns) >= 0)

@@ -225,24 +225,46 @@ class SerialPort:
 
 # --------------------------------------------------------------------------- the device
 class _Motion:
-    """Counts at any device time, by sample-and-hold over a source, read ahead in chunks."""
+    """Counts at any device time, by sample-and-hold over a source, read ahead in chunks.
+
+    Generating synthetic motion runs inverse kinematics, which takes time; reading it just
+    when a frame is due would delay that frame. So the motion is read ahead of the device
+    clock (``lookahead_ns``) in small chunks, and short runs are generated in full before the
+    device starts (:meth:`prefill`).
+    """
+
+    chunk = 1000
+    lookahead_ns = 500_000_000
 
     def __init__(self, source: Any):
         self.source = source
         self.t = np.zeros(0, dtype=np.int64)
         self.c = np.zeros((0, source.n_joints), dtype=np.int64)
         self.t_first: int | None = None
+        self._drop_before = 0
+
+    def _read(self, n: int) -> None:
+        s: Samples = self.source.read(n)
+        if len(s):
+            if self.t_first is None:
+                self.t_first = int(s.t_ns[0])
+            # Keep what is still needed (one sample before the oldest time asked for).
+            keep = max(0, int(np.searchsorted(self.t, self._drop_before, side="right")) - 1)
+            self.t = np.concatenate([self.t[keep:], s.t_ns - self.t_first])
+            self.c = np.concatenate([self.c[keep:], s.counts])
+
+    def prefill(self, t_end_ns: int) -> None:
+        """Read everything up to ``t_end_ns`` now."""
+        while (self.t.size == 0 or self.t[-1] < t_end_ns) and not self.source.exhausted:
+            self._read(50_000)
 
     def ensure(self, t_rel_ns: int) -> bool:
-        """Read until a sample at or after ``t_rel_ns`` is held; False when exhausted."""
+        """Hold samples up to ``t_rel_ns`` (and read ahead); False when exhausted before it."""
+        self._drop_before = t_rel_ns - 1_000_000_000
         while (self.t.size == 0 or self.t[-1] < t_rel_ns) and not self.source.exhausted:
-            s: Samples = self.source.read(50_000)
-            if len(s):
-                if self.t_first is None:
-                    self.t_first = int(s.t_ns[0])
-                keep = max(0, self.t.size - 2)
-                self.t = np.concatenate([self.t[keep:], s.t_ns - self.t_first])
-                self.c = np.concatenate([self.c[keep:], s.counts])
+            self._read(self.chunk)
+        if self.t.size and self.t[-1] < t_rel_ns + self.lookahead_ns and not self.source.exhausted:
+            self._read(self.chunk)  # one chunk ahead per call keeps the stalls short
         return self.t.size > 0 and self.t[-1] >= t_rel_ns
 
     def counts_at(self, t_rel_ns: np.ndarray) -> np.ndarray:
@@ -368,6 +390,10 @@ class Emulator:
     # -- main loops -----------------------------------------------------------------------
     def run(self) -> EmulatorStats:
         """Run until the duration ends, the motion runs out, or the fault disconnects."""
+        if self.duration_ns is not None and self.duration_ns <= 120 * _NS:
+            self.motion.prefill(self.duration_ns)
+        else:
+            self.motion.ensure(0)
         self._t0 = self.clock()
         try:
             if self.protocol == "stream":

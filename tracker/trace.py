@@ -74,6 +74,7 @@ def rig_to_dict(rig: Any) -> dict[str, Any]:
         "arm": arm,
         "mount": mount,
         "base_to_world": np.asarray(rig.base_to_world, dtype=float).tolist(),
+        "nominal_angles": [float(a) for a in rig.nominal_angles],
     }
 
 
@@ -84,7 +85,8 @@ def rig_from_dict(d: dict[str, Any], *, path: str = "<meta>") -> Any:
     try:
         arm = ArmModel(**{k: _tupled(v) for k, v in d["arm"].items()})
         mount = HeadMount(**{k: _tupled(v) for k, v in d["mount"].items()})
-        return Rig(arm=arm, mount=mount, base_to_world=np.asarray(d["base_to_world"], dtype=float))
+        return Rig(arm=arm, mount=mount, base_to_world=np.asarray(d["base_to_world"], dtype=float),
+                   nominal_angles=tuple(d.get("nominal_angles", ())))
     except KeyError as e:
         raise TraceFormatError(path, f"rig description lacks {e.args[0]!r}", line=2,
                                field="rig") from e

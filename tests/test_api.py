@@ -1,0 +1,31 @@
+"""The public API of each package is exactly its ``__all__`` (as httpx tests its own)."""
+
+from __future__ import annotations
+
+import importlib
+import types
+
+import pytest
+
+
+@pytest.mark.parametrize("name", ["tracker", "renderer_sim", "protocols", "analysis",
+                                  "latency_lab"])
+def test_all_lists_exactly_the_public_names(name):
+    mod = importlib.import_module(name)
+    public = {n for n, v in vars(mod).items()
+              if (not n.startswith("_") or n == "__version__")
+              and not isinstance(v, types.ModuleType) and n != "annotations"}
+    assert set(mod.__all__) == public
+    for n in mod.__all__:
+        assert hasattr(mod, n)
+
+
+@pytest.mark.parametrize("name", ["tracker.arm", "tracker.hci", "tracker.stream",
+                                  "tracker.sources", "tracker.trace", "tracker.delay",
+                                  "tracker.motion", "tracker.unwrap", "tracker.emulator",
+                                  "tracker.framing", "tracker.samples"])
+def test_submodule_all_names_exist(name):
+    mod = importlib.import_module(name)
+    assert mod.__all__
+    missing = [n for n in mod.__all__ if not hasattr(mod, n)]
+    assert not missing
