@@ -155,7 +155,8 @@ def _record(args: argparse.Namespace) -> int:
     ended = "duration"
     writer = TraceWriter(args.out, rig=src.rig, rate_hz=src.rate_hz, source=args.source,
                          overwrite=args.overwrite,
-                         extra_meta={"device": getattr(src, "device_info", None) or None})
+                         extra_meta={"device": getattr(src, "device_info", None) or None,
+                                     "timestamp_resolution_ns": src.timestamp_resolution_ns})
     err: Exception | None = None
     try:
         while True:
@@ -212,8 +213,8 @@ def _format_summary(s: dict[str, Any]) -> str:
              f"source    {s['source']}  (software {s['software_version']})",
              f"samples   {s['samples']} over {s['duration_s']:.3f} s",
              f"rate      {_fmt(s['rate_hz'], '.1f')} Hz measured, {s['nominal_rate_hz']:g} Hz "
-             "nominal",
-             f"gaps      {s['gaps']['count']} intervals over 1.5x the median"
+             f"nominal (median interval {_fmt(s['median_interval_ms'], '.4f')} ms)",
+             f"gaps      {s['gaps']['count']} intervals over 1.5x the mean"
              + (f" (longest {s['gaps']['max_ms']:.3f} ms)" if s["gaps"]["count"] else ""),
              f"dropped   {s['dropped_frames']} frames (sequence gaps)"]
     if s.get("head_range_m"):

@@ -177,3 +177,30 @@ def test_busy_port_exit_2(tmp_path):
     finally:
         emu.kill()
         emu.communicate()
+
+
+@pytest.mark.serial
+def test_record_hci_device_then_inspect(tmp_path, capsys):
+    emu = subprocess.Popen([sys.executable, "-m", "latency_lab", "tracker", "emulate",
+                            "--protocol", "hci", "--pty", "--duration", "20"],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        path = emu.stdout.readline().strip()
+        out = tmp_path / "hci.trace.csv"
+        assert main(["tracker", "record", "--source", f"serial://{path}?protocol=hci",
+                     "--duration", "1.5", "--out", str(out)]) == 0
+    finally:
+        emu.kill()
+        emu.communicate()
+    capsys.readouterr()
+    assert main(["tracker", "inspect", str(out), "--json"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    # 14-byte packets at 115200 baud: 822.9 Hz nominal.
+    assert s["nominal_rate_hz"] == pytest.approx(115200 / 140)
+    assert 300 < s["rate_hz"] <= 830 and s["complete"]
+    from tracker import read_trace
+
+    tr = read_trace(out)
+    assert tr.meta["device"]["model"] == "DX" and tr.meta["device"]["product_id"] == "MSCR"
+    # The rig stored is the one read from the device (its DH parameters).
+    assert tr.meta["rig"]["arm"]["name"] == "device:DX"

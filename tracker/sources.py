@@ -185,6 +185,8 @@ class Source:
     rig: Any
     rate_hz: float
     exhausted: bool = False
+    #: Resolution of the sample timestamps (0: exact, as for synthetic streams).
+    timestamp_resolution_ns: int = 0
 
     @property
     def n_joints(self) -> int:
@@ -361,6 +363,7 @@ class ReplaySource(Source):
             raise ValueError(f"speed must be > 0, got {speed}")
         self.trace = read_trace(path, allow_truncated=allow_truncated)
         self.rig = self.trace.rig()
+        self.timestamp_resolution_ns = int(self.trace.meta.get("timestamp_resolution_ns") or 0)
         self.rate_hz = self.trace.rate_hz
         self.url = url or f"replay://{path}"
         self.realtime = realtime
@@ -523,7 +526,8 @@ class SerialSource(Source):
         self._own_port = port is None
         self._port = port
         self._n = int(n_joints or self.rig.arm.n_joints)
-        self.rate_hz = float(rate_hz) if rate_hz else (5000.0 if protocol == "stream" else 0.0)
+        self._rate_given = bool(rate_hz)
+        self.rate_hz = float(rate_hz) if rate_hz else 5000.0  # HCI: set from the link in _start
         self.device_info: dict[str, Any] = {}
         self.reconnects = 0
         self._stats_before: dict[str, int] = {}
@@ -562,6 +566,7 @@ class SerialSource(Source):
 
             self._parser: Any = StreamParser(n_counts=self._n)
             self._ts = TimestampUnwrapper(32, 1_000_000)
+            self.timestamp_resolution_ns = 1000
             self._seq = SequenceUnwrapper(16)
             self._cnt = CounterUnwrapper(16, reference=self.rig.arm.home_counts[: self._n])
         else:
@@ -573,9 +578,15 @@ class SerialSource(Source):
                 self.rig = Rig(arm=arm, mount=self.rig.mount, base_to_world=self.rig.base_to_world)
             self._n = self.rig.arm.n_joints
             cmd = hci.command_byte(self._n, 0, timestamp=True)
+            if not self._rate_given:
+                # Motion mode runs as fast as the link and the requested delay allow.
+                link_hz = self.baud / (10 * hci.packet_length(cmd))
+                self.rate_hz = (min(link_hz, 1000.0 / self.motion_delay_ms)
+                                if self.motion_delay_ms else link_hz)
             self._port.write(hci.encode_report_motion(self.motion_delay_ms, cmd))
             self._parser = hci.HciParser(expect=cmd)
             self._ts = TimestampUnwrapper(14, 900)
+            self.timestamp_resolution_ns = 1_000_000_000 // 900
             self._seq = None
             self._k = 0
             self._cnt = CounterUnwrapper(14, reference=self.rig.arm.home_counts[: self._n])
@@ -621,9 +632,7 @@ class SerialSource(Source):
         deadline = self.clock() + int((timeout_s or 0) * 1e9)
         while True:
             try:
-                waiting = self._port.in_waiting
-                data = self._port.read(waiting or 1) if waiting or timeout_s else self._port.read(
-                    waiting)
+                data = self._port.read(self._port.in_waiting or 1)  # the port never blocks
             except (serial.SerialException, OSError) as e:
                 if self.reconnect_s > 0:
                     self._reconnect(f"port error ({e})")

@@ -15,7 +15,10 @@ A UTF-8 text file with ``\\n`` line ends::
 * Line 2 is ``#meta`` and a JSON object. Required keys: ``rate_hz`` (nominal sample rate),
   ``source`` (the source URL), ``software_version``, ``created_utc`` (ISO 8601), and ``rig``:
   the arm model (``arm``: DH parameters in degrees and inches, counts per revolution, home
-  counts), the head mount (``mount``) and ``base_to_world`` (4×4, metres). Other keys may follow.
+  counts), the head mount (``mount``), ``base_to_world`` (4×4, metres) and the IK start
+  ``nominal_angles``. Optional keys: ``timestamp_resolution_ns`` (the resolution of the sample
+  times: 1111111 for HCI's 900 Hz tick, 1000 for the stream frame, 0 or absent when exact) and
+  ``device`` (what a serial device reported about itself). Other keys may follow.
 * Line 3 is the column header. Columns ending ``_ns`` and ``seq``/``count_*`` are int64;
   ``*_m`` columns are float metres in display coordinates (screen plane z = 0, x right, y up,
   z towards the viewer). Counts are unwrapped. ``t_ns`` strictly increases.
@@ -454,8 +457,10 @@ def summarize_trace(trace: Trace, *, speed_window_s: float = 0.02) -> dict[str, 
     Returns
     -------
     dict
-        ``samples``, ``duration_s``, ``rate_hz`` (from the median interval), ``nominal_rate_hz``,
-        ``gaps`` (intervals over 1.5× the median: ``count``, ``max_ms``), ``dropped_frames``
+        ``samples``, ``duration_s``, ``rate_hz`` (samples per second over the whole trace),
+        ``median_interval_ms``, ``nominal_rate_hz``, ``gaps`` (intervals longer than 1.5 times
+        the mean interval plus the timestamp resolution, ``timestamp_resolution_ns`` in the
+        header, e.g. 1.111 ms for HCI: ``count``, ``max_ms``), ``dropped_frames``
         (from sequence gaps), ``joints`` (per joint: count range and degrees of travel),
         ``head_range_m`` (x, y, z extent of the head centre), ``peak_lateral_speed_mps``,
         ``peak_yaw_rate_dps``, ``transport_latency_ms`` (receive minus sample time, median and
@@ -474,14 +479,17 @@ def summarize_trace(trace: Trace, *, speed_window_s: float = 0.02) -> dict[str, 
         "dropped_lines": trace.dropped_lines,
     }
     if n < 2:
-        out.update(duration_s=0.0, rate_hz=None, gaps={"count": 0, "max_ms": 0.0},
+        out.update(duration_s=0.0, rate_hz=None, median_interval_ms=None,
+                   gaps={"count": 0, "max_ms": 0.0},
                    dropped_frames=0, joints=[], head_range_m=None,
                    peak_lateral_speed_mps=None, peak_yaw_rate_dps=None,
                    transport_latency_ms=None)
         return out
     dt = np.diff(s.t_ns)
     med = float(np.median(dt))
-    gaps = dt > 1.5 * med
+    mean = float(s.t_ns[-1] - s.t_ns[0]) / (n - 1)
+    resolution = float(trace.meta.get("timestamp_resolution_ns") or 0)
+    gaps = dt > 1.5 * mean + resolution
     seq_steps = np.diff(s.seq)
     cpr = trace.meta["rig"]["arm"].get("cpr")
     joints = []
@@ -494,7 +502,7 @@ def summarize_trace(trace: Trace, *, speed_window_s: float = 0.02) -> dict[str, 
     axis = trace.right - trace.left
     yaw = np.unwrap(np.arctan2(-axis[:, 2], axis[:, 0]))
     t_s = (s.t_ns - s.t_ns[0]) / 1e9
-    k = max(1, round(speed_window_s / (med / 1e9) / 2))
+    k = max(1, round(speed_window_s / (mean / 1e9) / 2))
     if n > 2 * k:
         span = t_s[2 * k:] - t_s[: -2 * k]
         vx = (centre[2 * k:, 0] - centre[: -2 * k, 0]) / span
@@ -506,7 +514,8 @@ def summarize_trace(trace: Trace, *, speed_window_s: float = 0.02) -> dict[str, 
     lat = (s.recv_t_ns - s.t_ns) / 1e6
     out.update(
         duration_s=float((s.t_ns[-1] - s.t_ns[0]) / 1e9),
-        rate_hz=1e9 / med,
+        rate_hz=1e9 / mean,
+        median_interval_ms=med / 1e6,
         gaps={"count": int(gaps.sum()), "max_ms": float(dt.max() / 1e6) if gaps.any() else 0.0},
         dropped_frames=int(np.sum(np.maximum(seq_steps - 1, 0))),
         joints=joints,

@@ -148,9 +148,11 @@ class TimestampUnwrapper:
     Notes
     -----
     For consecutive samples with wrapped tick difference ``d = (raw_k - raw_{k-1}) mod M`` and
-    host arrival times ``h_k``, the number of extra whole wraps is
-    ``w = max(0, round((h_k - h_{k-1} - d·T) / (M·T)))`` with ``T = 1/tick_hz``, and the
-    unwrapped tick count advances by ``d + w·M``. Without host times ``w = 0``. Device time in
+    host arrival times ``h_k``, the host-elapsed time in device ticks is
+    ``e = floor((h_k - h_{k-1}) · tick_hz / 10**9)`` and the number of extra whole wraps is
+    ``w = max(0, floor((e - d + M/2) / M))`` (the nearest whole number); the unwrapped tick
+    count advances by ``d + w·M``. Without host times ``w = 0``. This tolerates host jitter
+    of up to half a wrap (9 s for HCI). Device time in
     nanoseconds is ``ticks · 10**9 // tick_hz``: exact for every tick, never accumulated.
     """
 
