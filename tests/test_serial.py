@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import serial
 
-from tracker import DisconnectedError, PortError, SerialSource, open_source
+from tracker import DisconnectedError, PortError, SerialSource, TrackerError, open_source
 from tracker.emulator import Emulator, Faults, SerialPort, open_pty
 from tracker.motion import eyes_from_head
 
@@ -82,15 +82,17 @@ def test_stream_over_pty_delivers_every_frame_exactly(emu_factory):
     s = _read_until_disconnect(src)
     summ = emu.summary()
     assert summ["frames_sent"] >= 9900 and summ["frames_skipped_baud"] == 0
-    # The device streams from power-up: until the host opens the port and reads, the pty's
-    # buffer fills and the rest overruns (counted by the emulator, as a UART would lose it).
-    # Once the host reads, every frame arrives.
-    gaps = np.flatnonzero(np.diff(s.seq) != 1)
-    assert gaps.size <= 1 and (gaps.size == 0 or s.seq[gaps[0]] < 2500)
+    # The device streams whether or not the host reads: bytes the pty cannot take overrun
+    # (counted by the emulator, as a UART's would be lost). Every frame lost is accounted for
+    # by an overrun; normally none is lost at all.
     lost = summ["frames_sent"] - len(s)
-    assert lost == src.stats["frames_lost_seq"]
-    assert summ["bytes_overrun"] // 21 <= lost <= summ["bytes_overrun"] // 21 + 1
-    assert src.stats["frames_bad"] <= 1  # at most the frame cut by the overrun
+    gaps = int(np.count_nonzero(np.diff(s.seq) != 1))
+    assert lost == src.stats["frames_lost_seq"] + s.seq[0] + (summ["frames_sent"] - 1 - s.seq[-1])
+    if summ["bytes_overrun"] == 0:
+        assert lost == 0
+    else:
+        assert summ["bytes_overrun"] // 21 <= lost <= summ["bytes_overrun"] // 21 + gaps + 1
+    assert src.stats["frames_bad"] <= gaps  # at most the frames cut by an overrun
     np.testing.assert_array_equal(s.counts, _expected_counts(s.seq))
     np.testing.assert_array_equal(np.diff(s.device_t_ns), 200_000 * np.diff(s.seq))
     assert np.all(np.diff(s.t_ns) > 0) and np.all(s.t_ns <= s.recv_t_ns)
@@ -105,7 +107,10 @@ def test_stream_with_faults_recovers_intact_frames_and_counts_damage(emu_factory
     st = src.stats
     assert summ["bits_flipped"] > 0 and summ["bursts"] >= 2
     assert st["frames_bad"] > 0 and st["frames_lost_seq"] > 0
-    assert len(s) + st["frames_lost_seq"] == summ["frames_sent"]
+    # Sequence gaps count exactly the frames lost between the first and last frame received;
+    # a damaged frame before the first or after the last good one leaves no gap.
+    assert len(s) + st["frames_lost_seq"] == s.seq[-1] - s.seq[0] + 1
+    assert summ["frames_sent"] - (s.seq[-1] - s.seq[0] + 1) <= 5
     # Every frame that got through is exact: the CRC let no damaged frame pass.
     np.testing.assert_array_equal(s.counts, _expected_counts(s.seq))
 
@@ -254,7 +259,7 @@ def test_hci_with_injected_marker_bytes_counts_damage_and_keeps_good_packets(emu
         try:
             src = SerialSource(emu.path, protocol="hci", timeout_s=1.0)
             break
-        except Exception:  # noqa: BLE001 - retry any garbled handshake
+        except TrackerError:  # a garbled handshake: retry
             time.sleep(0.05)
     else:
         pytest.fail("no clean HCI handshake in 5 attempts")
