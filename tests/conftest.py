@@ -32,3 +32,20 @@ def rig():
     from tracker import Rig
 
     return Rig.default()
+
+
+@pytest.fixture
+def emulator():
+    """Start emulators with ``emulator(*args)``; all are killed at the end of the test."""
+    from helpers import Emulator
+
+    made = []
+
+    def make(*args):
+        e = Emulator(*args)
+        made.append(e)
+        return e
+
+    yield make
+    for e in made:
+        e.kill()

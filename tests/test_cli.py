@@ -118,27 +118,19 @@ def test_inspect_truncated_trace(trace_file, tmp_path, capsys):
 
 
 @pytest.mark.serial
-def test_record_from_emulated_device_over_pty_and_disconnect_keeps_data(tmp_path):
-    emu = subprocess.Popen([sys.executable, "-m", "latency_lab", "tracker", "emulate",
-                            "--protocol", "stream", "--pty", "--disconnect-after", "1.0"],
-                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        path = emu.stdout.readline().strip()
-        assert path.startswith("/dev/")
-        out = tmp_path / "dev.trace.csv"
-        r = run("tracker", "record", "--source", f"serial://{path}?protocol=stream",
-                "--duration", "10", "--out", str(out))
-        assert r.returncode == 1, r.stderr
-        err = [ln for ln in r.stderr.splitlines() if ln.startswith("latency-lab:")]
-        assert len(err) == 1 and "disconnected" in err[0] and "Traceback" not in r.stderr
-        from tracker import read_trace
+def test_record_from_emulated_device_over_pty_and_disconnect_keeps_data(tmp_path, emulator):
+    path = emulator("--protocol", "stream", "--disconnect-after", "1.0").path
+    out = tmp_path / "dev.trace.csv"
+    r = run("tracker", "record", "--source", f"serial://{path}?protocol=stream",
+            "--duration", "10", "--out", str(out))
+    assert r.returncode == 1, r.stderr
+    err = [ln for ln in r.stderr.splitlines() if ln.startswith("latency-lab:")]
+    assert len(err) == 1 and "disconnected" in err[0] and "Traceback" not in r.stderr
+    from tracker import read_trace
 
-        tr = read_trace(out)
-        assert tr.complete and tr.end["stats"]["ended"].startswith("disconnected")
-        assert 3000 < len(tr.samples) <= 5001
-    finally:
-        emu.kill()
-        emu.communicate()
+    tr = read_trace(out)
+    assert tr.complete and tr.end["stats"]["ended"].startswith("disconnected")
+    assert 3000 < len(tr.samples) <= 5001
 
 
 def test_demo_runs_and_passes_its_checks(capsys):
@@ -158,40 +150,26 @@ def test_bench_quick_parser_json(tmp_path, capsys):
 
 
 @pytest.mark.serial
-def test_busy_port_exit_2(tmp_path):
+def test_busy_port_exit_2(tmp_path, emulator):
     from tracker import SerialSource
 
-    emu = subprocess.Popen([sys.executable, "-m", "latency_lab", "tracker", "emulate",
-                            "--protocol", "stream", "--pty", "--duration", "20"],
-                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        path = emu.stdout.readline().strip()
-        holder = SerialSource(path, protocol="stream")
-        r = run("tracker", "record", "--source", f"serial://{path}?protocol=stream",
-                "--duration", "1", "--out", str(tmp_path / "x.csv"))
-        holder.close()
-        assert r.returncode == 2
-        assert r.stderr.strip() == f"latency-lab: error: {path}: port is busy (opened by " \
-                                   "another program)"
-        assert not (tmp_path / "x.csv").exists()
-    finally:
-        emu.kill()
-        emu.communicate()
+    path = emulator("--protocol", "stream", "--duration", "20").path
+    holder = SerialSource(path, protocol="stream")
+    r = run("tracker", "record", "--source", f"serial://{path}?protocol=stream",
+            "--duration", "1", "--out", str(tmp_path / "x.csv"))
+    holder.close()
+    assert r.returncode == 2
+    assert r.stderr.strip() == (f"latency-lab: error: {path}: port is busy (opened by "
+                                "another program)")
+    assert not (tmp_path / "x.csv").exists()
 
 
 @pytest.mark.serial
-def test_record_hci_device_then_inspect(tmp_path, capsys):
-    emu = subprocess.Popen([sys.executable, "-m", "latency_lab", "tracker", "emulate",
-                            "--protocol", "hci", "--pty", "--duration", "20"],
-                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        path = emu.stdout.readline().strip()
-        out = tmp_path / "hci.trace.csv"
-        assert main(["tracker", "record", "--source", f"serial://{path}?protocol=hci",
-                     "--duration", "1.5", "--out", str(out)]) == 0
-    finally:
-        emu.kill()
-        emu.communicate()
+def test_record_hci_device_then_inspect(tmp_path, capsys, emulator):
+    path = emulator("--protocol", "hci", "--duration", "20").path
+    out = tmp_path / "hci.trace.csv"
+    assert main(["tracker", "record", "--source", f"serial://{path}?protocol=hci",
+                 "--duration", "1.5", "--out", str(out)]) == 0
     capsys.readouterr()
     assert main(["tracker", "inspect", str(out), "--json"]) == 0
     s = json.loads(capsys.readouterr().out)

@@ -3,16 +3,14 @@ pyserial's loop://. No mocks."""
 
 from __future__ import annotations
 
-import json
 import os
-import subprocess
-import sys
 import threading
 import time
 
 import numpy as np
 import pytest
 import serial
+from helpers import write_synthetic_trace
 
 from tracker import DisconnectedError, PortError, SerialSource, TrackerError, open_source
 from tracker.emulator import Emulator, Faults, SerialPort, open_pty
@@ -21,41 +19,6 @@ from tracker.motion import eyes_from_head
 pytestmark = pytest.mark.serial
 
 MOTION = "synthetic://sway?amplitude_m=0.15&freq_hz=0.5&rate_hz=5000"
-
-
-class Emu:
-    """`latency-lab tracker emulate` in a child process."""
-
-    def __init__(self, *args: str):
-        cmd = [sys.executable, "-m", "latency_lab", "tracker", "emulate", "--pty", *args]
-        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                     text=True)
-        self.path = self.proc.stdout.readline().strip()
-        assert self.path.startswith("/dev/"), self.proc.stderr.read()
-
-    def summary(self, timeout=30):
-        out, err = self.proc.communicate(timeout=timeout)
-        assert self.proc.returncode == 0, err
-        return json.loads(out.strip().splitlines()[-1])["emulator"]
-
-    def kill(self):
-        if self.proc.poll() is None:
-            self.proc.kill()
-        self.proc.communicate()
-
-
-@pytest.fixture
-def emu_factory():
-    made = []
-
-    def make(*args):
-        e = Emu(*args)
-        made.append(e)
-        return e
-
-    yield make
-    for e in made:
-        e.kill()
 
 
 def _read_until_disconnect(src, limit_s=30):
@@ -76,8 +39,8 @@ def _expected_counts(seq):
     return gen.generate(0, int(seq.max()) + 1).counts[seq]
 
 
-def test_stream_over_pty_delivers_every_frame_exactly(emu_factory):
-    emu = emu_factory("--protocol", "stream", "--rate", "5000", "--duration", "2")
+def test_stream_over_pty_delivers_every_frame_exactly(emulator):
+    emu = emulator("--protocol", "stream", "--rate", "5000", "--duration", "2")
     src = SerialSource(emu.path, protocol="stream", baud=2_000_000, timeout_s=2.0)
     s = _read_until_disconnect(src)
     summ = emu.summary()
@@ -98,8 +61,8 @@ def test_stream_over_pty_delivers_every_frame_exactly(emu_factory):
     assert np.all(np.diff(s.t_ns) > 0) and np.all(s.t_ns <= s.recv_t_ns)
 
 
-def test_stream_with_faults_recovers_intact_frames_and_counts_damage(emu_factory):
-    emu = emu_factory("--protocol", "stream", "--duration", "1.5", "--flip-rate", "0.002",
+def test_stream_with_faults_recovers_intact_frames_and_counts_damage(emulator):
+    emu = emulator("--protocol", "stream", "--duration", "1.5", "--flip-rate", "0.002",
                       "--drop-rate", "0.0005", "--insert-rate", "0.0005", "--burst-every", "0.5")
     src = SerialSource(emu.path, protocol="stream", timeout_s=2.0)
     s = _read_until_disconnect(src)
@@ -115,8 +78,8 @@ def test_stream_with_faults_recovers_intact_frames_and_counts_damage(emu_factory
     np.testing.assert_array_equal(s.counts, _expected_counts(s.seq))
 
 
-def test_hci_over_pty_handshake_config_and_motion_stream(emu_factory, rig):
-    emu = emu_factory("--protocol", "hci", "--duration", "2.5")
+def test_hci_over_pty_handshake_config_and_motion_stream(emulator, rig):
+    emu = emulator("--protocol", "hci", "--duration", "2.5")
     src = SerialSource(emu.path, protocol="hci", baud=115200, timeout_s=2.0)
     info = src.device_info
     assert info["product_id"] == "MSCR" and info["model"] == "DX"
@@ -168,16 +131,16 @@ def test_missing_port_is_a_clear_port_error():
         open_source("serial:///dev/no-such-tty?protocol=stream")
 
 
-def test_busy_port_is_a_clear_port_error(emu_factory):
-    emu = emu_factory("--protocol", "stream", "--duration", "5")
+def test_busy_port_is_a_clear_port_error(emulator):
+    emu = emulator("--protocol", "stream", "--duration", "5")
     first = SerialSource(emu.path, protocol="stream")
     with pytest.raises(PortError, match="busy"):
         SerialSource(emu.path, protocol="stream")
     first.close()
 
 
-def test_disconnect_gives_a_clear_error(emu_factory):
-    emu = emu_factory("--protocol", "stream", "--disconnect-after", "0.5")
+def test_disconnect_gives_a_clear_error(emulator):
+    emu = emulator("--protocol", "stream", "--disconnect-after", "0.5")
     src = SerialSource(emu.path, protocol="stream", timeout_s=5.0)
     t0 = time.monotonic()
     s = _read_until_disconnect(src)
@@ -186,8 +149,8 @@ def test_disconnect_gives_a_clear_error(emu_factory):
     emu.summary()
 
 
-def test_dropout_longer_than_timeout_is_reported_as_silence(emu_factory):
-    emu = emu_factory("--protocol", "stream", "--duration", "3", "--dropout-at", "0.5",
+def test_dropout_longer_than_timeout_is_reported_as_silence(emulator):
+    emu = emulator("--protocol", "stream", "--duration", "3", "--dropout-at", "0.5",
                       "--dropout-for", "2")
     src = SerialSource(emu.path, protocol="stream", timeout_s=0.5)
     with pytest.raises(DisconnectedError, match=r"no data from the device for 0\.5 s"):
@@ -196,15 +159,15 @@ def test_dropout_longer_than_timeout_is_reported_as_silence(emu_factory):
     src.close()
 
 
-def test_reconnect_to_a_restarted_device_through_a_stable_link(emu_factory, tmp_path):
+def test_reconnect_to_a_restarted_device_through_a_stable_link(emulator, tmp_path):
     link = str(tmp_path / "arm-tty")
-    emu_factory("--protocol", "stream", "--link", link, "--disconnect-after", "0.6")
+    emulator("--protocol", "stream", "--link", link, "--disconnect-after", "0.6")
     src = open_source(f"serial://{link}?protocol=stream&reconnect_s=10&timeout_s=2")
     second = []
 
     def restart():
         time.sleep(1.0)
-        second.append(emu_factory("--protocol", "stream", "--link", link, "--duration", "1"))
+        second.append(emulator("--protocol", "stream", "--link", link, "--duration", "1"))
 
     th = threading.Thread(target=restart)
     th.start()
@@ -232,17 +195,11 @@ def test_emulator_faults_validate():
         Faults(flip_rate=2.0)
 
 
-def test_emulator_plays_a_recorded_trace(emu_factory, tmp_path):
-    from tracker import TraceWriter
-
-    url = "synthetic://minjerk?amplitude_m=0.12&rate_hz=2000&duration_s=1.5"
-    gen = open_source(url)
-    s = gen.read_all()
-    left, right, _ = gen.rig.eyes_from_counts(s.counts)
+def test_emulator_plays_a_recorded_trace(emulator, tmp_path):
     trace = tmp_path / "mj.trace.csv"
-    with TraceWriter(trace, rig=gen.rig, rate_hz=2000, source=url) as w:
-        w.write(s, left, right)
-    emu = emu_factory("--protocol", "stream", "--motion", str(trace))
+    s = write_synthetic_trace(trace, "synthetic://minjerk?amplitude_m=0.12&rate_hz=2000&"
+                                     "duration_s=1.5")
+    emu = emulator("--protocol", "stream", "--motion", str(trace))
     src = SerialSource(emu.path, protocol="stream", timeout_s=2.0)
     got = _read_until_disconnect(src)
     assert emu.summary()["frames_sent"] == len(s)
@@ -251,8 +208,8 @@ def test_emulator_plays_a_recorded_trace(emu_factory, tmp_path):
     np.testing.assert_array_equal(np.diff(got.device_t_ns), 500_000 * np.diff(got.seq))
 
 
-def test_hci_with_injected_marker_bytes_counts_damage_and_keeps_good_packets(emu_factory):
-    emu = emu_factory("--protocol", "hci", "--duration", "2", "--insert-rate", "0.01",
+def test_hci_with_injected_marker_bytes_counts_damage_and_keeps_good_packets(emulator):
+    emu = emulator("--protocol", "hci", "--duration", "2", "--insert-rate", "0.01",
                       "--seed", "3")
     # The handshake itself may be hit by a fault; a real host retries, so do we.
     for _attempt in range(5):

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from helpers import write_synthetic_trace
 
 from tracker import (
     SourceURLError,
     SyntheticSource,
     TraceFormatError,
-    TraceWriter,
     open_source,
     parse_source_url,
 )
@@ -99,13 +99,8 @@ def test_realtime_synthetic_is_paced_by_the_injected_clock(rig):
 
 
 def test_replay_as_fast_as_possible_and_at_original_timing(tmp_path):
-    url = "synthetic://minjerk?rate_hz=1000&duration_s=1"
-    src = open_source(url)
-    s = src.read_all()
-    left, right, _ = src.rig.eyes_from_counts(s.counts)
     p = tmp_path / "mj.trace.csv"
-    with TraceWriter(p, rig=src.rig, rate_hz=1000, source=url) as w:
-        w.write(s, left, right)
+    s = write_synthetic_trace(p, "synthetic://minjerk?rate_hz=1000&duration_s=1")
     rep = open_source(f"replay://{p}").read_all()
     np.testing.assert_array_equal(rep.counts, s.counts)
 
