@@ -28,6 +28,14 @@ def _numpy_errors_raise():
 
 
 @pytest.fixture(scope="session")
+def default_lf():
+    """The paper's 128 x 512 x 512 light field of the built-in analytic scene (32 MiB)."""
+    from renderer_sim.lightfield import synthetic_lightfield
+
+    return synthetic_lightfield()
+
+
+@pytest.fixture(scope="session")
 def rig():
     from tracker import Rig
 

@@ -23,7 +23,10 @@ def test_all_lists_exactly_the_public_names(name):
 @pytest.mark.parametrize("name", ["tracker.arm", "tracker.hci", "tracker.stream",
                                   "tracker.sources", "tracker.trace", "tracker.delay",
                                   "tracker.motion", "tracker.unwrap", "tracker.emulator",
-                                  "tracker.framing", "tracker.samples"])
+                                  "tracker.framing", "tracker.samples", "renderer_sim.timing",
+                                  "renderer_sim.lightfield", "renderer_sim.geometry",
+                                  "renderer_sim.timeline", "renderer_sim.kernels",
+                                  "renderer_sim.simulator", "renderer_sim.display"])
 def test_submodule_all_names_exist(name):
     mod = importlib.import_module(name)
     assert mod.__all__
