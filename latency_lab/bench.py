@@ -1,11 +1,17 @@
 """``latency-lab bench``: benchmarks that print figures and never fail on speed.
 
-Each benchmark returns a flat dict of metrics. Speeds are medians of several repeats, and each
-is given with its baseline from the same run (e.g. frames per second against the 5 kHz tracker
-rate), because these machines are noisy. ``--json FILE`` writes everything machine-readably.
+Each benchmark yields rows: flat dicts with a ``name``. Speeds are medians of several
+repeats, and each comes with its baseline from the same run (frames per second against the
+5 kHz tracker rate; the numba kernels against the numpy reference), because these machines
+are noisy. ``--json`` prints one JSON object per row on stdout instead of the table.
 
 Benchmarks
 ----------
+``renderer``
+    The JIT renderer simulator (see :mod:`latency_lab.bench_renderer`): rows with ``name``
+    (mono or stereo), ``policy``, ``kernel`` (numba, numpy or metrics-only), ``seconds``,
+    ``realtime_factor``, ``mpix_per_s`` and ``error``, for the kernels, the update policies
+    and the blend modes.
 ``tracker.stream_parse``
     The stream-frame parser on a buffer of 10^6 frames (10^5 with ``--quick``) with 1 % of the
     frames damaged (a flipped bit, a dropped byte or an inserted byte): frames/s fed as one
@@ -49,7 +55,8 @@ def register(sub: Any) -> None:
                    help=f"run only this benchmark (repeatable): {', '.join(BENCHMARKS)}")
     p.add_argument("--quick", action="store_true", help="smaller sizes, for a fast look")
     p.add_argument("--repeat", type=int, default=5, help="repeats per timing (default 5)")
-    p.add_argument("--json", metavar="FILE", help="also write the results as JSON")
+    p.add_argument("--json", action="store_true",
+                   help="print one JSON object per result row on stdout (no table)")
     p.set_defaults(func=_cmd)
 
 
@@ -63,34 +70,46 @@ def _cmd(args: argparse.Namespace) -> int:
                        f"{', '.join(BENCHMARKS)}")
     if args.repeat < 1:
         raise CLIError("bench: --repeat must be >= 1")
-    results = run_benchmarks(names, quick=args.quick, repeat=args.repeat, echo=print)
     if args.json:
-        with open(args.json, "w", encoding="utf-8") as fh:
-            json.dump(results, fh, indent=2)
-            fh.write("\n")
+        def emit(row: dict[str, Any]) -> None:
+            print(json.dumps(row), flush=True)
+
+        run_benchmarks(names, quick=args.quick, repeat=args.repeat, emit=emit,
+                       echo=lambda m: print(m, file=sys.stderr, flush=True))
+    else:
+        run_benchmarks(names, quick=args.quick, repeat=args.repeat, emit=_print_row,
+                       echo=lambda m: print(m, flush=True))
     return 0
 
 
+def _print_row(row: dict[str, Any]) -> None:
+    head = "  ".join(f"{k}={_fmt(row[k])}" for k in ("name", "policy", "kernel") if k in row)
+    print(head, flush=True)
+    for k, v in row.items():
+        if k not in ("name", "policy", "kernel", "software_version"):
+            print(f"    {k:32s} {_fmt(v)}", flush=True)
+
+
 def run_benchmarks(names: list[str], *, quick: bool = False, repeat: int = 5,
-                   echo: Callable[[str], Any] = print) -> dict[str, Any]:
+                   emit: Callable[[dict[str, Any]], Any] | None = None,
+                   echo: Callable[[str], Any] = print) -> list[dict[str, Any]]:
+    """Run benchmarks by name; every result row goes to ``emit`` and into the list returned."""
     from latency_lab._version import __version__
 
-    out: dict[str, Any] = {
-        "software_version": __version__,
-        "machine": {"python": platform.python_version(), "platform": platform.platform(),
-                    "cpus": os.cpu_count()},
-        "quick": quick,
-        "benchmarks": {},
-    }
+    echo(f"latency-lab {__version__} bench on {platform.platform()}, {os.cpu_count()} CPUs, "
+         f"Python {platform.python_version()}{' (quick)' if quick else ''}")
+    rows: list[dict[str, Any]] = []
     for name in names:
         echo(f"{name} ...")
         t0 = time.perf_counter()
-        metrics = BENCHMARKS[name](quick=quick, repeat=repeat)
-        metrics["bench_wall_s"] = round(time.perf_counter() - t0, 3)
-        out["benchmarks"][name] = metrics
-        for k, v in metrics.items():
-            echo(f"  {k:32s} {_fmt(v)}")
-    return out
+        for row in BENCHMARKS[name](quick=quick, repeat=repeat):
+            row = {"name": name, **row} if "name" not in row else row
+            row["software_version"] = __version__
+            rows.append(row)
+            if emit is not None:
+                emit(row)
+        echo(f"{name}: {time.perf_counter() - t0:.1f} s")
+    return rows
 
 
 def _fmt(v: Any) -> str:
@@ -235,16 +254,16 @@ def _parse_bench(kind: str, *, quick: bool, repeat: int) -> dict[str, Any]:
     }
 
 
-def bench_stream_parse(*, quick: bool = False, repeat: int = 5) -> dict[str, Any]:
-    return _parse_bench("stream", quick=quick, repeat=repeat)
+def bench_stream_parse(*, quick: bool = False, repeat: int = 5) -> list[dict[str, Any]]:
+    return [_parse_bench("stream", quick=quick, repeat=repeat)]
 
 
-def bench_hci_parse(*, quick: bool = False, repeat: int = 5) -> dict[str, Any]:
-    return _parse_bench("hci", quick=quick, repeat=repeat)
+def bench_hci_parse(*, quick: bool = False, repeat: int = 5) -> list[dict[str, Any]]:
+    return [_parse_bench("hci", quick=quick, repeat=repeat)]
 
 
 # --------------------------------------------------------------------------- pty run
-def bench_pty_stream(*, quick: bool = False, repeat: int = 1) -> dict[str, Any]:
+def bench_pty_stream(*, quick: bool = False, repeat: int = 1) -> list[dict[str, Any]]:
     """Emulator (child process) -> pty -> SerialSource, stream protocol at 5 kHz."""
     from tracker import DisconnectedError, SerialSource
 
@@ -288,7 +307,7 @@ def bench_pty_stream(*, quick: bool = False, repeat: int = 1) -> dict[str, Any]:
     reads = np.unique(ss.recv_t_ns)
     gaps_us = np.diff(reads) / 1e3 if reads.size > 1 else np.zeros(1)
     dev_dt = np.diff(ss.device_t_ns)
-    return {
+    return [{
         "duration_s": duration,
         "frames_sent": summary["frames_sent"],
         "frames_received": len(s),
@@ -306,10 +325,17 @@ def bench_pty_stream(*, quick: bool = False, repeat: int = 1) -> dict[str, Any]:
         "read_interval_us_p50": round(float(np.percentile(gaps_us, 50)), 1),
         "read_interval_us_p99": round(float(np.percentile(gaps_us, 99)), 1),
         "frames_per_read_mean": round(len(ss) / max(1, reads.size), 2),
-    }
+    }]
 
 
-BENCHMARKS: dict[str, Callable[..., dict[str, Any]]] = {
+def bench_renderer(*, quick: bool = False, repeat: int = 3) -> list[dict[str, Any]]:
+    from latency_lab.bench_renderer import renderer_rows
+
+    return renderer_rows(quick=quick, repeat=min(repeat, 3))
+
+
+BENCHMARKS: dict[str, Callable[..., list[dict[str, Any]]]] = {
+    "renderer": bench_renderer,
     "tracker.stream_parse": bench_stream_parse,
     "tracker.hci_parse": bench_hci_parse,
     "tracker.pty_stream": bench_pty_stream,

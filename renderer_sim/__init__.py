@@ -13,6 +13,7 @@ Frames go out through :mod:`renderer_sim.display` (PNG sequences, video, a real 
 
 from renderer_sim.geometry import FixedPoint, eye_coefficients, quantize_line
 from renderer_sim.lightfield import LightField, LightFieldGeometry, synthetic_lightfield
+from renderer_sim.live import LiveRenderer, PoseBuffer
 from renderer_sim.simulator import FrameResult, JITRenderer, LineLog, RenderConfig, intensity_rmse
 from renderer_sim.timeline import HostLoop, Policy, PoseTimeline, parse_policy
 from renderer_sim.timing import MODES, VGA_60, VGA_60_PAPER, VideoMode, get_mode
@@ -28,7 +29,9 @@ __all__ = [
     "LightField",
     "LightFieldGeometry",
     "LineLog",
+    "LiveRenderer",
     "Policy",
+    "PoseBuffer",
     "PoseTimeline",
     "RenderConfig",
     "VideoMode",

@@ -441,8 +441,14 @@ class JITRenderer:
             todo = ~((key[0] == p0) & (key[1] == p1) & (key[2] == pc))
         reused = ~todo
         if cfg.stereo is not None:
-            # A line shows one eye: clear the other anaglyph channel where it is redrawn.
-            buf3[self.lines[todo], :, :] = 0
+            # A line shows one eye only. Where its channel changed since this buffer was last
+            # drawn (field stereo flips every frame), clear the channel it showed before.
+            if self._prev is not None and self._prev[0] is out:
+                flip = np.flatnonzero(todo & (self._prev[3] != chan))
+                if flip.size:
+                    buf3[self.lines[flip], :, self._prev[3][flip]] = 0
+            elif not own:
+                buf3[self.lines[todo], :, :] = 0  # a caller's buffer: its content is unknown
         clamped = np.zeros(n, dtype=np.int64)
         idx = np.flatnonzero(todo)
         nearest = cfg.blend == "nearest"
@@ -478,6 +484,24 @@ class JITRenderer:
         rng = range(frames) if isinstance(frames, int) else frames
         for f in rng:
             yield self.render_frame(timeline, f, truth=truth, metrics_only=metrics_only)
+
+    def pixel_latency_ns(self, log: LineLog) -> np.ndarray:
+        """Motion-to-photon latency of every drawn pixel of a logged frame, (L, W) int64.
+
+        ``photon(x) - sample``, with each pixel's exact photon time. For the pixel policy the
+        sample time varies along the line; it is interpolated between the first and last
+        pixel's (the poses are linear in time there).
+        """
+        x = np.arange(self.xa, self.xb, dtype=np.int64)
+        ph = self.photon_ns(log.frame, x)
+        if self.config.policy.kind != "pixel":
+            return ph - log.sample_t_ns[:, None]
+        first = log.photon_t_ns - log.latency_first_ns  # sample time of the first pixel
+        span = ph[:, -1] - ph[:, 0]
+        last = ph[:, -1] - log.latency_last_ns
+        w = (ph - ph[:, :1]) / np.where(span > 0, span, 1)[:, None]
+        samp = np.rint(first[:, None] + w * (last - first)[:, None]).astype(np.int64)
+        return ph - samp
 
     # -- the ideal image ------------------------------------------------------------------
     def ideal_image(self, frame: int, truth: PoseTimeline, *,

@@ -26,7 +26,8 @@ def test_all_lists_exactly_the_public_names(name):
                                   "tracker.framing", "tracker.samples", "renderer_sim.timing",
                                   "renderer_sim.lightfield", "renderer_sim.geometry",
                                   "renderer_sim.timeline", "renderer_sim.kernels",
-                                  "renderer_sim.simulator", "renderer_sim.display"])
+                                  "renderer_sim.simulator", "renderer_sim.display",
+                                  "renderer_sim.live"])
 def test_submodule_all_names_exist(name):
     mod = importlib.import_module(name)
     assert mod.__all__

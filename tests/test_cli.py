@@ -139,14 +139,36 @@ def test_demo_runs_and_passes_its_checks(capsys):
     assert "all checks passed" in out and "recovered" in out
 
 
-def test_bench_quick_parser_json(tmp_path, capsys):
-    js = tmp_path / "b.json"
+def test_bench_quick_parser_json(capsys):
     assert main(["bench", "--quick", "--repeat", "1", "--only", "tracker.stream_parse",
-                 "--json", str(js)]) == 0
-    data = json.loads(js.read_text())
-    m = data["benchmarks"]["tracker.stream_parse"]
-    assert m["recovered_frames_exact"] and m["damaged_counted"] == m["damaged_frames"]
+                 "--json"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    rows = [json.loads(ln) for ln in lines]  # one JSON object per line, nothing else
+    assert len(rows) == 1 and rows[0]["name"] == "tracker.stream_parse"
+    assert rows[0]["recovered_frames_exact"]
+    assert rows[0]["damaged_counted"] == rows[0]["damaged_frames"]
     _one_line_error(capsys, 2, ["bench", "--only", "nope"], "unknown benchmark")
+
+
+@pytest.mark.slow
+def test_bench_quick_renderer_rows(capsys):
+    assert main(["bench", "--quick", "--repeat", "1", "--only", "renderer", "--json"]) == 0
+    rows = [json.loads(ln) for ln in capsys.readouterr().out.strip().splitlines()]
+    keys = {"name", "policy", "kernel", "seconds", "realtime_factor", "mpix_per_s", "error"}
+    for r in rows:
+        assert keys <= set(r)
+        assert r["name"] in ("mono", "stereo")
+        assert r["realtime_factor"] > 0 and r["seconds"] > 0
+    kinds = {(r["name"], r["kernel"]) for r in rows if r["table"] == "kernels"}
+    assert kinds == {("mono", "numba"), ("mono", "numpy"), ("stereo", "numba"),
+                     ("stereo", "numpy")}
+    assert all(r["bitexact_vs_numpy"] for r in rows if r["table"] == "kernels")
+    assert {r["kernel"] for r in rows if r["table"] == "metrics"} == {"metrics-only", "numpy"}
+    pol = {r["policy"]: r["error"] for r in rows if r["table"] == "policies"}
+    assert pol["pixel"] == 0.0  # the truth against itself
+    assert pol["scanline"] < pol["lines:48"] < pol["frame:0"] < pol["frame:2"]
+    blend = {r["blend"]: r["error"] for r in rows if r["table"] == "blend"}
+    assert blend["linear"] < blend["nearest"]
 
 
 @pytest.mark.serial

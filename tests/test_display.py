@@ -751,3 +751,26 @@ def test_module_all_is_public_api():
     assert sorted(display.__all__) == display.__all__
     for name in display.__all__:
         assert hasattr(display, name)
+
+
+def test_simulated_vga_frames_through_a_live_renderer_into_a_real_window(window):
+    """The whole display path: the JIT simulator renders 640x480 frames (mono and anaglyph
+    stereo) from a live pose buffer, and a real window shows exactly those pixels."""
+    from renderer_sim import JITRenderer, RenderConfig, synthetic_lightfield
+    from renderer_sim.live import LiveRenderer, PoseBuffer
+
+    lf = synthetic_lightfield(n_views=32, height=512, width=512)
+    buf = PoseBuffer()
+    t = np.arange(0, 300_000_000, 200_000, dtype=np.int64)
+    x = 0.1 * np.sin(2 * np.pi * 0.5 * t / 1e9)
+    c = np.column_stack([x, np.zeros_like(x), np.full_like(x, 0.6)])
+    buf.push(t, c - np.array([0.03, 0, 0]), c + np.array([0.03, 0, 0]))
+    for stereo in (None, "line"):
+        win = window(640, 480, title=f"latency-lab-sim-{stereo}")
+        live = LiveRenderer(JITRenderer(lf, RenderConfig(stereo=stereo), t0_ns=0), win,
+                            clock=lambda: 250_000_000)
+        res, info = live.step(buf)
+        assert info.t_flip_done_ns >= info.t_submit_ns
+        shown = win.read_pixels()
+        expect = as_rgb(res.image) if res.image.ndim == 2 else res.image
+        assert np.array_equal(shown, expect)

@@ -226,3 +226,25 @@ def test_fixed_point_flags_and_host_loop_delay_are_configurable(small_lf):
     assert coarse.render_frame(tl, 9).log.s0_fx.max() < 64 * 256
     s0, _, _ = eye_coefficients(np.array([0.0, 0.0, 0.6]), small_lf.geometry)
     assert 0 < s0 < 64
+
+
+def test_pixel_latency_is_photon_minus_sample_for_every_pixel(small_lf):
+    tl = sway_timeline(latency_ns=10_000_000)
+    r = JITRenderer(small_lf, RenderConfig())
+    log = r.render_frame(tl, 7).log
+    lat = r.pixel_latency_ns(log)
+    assert lat.shape == (r.lines.size, r.xb - r.xa)
+    np.testing.assert_array_equal(lat[:, 0], log.latency_first_ns)
+    np.testing.assert_array_equal(lat[:, -1], log.latency_last_ns)
+    # Along a line latency grows by one pixel clock (39.7 ns) per pixel.
+    assert set(np.diff(lat, axis=1).ravel().tolist()) <= {39, 40}
+
+
+def test_renderer_sim_imports_no_tracker():
+    import subprocess
+    import sys
+
+    code = ("import sys, renderer_sim, renderer_sim.display, renderer_sim.live; "
+            "bad = [m for m in sys.modules if m == 'tracker' or m.startswith('tracker.')]; "
+            "sys.exit(1 if bad else 0)")
+    assert subprocess.run([sys.executable, "-c", code], timeout=60).returncode == 0
