@@ -12,6 +12,10 @@ Benchmarks
     (mono or stereo), ``policy``, ``kernel`` (numba, numpy or metrics-only), ``seconds``,
     ``realtime_factor``, ``mpix_per_s`` and ``error``, for the kernels, the update policies
     and the blend modes.
+``protocols.staircase_bias``
+    The default staircase design against simulated observers of known threshold (15 ms,
+    Weibull slope 3.5): bias and SD of the threshold estimate against the number of
+    reversals (goal: |bias| <= 1 ms at the default design), and the run time.
 ``tracker.stream_parse``
     The stream-frame parser on a buffer of 10^6 frames (10^5 with ``--quick``) with 1 % of the
     frames damaged (a flipped bit, a dropped byte or an inserted byte): frames/s fed as one
@@ -328,6 +332,25 @@ def bench_pty_stream(*, quick: bool = False, repeat: int = 1) -> list[dict[str, 
     }]
 
 
+def bench_staircase_bias(*, quick: bool = False, repeat: int = 1) -> list[dict[str, Any]]:
+    """Bias and SD of the default design's estimate against the number of reversals."""
+    from protocols.validate import staircase_bias
+
+    runs = 200 if quick else 2000
+    rows = []
+    for n_rev, used in ((8, 4), (12, 8), (16, 10), (20, 14), (24, 18)):
+        r = staircase_bias(runs=runs, seed=3, n_reversals=n_rev, reversals_used=used)
+        rows.append({"n_reversals": n_rev, "reversals_used": used,
+                     "default_design": n_rev == 16,
+                     "bias_ms": round(r["bias_ms"], 3), "sd_ms": round(r["sd_ms"], 3),
+                     "bias_high_start_ms": round(r["staircase_bias_ms"][0], 3),
+                     "bias_low_start_ms": round(r["staircase_bias_ms"][1], 3),
+                     "trials_per_session": round(r["trials_mean"], 1), "runs": runs,
+                     "seconds": round(r["seconds"], 3),
+                     "goal_abs_bias_le_1ms_met": abs(r["bias_ms"]) <= 1.0})
+    return rows
+
+
 def bench_renderer(*, quick: bool = False, repeat: int = 3) -> list[dict[str, Any]]:
     from latency_lab.bench_renderer import renderer_rows
 
@@ -336,6 +359,7 @@ def bench_renderer(*, quick: bool = False, repeat: int = 3) -> list[dict[str, An
 
 BENCHMARKS: dict[str, Callable[..., list[dict[str, Any]]]] = {
     "renderer": bench_renderer,
+    "protocols.staircase_bias": bench_staircase_bias,
     "tracker.stream_parse": bench_stream_parse,
     "tracker.hci_parse": bench_hci_parse,
     "tracker.pty_stream": bench_pty_stream,

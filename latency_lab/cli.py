@@ -41,7 +41,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from latency_lab import bench, demo, tracker_cli
+    from latency_lab import bench, demo, simulate_cli, tracker_cli
 
     parser = _Parser(
         prog=PROG,
@@ -52,6 +52,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub.required = True
     demo.register(sub)
     bench.register(sub)
+    simulate_cli.register(sub)
     tracker_cli.register(sub)
     return parser
 

@@ -1,6 +1,78 @@
 """protocols: staircases, 2IFC trials, observers and the crash-safe session runner.
 
-The package lands with its own issue; it is a pure library that imports no renderer.
+A pure library: it imports no renderer and no tracker. The session runner is given a
+"present interval" callable and an observer; everything it records goes to an append-only,
+fsynced trial log (:mod:`protocols.schema`) from which :func:`resume_session` rebuilds the
+exact state after a crash.
 """
 
-__all__: list[str] = []
+from protocols.config import ConfigError, SessionConfig, StudyConfig, TrialConfig, load_study
+from protocols.estimate import ReversalEstimate, reversal_threshold
+from protocols.interleave import Interleaved, NextTrial
+from protocols.observers import (
+    AbortSession,
+    IntervalResult,
+    KeyboardObserver,
+    ModelObserver,
+    QueueKeySource,
+    Response,
+    ScriptedObserver,
+    SimulatedObserver,
+    TerminalKeySource,
+    TrialContext,
+)
+from protocols.psychometric import P_TWO_DOWN_ONE_UP, PsychometricFunction, psychometric
+from protocols.schema import TrialLogError, read_header, read_trial_log, session_dir
+from protocols.session import (
+    IntervalInfo,
+    NullPresenter,
+    SessionResult,
+    SessionRunner,
+    as_presenter,
+    resume_session,
+    run_session,
+)
+from protocols.simulate import draw_participants, simulate_study
+from protocols.staircase import Reversal, Staircase, StaircaseConfig, TrialRecord
+
+__all__ = [
+    "P_TWO_DOWN_ONE_UP",
+    "AbortSession",
+    "ConfigError",
+    "Interleaved",
+    "IntervalInfo",
+    "IntervalResult",
+    "KeyboardObserver",
+    "ModelObserver",
+    "NextTrial",
+    "NullPresenter",
+    "PsychometricFunction",
+    "QueueKeySource",
+    "Response",
+    "Reversal",
+    "ReversalEstimate",
+    "ScriptedObserver",
+    "SessionConfig",
+    "SessionResult",
+    "SessionRunner",
+    "SimulatedObserver",
+    "Staircase",
+    "StaircaseConfig",
+    "StudyConfig",
+    "TerminalKeySource",
+    "TrialConfig",
+    "TrialContext",
+    "TrialLogError",
+    "TrialRecord",
+    "as_presenter",
+    "draw_participants",
+    "load_study",
+    "psychometric",
+    "read_header",
+    "read_trial_log",
+    "resume_session",
+    "reversal_threshold",
+    "run_session",
+    "session_dir",
+    "simulate_study",
+]

@@ -27,7 +27,11 @@ def test_all_lists_exactly_the_public_names(name):
                                   "renderer_sim.lightfield", "renderer_sim.geometry",
                                   "renderer_sim.timeline", "renderer_sim.kernels",
                                   "renderer_sim.simulator", "renderer_sim.display",
-                                  "renderer_sim.live"])
+                                  "renderer_sim.live", "protocols.psychometric",
+                                  "protocols.staircase", "protocols.interleave",
+                                  "protocols.observers", "protocols.schema", "protocols.config",
+                                  "protocols.session", "protocols.simulate",
+                                  "protocols.estimate", "protocols.validate"])
 def test_submodule_all_names_exist(name):
     mod = importlib.import_module(name)
     assert mod.__all__

@@ -24,9 +24,11 @@ def test_version_through_python_dash_m():
     assert r.returncode == 0 and r.stdout.strip() == f"latency-lab {__version__}"
 
 
-@pytest.mark.parametrize("args", [["--help"], ["tracker", "--help"], ["tracker", "emulate",
-                                  "--help"], ["tracker", "record", "--help"], ["demo", "--help"],
-                                  ["bench", "--help"], ["tracker", "inspect", "--help"]])
+@pytest.mark.parametrize("args", [
+    ["--help"], ["simulate", "--help"], ["tracker", "--help"], ["tracker", "emulate", "--help"],
+    ["tracker", "record", "--help"], ["demo", "--help"], ["bench", "--help"],
+    ["tracker", "inspect", "--help"],
+])
 def test_every_subcommand_has_help(args, capsys):
     assert main(args) == 0
     assert "usage:" in capsys.readouterr().out
@@ -204,3 +206,15 @@ def test_record_hci_device_then_inspect(tmp_path, capsys, emulator):
     assert tr.meta["device"]["model"] == "DX" and tr.meta["device"]["product_id"] == "MSCR"
     # The rig stored is the one read from the device (its DH parameters).
     assert tr.meta["rig"]["arm"]["name"] == "device:DX"
+
+
+def test_simulate_writes_a_study_and_reports_the_group(tmp_path, capsys):
+    assert main(["simulate", "--out", str(tmp_path / "d"), "--participants", "4", "--seed",
+                 "1", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert len(out["sessions"]) == 4 and out["group"]["paper"]["mean_ms"] == 15.0
+    assert (tmp_path / "d" / "sub-S01" / "ses-1" / "trials.csv").exists()
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[trial]\nisi = 1\n")
+    _one_line_error(capsys, 2, ["simulate", "--out", str(tmp_path / "e"), "--config", str(bad)],
+                    "unknown key 'isi' in [trial]", str(bad))

@@ -1,0 +1,72 @@
+"""``latency-lab simulate``: a simulated study written as real session data."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from typing import Any
+
+import numpy as np
+
+__all__ = ["register"]
+
+
+def register(sub: Any) -> None:
+    p = sub.add_parser(
+        "simulate", help="run a simulated study into a data directory",
+        description="Run N simulated participants (thresholds drawn like the paper's: mean "
+                    "15.0 ms, SD 3.1 ms) through the real session code; the data directory "
+                    "has the same format as real sessions.")
+    p.add_argument("--out", required=True, metavar="DIR", help="data directory to write")
+    p.add_argument("--participants", type=int, default=12, metavar="N")
+    p.add_argument("--mean-ms", type=float, default=15.0)
+    p.add_argument("--sd-ms", type=float, default=3.1)
+    p.add_argument("--slope", type=float, default=3.5, help="Weibull slope (default 3.5)")
+    p.add_argument("--lapse", type=float, default=0.02)
+    p.add_argument("--sessions", type=int, default=1)
+    p.add_argument("--learning-ms", type=float, default=0.0,
+                   help="threshold drop per session (the paper saw thresholds fall)")
+    p.add_argument("--config", metavar="study.toml", help="the study design (default: built in)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", action="store_true", help="print the results as JSON")
+    p.set_defaults(func=_cmd)
+
+
+def _cmd(args: argparse.Namespace) -> int:
+    from latency_lab.cli import CLIError
+    from protocols import StudyConfig, draw_participants, load_study, simulate_study
+
+    if args.participants < 1 or args.sessions < 1:
+        raise CLIError("simulate: --participants and --sessions must be >= 1")
+    study = load_study(args.config) if args.config else StudyConfig()
+    people = draw_participants(args.participants, mean_ms=args.mean_ms, sd_ms=args.sd_ms,
+                               slope=args.slope, lapse=args.lapse, seed=args.seed)
+    res = simulate_study(args.out, study, participants=people, sessions=args.sessions,
+                         learning_ms_per_session=args.learning_ms, seed=args.seed)
+    rows = []
+    k = 0
+    for p in people:
+        for s in range(1, args.sessions + 1):
+            r = res[k]
+            k += 1
+            rows.append({"participant": p.participant, "session": s,
+                         "true_threshold_ms": round(max(1.0, p.threshold_ms
+                                                       - args.learning_ms * (s - 1)), 3),
+                         "estimate_ms": round(float(np.mean(r.thresholds_ms)), 3),
+                         "trials": r.n_trials, "folder": str(r.folder)})
+    est = np.array([r["estimate_ms"] for r in rows if r["session"] == 1])
+    group = {"n": int(est.size), "mean_ms": float(est.mean()),
+             "sd_ms": float(est.std(ddof=1)) if est.size > 1 else 0.0,
+             "paper": {"n": 12, "mean_ms": 15.0, "sd_ms": 3.1}}
+    if args.json:
+        print(json.dumps({"sessions": rows, "group": group}, indent=2))
+        return 0
+    print(f"{'participant':12s} {'session':>7s} {'true ms':>8s} {'estimate ms':>12s} "
+          f"{'trials':>6s}")
+    for r in rows:
+        print(f"{r['participant']:12s} {r['session']:7d} {r['true_threshold_ms']:8.2f} "
+              f"{r['estimate_ms']:12.2f} {r['trials']:6d}")
+    print(f"group (session 1): {group['mean_ms']:.1f} ms, SD {group['sd_ms']:.1f} ms across "
+          f"{group['n']} participants (paper: 15.0 ms, SD 3.1 ms across 12)")
+    print(f"data written to {args.out}")
+    return 0

@@ -1,0 +1,244 @@
+"""Study configuration: the staircases, the interleaving, the trials and the session.
+
+A study file is TOML::
+
+    [staircase]             # defaults for every staircase (StaircaseConfig fields)
+    n_down = 2
+    n_up = 1
+    step_sizes_ms = [8, 4, 2]
+    n_reversals = 16
+
+    [[staircases]]          # one table per staircase; at least its start
+    start_ms = 40
+    [[staircases]]
+    start_ms = 0
+
+    [interleave]
+    order = "shuffled"      # or "random"
+    seed = 7                # optional: drawn at the session's start and logged if absent
+
+    [trial]
+    interval_s = 2.0
+    isi_s = 0.5
+    cue = true
+    response_timeout_s = 0  # 0: wait for ever
+
+    [session]
+    practice_trials = 4
+    practice_latency_ms = 40
+    break_every = 40        # trials between breaks (0: none)
+    instructions = "..."
+
+Every error names the file, the table and the field, and for a choice the allowed values.
+
+The default design
+------------------
+Two staircases, starting at 40 ms and at 0 ms (above and below the expected threshold, as in
+the paper's two interleaved staircases), 2-down-1-up (the 70.7 % point), steps of 8, 4 and
+then 2 ms (large steps find the region quickly; 2 ms resolves a 15 ms threshold whose
+psychometric function rises over about 10 ms), on a 0.5 ms grid between 0 and 100 ms. Each
+stops after 16 reversals or 120 trials, whichever comes first (at most 150), and its
+threshold is the mean of its last 10 reversals; the study's estimate is the mean of the two.
+
+Why 16 and 10: with simulated observers of known threshold (15 ms, Weibull slope 3.5), a
+staircase that starts at 0 ms makes early "reversals" at chance-level latencies, which shrink
+the step before it reaches the threshold region; stopped at 12 reversals its average is
+1.4 ms low. Sixteen reversals, the first six discarded, bring both staircases within 1 ms
+(about -0.3 ms from 40 ms, -0.9 ms from 0 ms; -0.6 ms for their mean; the remaining -0.45 ms
+is the asymptotic offset of reversal averages at a 2 ms step), for about 55 trials per
+staircase. ``latency-lab bench --only protocols.staircase_bias`` measures it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import os
+import tomllib
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+from protocols.staircase import StaircaseConfig
+
+__all__ = [
+    "DEFAULT_STAIRCASE",
+    "ConfigError",
+    "SessionConfig",
+    "StudyConfig",
+    "TrialConfig",
+    "load_study",
+]
+
+#: The default staircase of the default design (see the module notes).
+DEFAULT_STAIRCASE = StaircaseConfig(
+    start_ms=40.0, n_down=2, n_up=1, step_sizes_ms=(8.0, 4.0, 2.0), base_step_ms=0.5,
+    floor_ms=0.0, ceiling_ms=100.0, initial_rule=False, n_reversals=16, n_trials=120,
+    stop_rule="or", max_trials=150)
+
+
+class ConfigError(ValueError):
+    """A bad study configuration; the message names the file, table and field."""
+
+
+@dataclass(frozen=True)
+class TrialConfig:
+    """One 2IFC trial: two intervals of ``interval_s`` separated by ``isi_s``."""
+
+    interval_s: float = 2.0
+    isi_s: float = 0.5
+    cue: bool = True
+    response_timeout_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("interval_s", "isi_s", "response_timeout_s"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)):
+                raise ConfigError(f"trial.{name} must be a number of seconds, got {v!r}")
+        if not self.interval_s > 0:
+            raise ConfigError(f"trial.interval_s must be > 0, got {self.interval_s}")
+        if self.isi_s < 0 or self.response_timeout_s < 0:
+            raise ConfigError("trial.isi_s and trial.response_timeout_s must be >= 0")
+        if not isinstance(self.cue, bool):
+            raise ConfigError(f"trial.cue must be true or false, got {self.cue!r}")
+
+
+@dataclass(frozen=True)
+class SessionConfig:
+    """Practice, breaks and the text shown to the participant."""
+
+    practice_trials: int = 4
+    practice_latency_ms: float = 40.0
+    break_every: int = 40
+    instructions: str = (
+        "Move your head gently from side to side while you watch the object. "
+        "Each trial has two intervals. One of them has latency: the object swims. "
+        "Press 1 (or the left arrow) if it was the first interval, 2 (or the right arrow) "
+        "if it was the second. Press Escape to pause.")
+
+    def __post_init__(self) -> None:
+        for name in ("practice_trials", "break_every"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool) or v < 0:
+                raise ConfigError(f"session.{name} must be an integer >= 0, got {v!r}")
+        v = self.practice_latency_ms
+        if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
+            raise ConfigError(f"session.practice_latency_ms must be >= 0, got {v!r}")
+        if not isinstance(self.instructions, str):
+            raise ConfigError("session.instructions must be text")
+
+
+def _default_staircases() -> tuple[StaircaseConfig, ...]:
+    return (DEFAULT_STAIRCASE, dataclasses.replace(DEFAULT_STAIRCASE, start_ms=0.0))
+
+
+@dataclass(frozen=True)
+class StudyConfig:
+    """A whole study design (see the module notes for the default and its reasons)."""
+
+    staircases: tuple[StaircaseConfig, ...] = field(default_factory=_default_staircases)
+    order: Literal["shuffled", "random"] = "shuffled"
+    seed: int | None = None
+    trial: TrialConfig = field(default_factory=TrialConfig)
+    session: SessionConfig = field(default_factory=SessionConfig)
+    reversals_used: int = 10
+
+    def __post_init__(self) -> None:
+        if not self.staircases:
+            raise ConfigError("a study needs at least one staircase")
+        if self.order not in ("shuffled", "random"):
+            raise ConfigError(f"interleave.order must be one of shuffled, random; got "
+                              f"{self.order!r}")
+        if self.seed is not None and (not isinstance(self.seed, int) or isinstance(
+                self.seed, bool) or self.seed < 0):
+            raise ConfigError(f"interleave.seed must be a non-negative integer, got "
+                              f"{self.seed!r}")
+        if not isinstance(self.reversals_used, int) or self.reversals_used < 1:
+            raise ConfigError(f"analysis.reversals_used must be an integer >= 1, got "
+                              f"{self.reversals_used!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "staircases": [s.to_dict() for s in self.staircases],
+            "order": self.order,
+            "seed": self.seed,
+            "trial": dataclasses.asdict(self.trial),
+            "session": dataclasses.asdict(self.session),
+            "reversals_used": self.reversals_used,
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> StudyConfig:
+        return cls(
+            staircases=tuple(StaircaseConfig.from_dict(s) for s in d["staircases"]),
+            order=d["order"], seed=d["seed"], trial=TrialConfig(**d["trial"]),
+            session=SessionConfig(**d["session"]), reversals_used=d.get("reversals_used", 10))
+
+    def sha256(self) -> str:
+        """Hash of the canonical JSON of the design (the seed excluded: it is logged apart)."""
+        d = self.to_dict()
+        d.pop("seed")
+        return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()
+
+
+def _known(path: str, table: str, got: dict[str, Any], allowed: set[str]) -> None:
+    unknown = sorted(set(got) - allowed)
+    if unknown:
+        raise ConfigError(f"{path}: unknown key {unknown[0]!r} in [{table}]; allowed: "
+                          f"{', '.join(sorted(allowed))}")
+
+
+def load_study(path: str | os.PathLike[str]) -> StudyConfig:
+    """Read a study TOML file (see the module notes); unspecified settings keep defaults."""
+    p = str(path)
+    try:
+        with open(p, "rb") as fh:
+            raw = tomllib.load(fh)
+    except FileNotFoundError:
+        raise ConfigError(f"{p}: no such study file") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"{p}: not valid TOML: {e}") from None
+    return study_from_mapping(raw, source=p)
+
+
+def study_from_mapping(raw: dict[str, Any], *, source: str = "<config>") -> StudyConfig:
+    """Build a StudyConfig from the TOML mapping (the tables of the module notes)."""
+    tables = {"staircase", "staircases", "interleave", "trial", "session", "analysis"}
+    _known(source, "top level", raw, tables)
+    sc_fields = {f.name for f in dataclasses.fields(StaircaseConfig)}
+    base = raw.get("staircase", {})
+    if not isinstance(base, dict):
+        raise ConfigError(f"{source}: [staircase] must be a table")
+    _known(source, "staircase", base, sc_fields)
+    items = raw.get("staircases")
+    if items is None:
+        items = [{"start_ms": s.start_ms} for s in _default_staircases()]
+    if not isinstance(items, list) or not items:
+        raise ConfigError(f"{source}: [[staircases]] must list at least one staircase")
+    defaults = DEFAULT_STAIRCASE.to_dict()
+    scs = []
+    for i, item in enumerate(items, start=1):
+        if not isinstance(item, dict):
+            raise ConfigError(f"{source}: [[staircases]] #{i} must be a table")
+        _known(source, f"staircases #{i}", item, sc_fields)
+        d = {**defaults, **base, **item}
+        try:
+            scs.append(StaircaseConfig.from_dict(d))
+        except (TypeError, ValueError) as e:
+            raise ConfigError(f"{source}: [[staircases]] #{i}: {e}") from None
+    inter = raw.get("interleave", {})
+    _known(source, "interleave", inter, {"order", "seed"})
+    trial = raw.get("trial", {})
+    _known(source, "trial", trial, {f.name for f in dataclasses.fields(TrialConfig)})
+    sess = raw.get("session", {})
+    _known(source, "session", sess, {f.name for f in dataclasses.fields(SessionConfig)})
+    ana = raw.get("analysis", {})
+    _known(source, "analysis", ana, {"reversals_used"})
+    try:
+        return StudyConfig(staircases=tuple(scs), order=inter.get("order", "shuffled"),
+                           seed=inter.get("seed"), trial=TrialConfig(**trial),
+                           session=SessionConfig(**sess),
+                           reversals_used=ana.get("reversals_used", 10))
+    except ConfigError as e:
+        raise ConfigError(f"{source}: {e}") from None

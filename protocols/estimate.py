@@ -1,0 +1,72 @@
+"""Threshold estimates from staircase reversals.
+
+The classic estimate of a transformed up-down staircase is the mean of the levels at its last
+reversals (Levitt 1971); the first reversals, made while the steps are still large, are
+skipped. ``analysis`` re-exports :func:`reversal_threshold`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["ReversalEstimate", "reversal_threshold"]
+
+
+@dataclass(frozen=True)
+class ReversalEstimate:
+    """Mean and SD of the reversal levels used, how many, and why it may be unreliable.
+
+    ``flag`` is "" when the estimate used the requested number of reversals, else a short
+    reason ("too few reversals: 5 of 8", "no reversals").
+    """
+
+    threshold_ms: float
+    sd_ms: float
+    n_used: int
+    flag: str = ""
+
+
+def reversal_threshold(levels_ms: Sequence[float] | np.ndarray, *, last: int | None = 8,
+                       skip: int = 0) -> ReversalEstimate:
+    """Mean of the last ``last`` reversal levels, after skipping the first ``skip``.
+
+    Parameters
+    ----------
+    levels_ms : sequence of float
+        Reversal levels in the order they happened.
+    last : int or None
+        How many of the final reversals to average (None: all after ``skip``).
+    skip : int
+        Reversals to discard at the start.
+
+    Returns
+    -------
+    ReversalEstimate
+        With fewer reversals than asked for, all available (after ``skip``) are used and the
+        estimate is flagged; with none, the threshold is the mean of all levels given (or
+        0 when there are none) and flagged, never a bare NaN.
+
+    Notes
+    -----
+    :math:`\\hat t = \\frac{1}{K}\\sum_{i=n-K+1}^{n} r_i`, SD with ``ddof=1`` (0 for K = 1).
+    """
+    r = np.asarray(levels_ms, dtype=np.float64)
+    if r.ndim != 1:
+        raise ValueError(f"levels_ms must be 1-D, got shape {r.shape}")
+    if not np.isfinite(r).all():
+        raise ValueError("levels_ms must be finite")
+    if skip < 0 or (last is not None and last < 1):
+        raise ValueError("skip must be >= 0 and last >= 1")
+    pool = r[skip:]
+    if pool.size == 0:
+        t = float(r.mean()) if r.size else 0.0
+        return ReversalEstimate(t, 0.0, 0, "no reversals" if r.size == 0 else
+                                f"too few reversals: none after skipping {skip}")
+    want = pool.size if last is None else last
+    used = pool[-want:]
+    flag = "" if used.size >= want else f"too few reversals: {used.size} of {want}"
+    sd = float(used.std(ddof=1)) if used.size > 1 else 0.0
+    return ReversalEstimate(float(used.mean()), sd, int(used.size), flag)

@@ -1,0 +1,124 @@
+"""Randomly interleaved staircases, seeded, serialisable with their random state.
+
+``order="shuffled"`` runs the active staircases in passes, each pass a fresh random
+permutation; ``order="random"`` picks one of the active staircases uniformly every trial. A
+finished staircase leaves the pool (and the rest of the current pass).
+
+The interleaver also draws each trial's interval order from the same generator, so one seeded
+``numpy.random.Generator`` fixes the whole trial sequence; :meth:`Interleaved.to_json`
+includes its state, and the state after replaying the same responses is identical.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+
+from protocols.staircase import Staircase, StaircaseConfig
+
+__all__ = ["Interleaved", "NextTrial"]
+
+
+@dataclass(frozen=True)
+class NextTrial:
+    """What to present next: which staircase, its level, and which interval holds it."""
+
+    staircase: int
+    level_ms: float
+    level_index: int
+    latency_interval: int  # 1 or 2
+    trial: int  # 0-based across all staircases
+    staircase_trial: int  # 0-based within the staircase
+
+
+class Interleaved:
+    """K staircases interleaved at random.
+
+    Parameters
+    ----------
+    configs : sequence of StaircaseConfig
+    seed : int
+        Seed of the generator that orders the trials and the intervals.
+    order : {"shuffled", "random"}
+    """
+
+    def __init__(self, configs: list[StaircaseConfig] | tuple[StaircaseConfig, ...], *,
+                 seed: int, order: Literal["shuffled", "random"] = "shuffled"):
+        if not configs:
+            raise ValueError("Interleaved needs at least one staircase")
+        if order not in ("shuffled", "random"):
+            raise ValueError(f"order must be 'shuffled' or 'random', got {order!r}")
+        if not isinstance(seed, int | np.integer) or isinstance(seed, bool):
+            raise ValueError(f"seed must be an integer, got {seed!r}")
+        self.configs = tuple(configs)
+        self.seed = int(seed)
+        self.order = order
+        self.staircases = [Staircase(c) for c in self.configs]
+        self.rng = np.random.default_rng(self.seed)
+        self._pass: list[int] = []
+        self._pending: NextTrial | None = None
+        self.n_trials = 0
+
+    @property
+    def finished(self) -> bool:
+        return all(s.finished for s in self.staircases)
+
+    def _active(self) -> list[int]:
+        return [i for i, s in enumerate(self.staircases) if not s.finished]
+
+    def next_trial(self) -> NextTrial:
+        """The next trial (the same one until :meth:`update` is called)."""
+        if self._pending is not None:
+            return self._pending
+        active = self._active()
+        if not active:
+            raise RuntimeError("all staircases have finished")
+        if self.order == "random":
+            k = active[int(self.rng.integers(len(active)))]
+        else:
+            self._pass = [i for i in self._pass if i in active]
+            if not self._pass:
+                self._pass = [active[i] for i in self.rng.permutation(len(active))]
+            k = self._pass.pop(0)
+        interval = 1 + int(self.rng.integers(2))
+        s = self.staircases[k]
+        self._pending = NextTrial(k, s.level, s.level_index, interval, self.n_trials,
+                                  s.n_trials)
+        return self._pending
+
+    def update(self, correct: bool) -> Any:
+        """Record the response to the pending trial; returns the staircase's TrialRecord."""
+        if self._pending is None:
+            raise RuntimeError("update() called with no pending trial: call next_trial() first")
+        rec = self.staircases[self._pending.staircase].update(correct)
+        self._pending = None
+        self.n_trials += 1
+        return rec
+
+    # -- serialisation -------------------------------------------------------------------
+    def to_json(self) -> str:
+        """State including every staircase and the generator's state."""
+        return json.dumps({
+            "format": "latency-lab-interleaved", "version": 1, "seed": self.seed,
+            "order": self.order, "n_trials": self.n_trials, "pass": list(self._pass),
+            "pending": None if self._pending is None else self._pending.__dict__,
+            "rng": self.rng.bit_generator.state,
+            "staircases": [json.loads(s.to_json()) for s in self.staircases],
+        })
+
+    @classmethod
+    def from_json(cls, text: str) -> Interleaved:
+        d = json.loads(text)
+        if d.get("format") != "latency-lab-interleaved" or d.get("version") != 1:
+            raise ValueError("not a latency-lab interleaved-staircases JSON document (v1)")
+        configs = [StaircaseConfig.from_dict(s["config"]) for s in d["staircases"]]
+        obj = cls(configs, seed=d["seed"], order=d["order"])
+        obj.staircases = [Staircase.from_json(json.dumps(s)) for s in d["staircases"]]
+        obj.rng.bit_generator.state = d["rng"]
+        obj._pass = list(d["pass"])
+        obj._pending = None if d["pending"] is None else NextTrial(**d["pending"])
+        obj.n_trials = int(d["n_trials"])
+        return obj

@@ -1,0 +1,309 @@
+"""The trial-log schema: one module that the session runner writes and ``analysis`` reads.
+
+Data layout
+-----------
+A session lives in ``DATA_DIR/sub-<participant>/ses-<session>/``:
+
+``session.json``
+    The session header: format and version, participant, session, the full study config and
+    its hash, software version, seeds, display mode, host, start and end times, status
+    (``running``, ``completed`` or ``aborted``). Rewritten atomically (write, fsync, rename).
+``trials.csv``
+    The trial log: a header line, then one row per trial, appended, each row flushed and
+    fsynced before the next trial starts. Columns are listed in :data:`TRIAL_COLUMNS` (units
+    in the names); the last column, ``crc32``, is the CRC-32 of the row's other fields joined
+    by commas (8 lower-case hex digits), so that any corrupted row is detected.
+``traces/``
+    Each interval's tracker trace (``trial-0001_int-1.trace.csv``), replayable with
+    ``latency-lab replay``.
+
+Reading (:func:`read_trial_log`) checks every row: field count, types, allowed values and the
+CRC. A last line without its line end (torn by a crash mid-write) is reported separately; a
+corrupt earlier line raises :class:`TrialLogError` naming the line.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import zlib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+__all__ = [
+    "HEADER_FILE",
+    "LOG_FORMAT",
+    "LOG_VERSION",
+    "TRIALS_FILE",
+    "TRIAL_COLUMNS",
+    "TrialLog",
+    "TrialLogError",
+    "TrialLogWriter",
+    "read_header",
+    "read_trial_log",
+    "session_dir",
+    "write_header",
+]
+
+LOG_FORMAT = "latency-lab-session"
+LOG_VERSION = 1
+HEADER_FILE = "session.json"
+TRIALS_FILE = "trials.csv"
+
+#: (name, type, description). Types: "int", "float", "float?" (may be empty: not measured),
+#: "str", "bool" (0/1), "interval" (1/2), "phase" (practice/main).
+TRIAL_COLUMNS: tuple[tuple[str, str, str], ...] = (
+    ("participant", "str", "participant ID"),
+    ("session", "int", "session number"),
+    ("trial", "int", "1-based trial number in the session, practice included"),
+    ("phase", "phase", "practice or main"),
+    ("staircase", "int", "0-based staircase index; -1 for practice"),
+    ("staircase_trial", "int", "0-based trial number within the staircase; -1 for practice"),
+    ("level_index", "int", "the level on the staircase grid (level = index x base step)"),
+    ("latency_ms", "float", "injected latency requested for the latency interval"),
+    ("measured_latency_ms", "float?", "latency measured in the latency interval"),
+    ("measured_reference_ms", "float?", "latency measured in the reference interval"),
+    ("latency_interval", "interval", "which interval (1 or 2) held the latency"),
+    ("response", "interval", "the interval the participant chose"),
+    ("correct", "bool", "1 if the response named the latency interval"),
+    ("rt_ms", "float?", "response time from the response prompt"),
+    ("reversal", "bool", "1 if this response reversed the staircase"),
+    ("step_ms", "float", "signed step applied after this trial (0: none)"),
+    ("next_latency_ms", "float", "the staircase's next level"),
+    ("swim_latency_px", "float?", "RMS swim measured in the latency interval"),
+    ("swim_reference_px", "float?", "RMS swim measured in the reference interval"),
+    ("t_trial_start_ns", "int", "host monotonic clock at the first interval's onset"),
+    ("t_response_ns", "int", "host monotonic clock at the response"),
+    ("trace_interval1", "str", "interval 1's tracker trace, relative to the session folder"),
+    ("trace_interval2", "str", "interval 2's tracker trace, relative to the session folder"),
+    ("crc32", "crc", "CRC-32 of the other fields"),
+)
+COLUMN_NAMES = tuple(c[0] for c in TRIAL_COLUMNS)
+
+
+class TrialLogError(ValueError):
+    """A trial log or session header is malformed; the message names the file and line."""
+
+    def __init__(self, path: str | os.PathLike[str], message: str, *, line: int | None = None,
+                 field: str | None = None):
+        self.path = str(path)
+        self.line = line
+        self.field = field
+        where = self.path if line is None else f"{self.path}:{line}"
+        what = f" (field {field!r})" if field else ""
+        super().__init__(f"{where}: {message}{what}")
+
+
+def session_dir(data_dir: str | os.PathLike[str], participant: str, session: int) -> Path:
+    """``DATA_DIR/sub-<participant>/ses-<session>``."""
+    return Path(data_dir) / f"sub-{participant}" / f"ses-{int(session)}"
+
+
+# --------------------------------------------------------------------------- header
+def write_header(folder: str | os.PathLike[str], header: dict[str, Any]) -> None:
+    """Write ``session.json`` atomically (a crash leaves the old or the new, never half)."""
+    p = Path(folder) / HEADER_FILE
+    tmp = p.with_suffix(".json.tmp")
+    with open(tmp, "w", encoding="utf-8") as fh:
+        json.dump(header, fh, indent=2, sort_keys=True)
+        fh.write("\n")
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, p)
+    _fsync_dir(p.parent)
+
+
+def read_header(folder: str | os.PathLike[str]) -> dict[str, Any]:
+    p = Path(folder) / HEADER_FILE
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise TrialLogError(p, "no session header (session.json)") from None
+    try:
+        d = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise TrialLogError(p, f"not valid JSON: {e.msg}", line=e.lineno) from None
+    if not isinstance(d, dict) or d.get("format") != LOG_FORMAT:
+        raise TrialLogError(p, f"not a latency-lab session header (format {LOG_FORMAT!r})")
+    if d.get("version") != LOG_VERSION:
+        raise TrialLogError(p, f"unsupported session format version {d.get('version')!r}",
+                            field="version")
+    for key in ("participant", "session", "config", "config_sha256", "status", "seeds"):
+        if key not in d:
+            raise TrialLogError(p, "the header lacks a required key", field=key)
+    return d
+
+
+def _fsync_dir(path: Path) -> None:
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:  # pragma: no cover - platforms without directory fds
+        return
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+# --------------------------------------------------------------------------- rows
+def _fmt(v: Any, kind: str) -> str:
+    if kind in ("float", "float?"):
+        if v is None or (isinstance(v, float) and math.isnan(v)):
+            if kind == "float":
+                raise ValueError("a required float is missing")
+            return ""
+        return repr(float(v))
+    if kind == "bool":
+        return "1" if v else "0"
+    if kind in ("int", "interval"):
+        return str(int(v))
+    s = "" if v is None else str(v)
+    if any(ch in s for ch in ",\n\r\""):
+        raise ValueError(f"text field {s!r} must not contain commas, quotes or line ends")
+    return s
+
+
+def format_row(row: dict[str, Any]) -> str:
+    """The CSV line (with its line end) for a row dict holding every column but crc32."""
+    cells = [_fmt(row[name], kind) for name, kind, _ in TRIAL_COLUMNS[:-1]]
+    body = ",".join(cells)
+    return f"{body},{zlib.crc32(body.encode('utf-8')):08x}\n"
+
+
+def _parse(cell: str, kind: str) -> Any:
+    if kind == "float":
+        v = float(cell)
+        if not math.isfinite(v):
+            raise ValueError("not finite")
+        return v
+    if kind == "float?":
+        if cell == "":
+            return None
+        v = float(cell)
+        if not math.isfinite(v):
+            raise ValueError("not finite")
+        return v
+    if kind == "int":
+        return int(cell)
+    if kind == "bool":
+        if cell not in ("0", "1"):
+            raise ValueError("must be 0 or 1")
+        return cell == "1"
+    if kind == "interval":
+        if cell not in ("1", "2"):
+            raise ValueError("must be 1 or 2")
+        return int(cell)
+    if kind == "phase":
+        if cell not in ("practice", "main"):
+            raise ValueError("must be practice or main")
+        return cell
+    return cell
+
+
+class TrialLogWriter:
+    """Appends rows to ``trials.csv``; each is flushed and fsynced before ``write`` returns."""
+
+    def __init__(self, folder: str | os.PathLike[str]):
+        self.path = Path(folder) / TRIALS_FILE
+        new = not self.path.exists() or self.path.stat().st_size == 0
+        self._fh = open(self.path, "a", encoding="utf-8", newline="\n")  # noqa: SIM115
+        if new:
+            self._fh.write(",".join(COLUMN_NAMES) + "\n")
+            self._sync()
+            _fsync_dir(self.path.parent)
+
+    def _sync(self) -> None:
+        self._fh.flush()
+        os.fsync(self._fh.fileno())
+
+    def write(self, row: dict[str, Any]) -> None:
+        self._fh.write(format_row(row))
+        self._sync()
+
+    def close(self) -> None:
+        if not self._fh.closed:
+            self._sync()
+            self._fh.close()
+
+    def __enter__(self) -> TrialLogWriter:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+
+@dataclass(frozen=True)
+class TrialLog:
+    """A trial log read and checked.
+
+    Attributes
+    ----------
+    path : str
+    rows : list of dict
+        One dict per complete row, typed (crc32 removed).
+    torn : str or None
+        The text of a torn last line (written without its line end), if any.
+    torn_line : int or None
+    """
+
+    path: str
+    rows: list[dict[str, Any]]
+    torn: str | None = None
+    torn_line: int | None = None
+
+
+def read_trial_log(folder: str | os.PathLike[str]) -> TrialLog:
+    """Read and check ``trials.csv`` (see the module notes).
+
+    Raises
+    ------
+    TrialLogError
+        Wrong header, a wrong number of fields, a bad value or a CRC mismatch on any complete
+        line, naming the line and field. A torn *last* line is returned, not raised.
+    """
+    p = Path(folder) / TRIALS_FILE
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise TrialLogError(p, "no trial log (trials.csv)") from None
+    except UnicodeDecodeError as e:
+        raise TrialLogError(p, f"not UTF-8 text (byte {e.start})") from None
+    lines = text.split("\n")
+    torn = None
+    torn_line = None
+    if lines and lines[-1] == "":
+        lines.pop()
+    elif lines:
+        torn = lines.pop()
+        torn_line = len(lines) + 1
+    if not lines:
+        if torn is not None:
+            return TrialLog(str(p), [], torn, torn_line)
+        raise TrialLogError(p, "empty trial log (no header line)", line=1)
+    if lines[0] != ",".join(COLUMN_NAMES):
+        got = lines[0].split(",")
+        bad = next((i for i, (a, b) in enumerate(zip(got, COLUMN_NAMES, strict=False))
+                    if a != b), min(len(got), len(COLUMN_NAMES)))
+        raise TrialLogError(p, f"unexpected column header at column {bad + 1}: expected "
+                            f"{COLUMN_NAMES[bad] if bad < len(COLUMN_NAMES) else 'nothing'!r}",
+                            line=1)
+    rows = []
+    for i, line in enumerate(lines[1:], start=2):
+        cells = line.split(",")
+        if len(cells) != len(TRIAL_COLUMNS):
+            raise TrialLogError(p, f"expected {len(TRIAL_COLUMNS)} fields, found {len(cells)}",
+                                line=i)
+        body = line[: line.rfind(",")]
+        if f"{zlib.crc32(body.encode('utf-8')):08x}" != cells[-1]:
+            raise TrialLogError(p, "the row's CRC does not match: the line is corrupt",
+                                line=i, field="crc32")
+        row: dict[str, Any] = {}
+        for (name, kind, _), cell in zip(TRIAL_COLUMNS[:-1], cells[:-1], strict=True):
+            try:
+                row[name] = _parse(cell, kind)
+            except ValueError as e:
+                raise TrialLogError(p, f"bad value {cell!r}: {e}", line=i, field=name) from None
+        rows.append(row)
+    return TrialLog(str(p), rows, torn, torn_line)

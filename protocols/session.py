@@ -1,0 +1,468 @@
+"""The session runner: instructions, practice, interleaved 2IFC staircases, breaks, the end.
+
+The runner never imports a renderer: a *presenter* (:class:`Presenter`) shows text and
+presents each interval at the latency asked for, and an observer answers. Every trial is one
+row of the trial log (:mod:`protocols.schema`), flushed and fsynced before the next trial
+starts.
+
+A 2IFC trial: the staircase's latency goes into one interval, drawn at random, and the other
+interval gets no injected latency. After both, the observer says which interval had the
+latency; the response is correct when it names the latency interval, and the staircase moves.
+
+Crashes and aborts
+------------------
+An abort (the observer or presenter raises :class:`AbortSession`) ends the session cleanly:
+the header says ``aborted`` and every trial so far is in the log. A crash leaves the header at
+``running``. :func:`resume_session` then rebuilds the exact state from the log: it replays the
+logged responses through freshly seeded staircases and checks that every logged row follows
+(same staircase, level and interval order), so that the levels after the resume are exactly
+those of an uninterrupted run given the same responses. A torn last line (a crash
+mid-write) is reported, moved aside to ``trials.csv.torn`` and its trial run again; a corrupt
+earlier line stops the resume with an error naming the line.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import os
+import platform
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from protocols.config import ConfigError, StudyConfig
+from protocols.estimate import reversal_threshold
+from protocols.interleave import Interleaved
+from protocols.observers import AbortSession, IntervalResult, Observer, TrialContext
+from protocols.schema import (
+    LOG_FORMAT,
+    LOG_VERSION,
+    TRIALS_FILE,
+    TrialLogError,
+    TrialLogWriter,
+    read_header,
+    read_trial_log,
+    session_dir,
+    write_header,
+)
+
+__all__ = [
+    "IntervalInfo",
+    "NullPresenter",
+    "Presenter",
+    "SessionResult",
+    "SessionRunner",
+    "as_presenter",
+    "resume_session",
+    "run_session",
+]
+
+
+@dataclass(frozen=True)
+class IntervalInfo:
+    """What the presenter needs to present one interval."""
+
+    trial: int
+    phase: str
+    interval: int
+    latency_ms: float
+    duration_s: float
+    isi_s: float
+    trace_path: str  # where to save its trace, relative to session_dir
+    session_dir: Path
+
+
+class Presenter(Protocol):
+    """Shows text and presents intervals (the session window, or a simulation)."""
+
+    display_info: dict[str, Any]
+
+    def show(self, kind: str, text: str) -> None:
+        """``kind``: instructions, practice, cue, respond, break, pause, resume, end."""
+
+    def wait_continue(self, kind: str) -> None:
+        """Wait until the participant is ready to go on (may raise AbortSession)."""
+
+    def present_interval(self, info: IntervalInfo) -> IntervalResult:
+        """Present one interval at ``info.latency_ms``; report what was measured."""
+
+
+class NullPresenter:
+    """Presents nothing and waits for nothing: for simulated sessions and tests.
+
+    Parameters
+    ----------
+    baseline_ms : float
+        Latency reported for every interval on top of the injected one (the platform's own).
+    """
+
+    def __init__(self, baseline_ms: float = 0.0):
+        self.baseline_ms = float(baseline_ms)
+        self.display_info: dict[str, Any] = {"mode": "none", "baseline_latency_ms":
+                                             self.baseline_ms}
+        self.shown: list[tuple[str, str]] = []
+
+    def show(self, kind: str, text: str) -> None:
+        self.shown.append((kind, text))
+
+    def wait_continue(self, kind: str) -> None:
+        pass
+
+    def present_interval(self, info: IntervalInfo) -> IntervalResult:
+        return IntervalResult(info.latency_ms, info.latency_ms + self.baseline_ms, None, None)
+
+
+class _CallablePresenter(NullPresenter):
+    """Wraps a bare "present interval" callable ``f(info) -> IntervalResult``."""
+
+    def __init__(self, fn: Callable[[IntervalInfo], IntervalResult]):
+        super().__init__()
+        self._fn = fn
+        self.display_info = {"mode": getattr(fn, "__name__", "callable")}
+
+    def present_interval(self, info: IntervalInfo) -> IntervalResult:
+        return self._fn(info)
+
+
+def as_presenter(obj: Any) -> Presenter:
+    """A presenter, or a plain callable ``f(IntervalInfo) -> IntervalResult`` wrapped as one
+    (it then shows no text and waits for nothing)."""
+    if hasattr(obj, "present_interval"):
+        return obj
+    if callable(obj):
+        return _CallablePresenter(obj)
+    raise ConfigError(f"presenter must have present_interval() or be callable, got "
+                      f"{type(obj).__name__}")
+
+
+@dataclass
+class SessionResult:
+    """How a session ended, where its files are, and its staircases' reversal thresholds."""
+
+    status: str
+    folder: Path
+    n_trials: int
+    thresholds_ms: list[float] = field(default_factory=list)
+    notices: list[str] = field(default_factory=list)
+
+
+def _utc() -> str:
+    return _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
+
+
+def _config_difference(a: Any, b: Any, path: str = "") -> str | None:
+    """The first path at which two JSON-like values differ, with both values."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        for k in sorted(set(a) | set(b)):
+            if k not in a or k not in b:
+                return f"{path + '.' if path else ''}{k}: present in only one"
+            d = _config_difference(a[k], b[k], f"{path + '.' if path else ''}{k}")
+            if d:
+                return d
+        return None
+    if isinstance(a, list | tuple) and isinstance(b, list | tuple):
+        if len(a) != len(b):
+            return f"{path}: {len(a)} entries in the log, {len(b)} in the config"
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            d = _config_difference(x, y, f"{path}[{i}]")
+            if d:
+                return d
+        return None
+    if a != b:
+        return f"{path}: the log has {a!r}, the config has {b!r}"
+    return None
+
+
+class SessionRunner:
+    """Runs (or resumes) one session of a study.
+
+    Parameters
+    ----------
+    study : StudyConfig
+    participant : str
+        ID (letters, digits, ``-`` and ``_``).
+    session : int
+    data_dir : path-like
+    observer : Observer
+    presenter : Presenter or callable
+        A presenter, or a bare "present interval" callable ``f(IntervalInfo)``.
+    clock : callable
+        Host monotonic clock in ns (trial timestamps).
+    seed : int, optional
+        Overrides ``study.seed``; without either a fresh seed is drawn and logged.
+    """
+
+    def __init__(self, study: StudyConfig, *, participant: str, session: int = 1,
+                 data_dir: str | os.PathLike[str], observer: Observer, presenter: Presenter,
+                 clock: Callable[[], int] = time.monotonic_ns, seed: int | None = None):
+        if not participant or not all(ch.isalnum() or ch in "-_" for ch in participant):
+            raise ConfigError(f"participant ID {participant!r} must be letters, digits, - or _")
+        if not isinstance(session, int) or session < 1:
+            raise ConfigError(f"session must be an integer >= 1, got {session!r}")
+        self.study = study
+        self.participant = participant
+        self.session = session
+        self.folder = session_dir(data_dir, participant, session)
+        self.observer = observer
+        self.presenter = as_presenter(presenter)
+        self.clock = clock
+        if seed is None:
+            seed = study.seed
+        if seed is None:
+            seed = int(np.random.SeedSequence().entropy % (2**63))
+        self.seed = int(seed)
+        self._header: dict[str, Any] = {}
+        self._trial_no = 0
+        self._practice_done = 0
+        self._writer: TrialLogWriter | None = None
+        self.inter = Interleaved(study.staircases, seed=self.seed, order=study.order)
+        self._practice_rng = np.random.default_rng([self.seed, 2])
+        self.notices: list[str] = []
+
+    # -- files -----------------------------------------------------------------------------
+    def _new_header(self) -> dict[str, Any]:
+        from latency_lab._version import __version__
+
+        return {
+            "format": LOG_FORMAT, "version": LOG_VERSION,
+            "participant": self.participant, "session": self.session,
+            "config": self.study.to_dict(), "config_sha256": self.study.sha256(),
+            "software_version": __version__,
+            "seeds": {"trials": self.seed},
+            "display": dict(getattr(self.presenter, "display_info", {}) or {}),
+            "host": {"node": platform.node(), "platform": platform.platform(),
+                     "python": platform.python_version()},
+            "started_utc": _utc(), "status": "running", "resumes": [],
+        }
+
+    def _set_status(self, status: str, **extra: Any) -> None:
+        self._header["status"] = status
+        self._header.update(extra)
+        write_header(self.folder, self._header)
+
+    # -- one trial -------------------------------------------------------------------------
+    def _trial(self, phase: str, latency_ms: float, latency_interval: int,
+               staircase: int, staircase_trial: int, level_index: int) -> dict[str, Any]:
+        cfg = self.study.trial
+        trial_no = self._trial_no + 1
+        results: list[IntervalResult] = []
+        t_start = self.clock()
+        traces = []
+        for interval in (1, 2):
+            if cfg.cue:
+                self.presenter.show("cue", f"Interval {interval}")
+            lat = latency_ms if interval == latency_interval else 0.0
+            trace = f"traces/trial-{trial_no:04d}_int-{interval}.trace.csv"
+            info = IntervalInfo(trial_no, phase, interval, lat, cfg.interval_s, cfg.isi_s,
+                                trace, self.folder)
+            res = self.presenter.present_interval(info)
+            results.append(res)
+            traces.append(res.trace_path or "")
+        prompt = self.clock()
+        self.presenter.show("respond", "Which interval had the latency? 1 or 2")
+        ctx = TrialContext(latency_ms, latency_interval, (results[0], results[1]), trial_no,
+                           prompt)
+        resp = self.observer.respond(ctx)
+        lat_res = results[latency_interval - 1]
+        ref_res = results[2 - latency_interval]
+        return {
+            "participant": self.participant, "session": self.session, "trial": trial_no,
+            "phase": phase, "staircase": staircase, "staircase_trial": staircase_trial,
+            "level_index": level_index, "latency_ms": latency_ms,
+            "measured_latency_ms": lat_res.measured_latency_ms,
+            "measured_reference_ms": ref_res.measured_latency_ms,
+            "latency_interval": latency_interval, "response": resp.choice,
+            "correct": resp.choice == latency_interval, "rt_ms": resp.rt_ms,
+            "swim_latency_px": lat_res.swim_rms_px, "swim_reference_px": ref_res.swim_rms_px,
+            "t_trial_start_ns": t_start, "t_response_ns": resp.t_ns,
+            "trace_interval1": traces[0], "trace_interval2": traces[1],
+        }
+
+    def _practice_trial(self) -> None:
+        interval = 1 + int(self._practice_rng.integers(2))
+        lat = float(self.study.session.practice_latency_ms)
+        row = self._trial("practice", lat, interval, -1, -1, -1)
+        row.update(reversal=False, step_ms=0.0, next_latency_ms=lat)
+        self._commit(row)
+        self._practice_done += 1
+
+    def _main_trial(self) -> None:
+        nt = self.inter.next_trial()
+        row = self._trial("main", nt.level_ms, nt.latency_interval, nt.staircase,
+                          nt.staircase_trial, nt.level_index)
+        rec = self.inter.update(row["correct"])
+        row.update(reversal=rec.reversal, step_ms=rec.step_ms, next_latency_ms=rec.next_level_ms)
+        self._commit(row)
+
+    def _commit(self, row: dict[str, Any]) -> None:
+        assert self._writer is not None
+        self._writer.write(row)  # flushed and fsynced before the next trial starts
+        self._trial_no = row["trial"]
+
+    # -- the session -----------------------------------------------------------------------
+    def run(self) -> SessionResult:
+        """Run a new session; the folder must not hold one already (see :func:`resume_session`)."""
+        if (self.folder / TRIALS_FILE).exists():
+            raise FileExistsError(f"{self.folder}: a session is already recorded here; resume "
+                                  "it (latency-lab session --resume) or pick another session")
+        self.folder.mkdir(parents=True, exist_ok=True)
+        (self.folder / "traces").mkdir(exist_ok=True)
+        self._header = self._new_header()
+        write_header(self.folder, self._header)
+        self._writer = TrialLogWriter(self.folder)
+        return self._loop(first_text=self.study.session.instructions)
+
+    def _loop(self, first_text: str) -> SessionResult:
+        s = self.study.session
+        try:
+            self.presenter.show("instructions", first_text)
+            self.presenter.wait_continue("instructions")
+            while self._practice_done < s.practice_trials:
+                self.presenter.show("practice", f"Practice trial {self._practice_done + 1} of "
+                                                f"{s.practice_trials}")
+                self._practice_trial()
+            main_done = self.inter.n_trials
+            while not self.inter.finished:
+                if s.break_every and main_done and main_done % s.break_every == 0:
+                    self.presenter.show("break", "Take a short break. Press a key to go on.")
+                    self.presenter.wait_continue("break")
+                self._main_trial()
+                main_done += 1
+        except AbortSession as e:
+            self._close()
+            self._set_status("aborted", ended_utc=_utc(), abort_reason=str(e),
+                             summary=self._summary())
+            return SessionResult("aborted", self.folder, self._trial_no, self._thresholds(),
+                                 self.notices)
+        except BaseException:
+            self._close()  # the header stays "running": resume_session picks it up
+            raise
+        self.presenter.show("end", "Thank you: the session is complete.")
+        self._close()
+        self._set_status("completed", ended_utc=_utc(), summary=self._summary())
+        return SessionResult("completed", self.folder, self._trial_no, self._thresholds(),
+                             self.notices)
+
+    def _close(self) -> None:
+        if self._writer is not None:
+            self._writer.close()
+            self._writer = None
+
+    def _thresholds(self) -> list[float]:
+        k = self.study.reversals_used
+        return [reversal_threshold(s.reversal_levels_ms, last=k).threshold_ms
+                for s in self.inter.staircases]
+
+    def _summary(self) -> dict[str, Any]:
+        k = self.study.reversals_used
+        out = []
+        for i, s in enumerate(self.inter.staircases):
+            est = reversal_threshold(s.reversal_levels_ms, last=k)
+            out.append({"staircase": i, "trials": s.n_trials,
+                        "reversals": s.n_counted_reversals, "finished": s.finished,
+                        "finish_reason": s.finish_reason, "threshold_ms": est.threshold_ms,
+                        "flag": est.flag})
+        return {"trials": self._trial_no, "staircases": out}
+
+    # -- resume ----------------------------------------------------------------------------
+    def _rebuild(self) -> None:
+        header = read_header(self.folder)
+        if header["participant"] != self.participant or header["session"] != self.session:
+            raise TrialLogError(self.folder / "session.json",
+                                f"is for participant {header['participant']!r} session "
+                                f"{header['session']}, not {self.participant!r} "
+                                f"{self.session}")
+        mine = self.study.to_dict()
+        theirs = dict(header["config"])
+        mine.pop("seed", None)
+        theirs.pop("seed", None)
+        diff = _config_difference(theirs, mine)
+        if diff:
+            raise ConfigError(f"refusing to resume {self.folder}: it was recorded with a "
+                              f"different study config ({diff})")
+        if header["status"] == "completed":
+            raise ConfigError(f"{self.folder}: this session is already complete")
+        self.seed = int(header["seeds"]["trials"])
+        self.inter = Interleaved(self.study.staircases, seed=self.seed, order=self.study.order)
+        self._practice_rng = np.random.default_rng([self.seed, 2])
+        log = read_trial_log(self.folder)
+        if log.torn is not None:
+            self._set_aside_torn(log.torn, log.torn_line)
+        path = log.path
+        for line, row in enumerate(log.rows, start=2):
+            if row["participant"] != self.participant or row["session"] != self.session:
+                raise TrialLogError(path, "row is for another participant or session",
+                                    line=line, field="participant")
+            if row["trial"] != self._trial_no + 1:
+                raise TrialLogError(path, f"trial {row['trial']} follows trial "
+                                    f"{self._trial_no}", line=line, field="trial")
+            if row["phase"] == "practice":
+                if self.inter.n_trials:
+                    raise TrialLogError(path, "a practice trial after the main trials began",
+                                        line=line, field="phase")
+                interval = 1 + int(self._practice_rng.integers(2))
+                if row["latency_interval"] != interval:
+                    raise TrialLogError(path, f"practice interval order {row['latency_interval']}"
+                                        f" does not follow from the seed (expected {interval})",
+                                        line=line, field="latency_interval")
+                self._practice_done += 1
+            else:
+                nt = self.inter.next_trial()
+                expect = {"staircase": nt.staircase, "staircase_trial": nt.staircase_trial,
+                          "level_index": nt.level_index, "latency_interval": nt.latency_interval}
+                for k, v in expect.items():
+                    if row[k] != v:
+                        raise TrialLogError(path, f"{k} is {row[k]!r} but the study design "
+                                            f"and the trials before it give {v!r}", line=line,
+                                            field=k)
+                if row["correct"] != (row["response"] == row["latency_interval"]):
+                    raise TrialLogError(path, "correct does not match the response", line=line,
+                                        field="correct")
+                rec = self.inter.update(row["correct"])
+                if rec.reversal != row["reversal"] or abs(rec.next_level_ms
+                                                          - row["next_latency_ms"]) > 1e-9:
+                    raise TrialLogError(path, "the logged staircase step does not follow",
+                                        line=line, field="next_latency_ms")
+            self._trial_no = row["trial"]
+        self._header = header
+
+    def _set_aside_torn(self, torn: str, line: int | None) -> None:
+        p = self.folder / TRIALS_FILE
+        with open(self.folder / (TRIALS_FILE + ".torn"), "a", encoding="utf-8") as fh:
+            fh.write(f"# {_utc()} line {line}: {torn}\n")
+            fh.flush()
+            os.fsync(fh.fileno())
+        size = p.stat().st_size
+        with open(p, "r+b") as fh:
+            fh.truncate(size - len(torn.encode("utf-8")))
+            fh.flush()
+            os.fsync(fh.fileno())
+        self.notices.append(f"{p}:{line}: the last line was torn (a crash while writing it); "
+                            f"it was moved to {TRIALS_FILE}.torn and its trial will be run "
+                            "again")
+
+    def resume(self) -> SessionResult:
+        """Continue a crashed or aborted session from its log."""
+        if not (self.folder / "session.json").exists():
+            raise FileNotFoundError(f"{self.folder}: no session to resume")
+        self._rebuild()
+        self._header.setdefault("resumes", []).append(
+            {"utc": _utc(), "after_trial": self._trial_no, "notices": list(self.notices)})
+        self._set_status("running")
+        self._writer = TrialLogWriter(self.folder)
+        return self._loop(first_text="Welcome back. The session continues where it stopped. "
+                                     + self.study.session.instructions)
+
+
+def run_session(study: StudyConfig, **kwargs: Any) -> SessionResult:
+    """Run a new session (see :class:`SessionRunner` for the arguments)."""
+    return SessionRunner(study, **kwargs).run()
+
+
+def resume_session(study: StudyConfig, **kwargs: Any) -> SessionResult:
+    """Resume a session from its log (see the module notes)."""
+    return SessionRunner(study, **kwargs).resume()

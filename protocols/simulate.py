@@ -1,0 +1,103 @@
+"""Simulated studies: N participants with known thresholds, run through the real session code.
+
+Each simulated participant has a threshold drawn from a normal distribution (by default the
+paper's: mean 15.0 ms, SD 3.1 ms, over 12 participants), truncated at ``min_threshold_ms``;
+a :class:`~protocols.observers.SimulatedObserver` answers, and a presenter (by default
+:class:`~protocols.session.NullPresenter`) stands in for the display. The data directory has
+exactly the format of real sessions, so ``analysis`` reads both alike. The true thresholds are
+written to ``DATA_DIR/simulation.json`` next to them.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from protocols.config import StudyConfig
+from protocols.observers import SimulatedObserver
+from protocols.session import NullPresenter, SessionResult, SessionRunner
+
+__all__ = ["SimulatedParticipant", "draw_participants", "simulate_study"]
+
+
+@dataclass(frozen=True)
+class SimulatedParticipant:
+    participant: str
+    threshold_ms: float
+    slope: float
+    lapse: float
+    seed: int
+
+
+def draw_participants(n: int = 12, *, mean_ms: float = 15.0, sd_ms: float = 3.1,
+                      slope: float = 3.5, lapse: float = 0.02, seed: int = 0,
+                      min_threshold_ms: float = 1.0) -> list[SimulatedParticipant]:
+    """Draw ``n`` participants (IDs ``S01``, ``S02``, ...), reproducibly from ``seed``."""
+    if not isinstance(n, int) or n < 1:
+        raise ValueError(f"n must be an integer >= 1, got {n!r}")
+    if not (sd_ms >= 0 and mean_ms > 0 and slope > 0 and 0 <= lapse < 0.5):
+        raise ValueError("need mean_ms > 0, sd_ms >= 0, slope > 0 and lapse in [0, 0.5)")
+    rng = np.random.default_rng([seed, 11])
+    th = np.maximum(rng.normal(mean_ms, sd_ms, n), min_threshold_ms)
+    seeds = rng.integers(0, 2**31, n)
+    width = max(2, len(str(n)))
+    return [SimulatedParticipant(f"S{i + 1:0{width}d}", float(t), float(slope), float(lapse),
+                                 int(s)) for i, (t, s) in enumerate(zip(th, seeds, strict=True))]
+
+
+def simulate_study(data_dir: str | os.PathLike[str], study: StudyConfig | None = None, *,
+                   participants: list[SimulatedParticipant] | None = None,
+                   sessions: int = 1, learning_ms_per_session: float = 0.0,
+                   presenter_factory: Callable[[SimulatedParticipant, int], Any] | None = None,
+                   seed: int = 0, progress: Callable[[int, int], Any] | None = None,
+                   **draw: Any) -> list[SessionResult]:
+    """Run a whole simulated study into ``data_dir``.
+
+    Parameters
+    ----------
+    data_dir : path-like
+    study : StudyConfig, optional
+        The design (default: the default design).
+    participants : list of SimulatedParticipant, optional
+        Default: :func:`draw_participants` with ``draw`` keywords and ``seed``.
+    sessions : int
+        Sessions per participant.
+    learning_ms_per_session : float
+        How much each participant's threshold falls per session (the paper saw thresholds
+        fall over sessions); the threshold never goes below 1 ms.
+    presenter_factory : callable, optional
+        ``(participant, session) -> presenter``; default a NullPresenter.
+    seed : int
+    progress : callable, optional
+        Called with ``(done, total)`` sessions.
+    """
+    study = study or StudyConfig()
+    people = participants or draw_participants(seed=seed, **draw)
+    out = Path(data_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    results = []
+    total = len(people) * sessions
+    truth = []
+    for p in people:
+        for s in range(1, sessions + 1):
+            th = max(1.0, p.threshold_ms - learning_ms_per_session * (s - 1))
+            obs = SimulatedObserver(th, p.slope, lapse=p.lapse, seed=p.seed + 1000 * s)
+            pres = presenter_factory(p, s) if presenter_factory else NullPresenter()
+            runner = SessionRunner(study, participant=p.participant, session=s, data_dir=out,
+                                   observer=obs, presenter=pres, seed=p.seed * 7 + s)
+            results.append(runner.run())
+            truth.append({"participant": p.participant, "session": s, "threshold_ms": th,
+                          "slope": p.slope, "lapse": p.lapse, "function": "weibull"})
+            if progress is not None:
+                progress(len(results), total)
+    (out / "simulation.json").write_text(json.dumps({
+        "format": "latency-lab-simulation", "version": 1, "seed": seed,
+        "sessions": sessions, "learning_ms_per_session": learning_ms_per_session,
+        "truth": truth}, indent=2) + "\n")
+    return results
