@@ -23,6 +23,10 @@ units, so no float ever accumulates. After each response:
    reversals or ``n_trials`` trials, whichever comes first; ``"and"`` needs both. A
    staircase also stops at ``max_trials``. ``finish_reason`` says which rule stopped it.
 
+A staircase draws nothing at random: the random choices of a session (which staircase comes
+next, which interval holds the latency) belong to :class:`protocols.Interleaved`, whose
+``to_json`` carries the generator's state alongside every staircase's.
+
 These are the conventions of PsychoPy's ``StairHandler`` (run counters, reversal at the
 presented level, the step index taken after the reversal, the initial rule);
 :meth:`Staircase.from_psychopy` maps its keywords onto them, including its coupling of
