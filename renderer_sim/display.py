@@ -770,7 +770,31 @@ class HeadlessSink:
         self.close()
 
 
-class PngSink:
+class _WriterSink:
+    """A frame writer (PNG sequence or video) presented through the :class:`Sink` interface:
+    ``t_submit_ns`` is when the frame was handed over, ``t_flip_done_ns`` when the writer
+    had taken it (written the file, or passed it to ffmpeg)."""
+
+    writer: Any
+    _clock: Clock
+
+    def present(self, frame: np.ndarray) -> PresentInfo:
+        t0 = self._clock()
+        index = self.writer.count
+        self.writer.write(frame)
+        return PresentInfo(index, t0, self._clock())
+
+    def close(self) -> None:
+        self.writer.close()
+
+    def __enter__(self) -> _WriterSink:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class PngSink(_WriterSink):
     """:class:`PngSequenceWriter` as a :class:`Sink`.
 
     Parameters
@@ -792,24 +816,9 @@ class PngSink:
                                         overwrite=overwrite, compress_level=compress_level)
         self._clock = clock
 
-    def present(self, frame: np.ndarray) -> PresentInfo:
-        """Write the frame's file; ``t_flip_done_ns`` is when it was written."""
-        t0 = self._clock()
-        index = self.writer.count
-        self.writer.write(frame)
-        return PresentInfo(index, t0, self._clock())
-
-    def close(self) -> None:
-        self.writer.close()
-
-    def __enter__(self) -> PngSink:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
 
-class VideoSink:
+class VideoSink(_WriterSink):
     """:class:`VideoWriter` as a :class:`Sink`.
 
     Parameters
@@ -833,21 +842,6 @@ class VideoSink:
                                   overwrite=overwrite)
         self._clock = clock
 
-    def present(self, frame: np.ndarray) -> PresentInfo:
-        """Hand the frame to the encoder; ``t_flip_done_ns`` is when ffmpeg took it."""
-        t0 = self._clock()
-        index = self.writer.count
-        self.writer.write(frame)
-        return PresentInfo(index, t0, self._clock())
-
-    def close(self) -> None:
-        self.writer.close()
-
-    def __enter__(self) -> VideoSink:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
 
 # --------------------------------------------------------------------------------------------
