@@ -243,6 +243,18 @@ if HAVE_NUMBA:
         return q
 
     @njit(cache=True, inline="always")
+    def _count_le(arr, value):
+        """Number of entries of the sorted ``arr`` that are <= ``value`` (a bisection)."""
+        lo, hi = 0, arr.shape[0]
+        while lo < hi:
+            mid = (lo + hi) // 2
+            if arr[mid] <= value:
+                lo = mid + 1
+            else:
+                hi = mid
+        return lo
+
+    @njit(cache=True, inline="always")
     def _ns_in_frame(base, c2, off, clock, inv_clock):
         # base + floor((c2 + off·1e9) / clock), exact (see the module notes)
         return base + _floor_div(c2 + off * 1_000_000_000, clock, inv_clock)
@@ -310,14 +322,7 @@ if HAVE_NUMBA:
             last_eye = -1
             # Truth pointer: bisect once for the frame's first photon time, then walk.
             t_first = t0 + _ns_in_frame(base, c2, lines[0] * ht + xa + x_off, clock, inv_clock)
-            lo, hi = 0, mk
-            while lo < hi:
-                mid = (lo + hi) // 2
-                if tr_key[mid] <= t_first:
-                    lo = mid + 1
-                else:
-                    hi = mid
-            ki = max(lo - 1, 0)
+            ki = max(_count_le(tr_key, t_first) - 1, 0)
             a_lat = 0.0
             m_lat = np.int64(-(2**62))
             a_rms2 = 0.0
@@ -347,14 +352,7 @@ if HAVE_NUMBA:
                     if upd != prev_u:
                         # newest timeline entry at or before upd (walk, or bisect if behind)
                         if ti < 0 or tl_t[min(ti, m - 1)] > upd:
-                            lo, hi = 0, m
-                            while lo < hi:
-                                mid = (lo + hi) // 2
-                                if tl_t[mid] <= upd:
-                                    lo = mid + 1
-                                else:
-                                    hi = mid
-                            ti = lo - 1
+                            ti = _count_le(tl_t, upd) - 1
                         while ti + 1 < m and tl_t[ti + 1] <= upd:
                             ti += 1
                     idx = ti if ti >= 0 else 0
