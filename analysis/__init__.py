@@ -1,6 +1,39 @@
-"""analysis: trial logs into thresholds, fits, figures and reports.
+"""analysis: trial logs into thresholds, fits with confidence intervals, figures and reports.
 
-The package lands with its own issue; it builds on ``protocols`` only.
+It builds on ``protocols`` only: the trial-log schema, and the fits, which it re-exports
+(:func:`fit_psychometric`, :func:`reversal_threshold`). :func:`load_data` reads and checks a
+data directory, :func:`session_thresholds` estimates each session's thresholds,
+:func:`group_summary` and :func:`learning` summarise them, and :func:`analyze` writes the whole
+report (``latency-lab analyze DATA_DIR --out REPORT_DIR``).
 """
 
-__all__: list[str] = []
+from analysis.bids import export_bids
+from analysis.estimates import THRESHOLD_COLUMNS, AnalysisOptions, session_thresholds, target_p
+from analysis.group import PAPER, group_summary, learning
+from analysis.load import DataError, SessionData, StaircaseTrack, StudyData, load_data
+from analysis.report import AnalysisResult, analyze
+from protocols.estimate import ReversalEstimate, reversal_threshold
+from protocols.fit import Bootstrap, PsychometricFit, fit_psychometric
+
+__all__ = [
+    "PAPER",
+    "THRESHOLD_COLUMNS",
+    "AnalysisOptions",
+    "AnalysisResult",
+    "Bootstrap",
+    "DataError",
+    "PsychometricFit",
+    "ReversalEstimate",
+    "SessionData",
+    "StaircaseTrack",
+    "StudyData",
+    "analyze",
+    "export_bids",
+    "fit_psychometric",
+    "group_summary",
+    "learning",
+    "load_data",
+    "reversal_threshold",
+    "session_thresholds",
+    "target_p",
+]

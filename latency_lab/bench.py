@@ -16,6 +16,12 @@ Benchmarks
     The default staircase design against simulated observers of known threshold (15 ms,
     Weibull slope 3.5): bias and SD of the threshold estimate against the number of
     reversals (goal: |bias| <= 1 ms at the default design), and the run time.
+``analysis.*``
+    ``analysis.fit``, ``.psignifit``, ``.coverage``, ``.bootstrap_cost`` and ``.report``:
+    the speed of a fit with its interval (goal <= 0.2 s, against psignifit 4), agreement
+    with psignifit (goal within 1 ms), interval coverage over simulated datasets (goal
+    92-98 %), run time against CI error per bootstrap count, and a whole report (see
+    :mod:`latency_lab.bench_analysis`).
 ``tracker.stream_parse``
     The stream-frame parser on a buffer of 10^6 frames (10^5 with ``--quick``) with 1 % of the
     frames damaged (a flipped bit, a dropped byte or an inserted byte): frames/s fed as one
@@ -357,8 +363,23 @@ def bench_renderer(*, quick: bool = False, repeat: int = 3) -> list[dict[str, An
     return renderer_rows(quick=quick, repeat=min(repeat, 3))
 
 
+def _analysis(name: str) -> Callable[..., list[dict[str, Any]]]:
+    def run(*, quick: bool = False, repeat: int = 5) -> list[dict[str, Any]]:
+        from latency_lab import bench_analysis
+
+        return getattr(bench_analysis, name)(quick=quick, repeat=repeat)
+
+    run.__name__ = name
+    return run
+
+
 BENCHMARKS: dict[str, Callable[..., list[dict[str, Any]]]] = {
     "renderer": bench_renderer,
+    "analysis.fit": _analysis("bench_fit"),
+    "analysis.psignifit": _analysis("bench_psignifit"),
+    "analysis.coverage": _analysis("bench_coverage"),
+    "analysis.bootstrap_cost": _analysis("bench_bootstrap_cost"),
+    "analysis.report": _analysis("bench_report"),
     "protocols.staircase_bias": bench_staircase_bias,
     "tracker.stream_parse": bench_stream_parse,
     "tracker.hci_parse": bench_hci_parse,

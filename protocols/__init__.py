@@ -1,4 +1,4 @@
-"""protocols: staircases, 2IFC trials, observers and the crash-safe session runner.
+"""protocols: staircases, 2IFC trials, observers, the crash-safe session runner and the fits.
 
 A pure library: it imports no renderer and no tracker. The session runner is given a
 "present interval" callable and an observer; everything it records goes to an append-only,
@@ -8,6 +8,7 @@ exact state after a crash.
 
 from protocols.config import ConfigError, SessionConfig, StudyConfig, TrialConfig, load_study
 from protocols.estimate import ReversalEstimate, reversal_threshold
+from protocols.fit import Bootstrap, PsychometricFit, fit_psychometric
 from protocols.interleave import Interleaved, NextTrial
 from protocols.observers import (
     AbortSession,
@@ -38,6 +39,7 @@ from protocols.staircase import Reversal, Staircase, StaircaseConfig, TrialRecor
 __all__ = [
     "P_TWO_DOWN_ONE_UP",
     "AbortSession",
+    "Bootstrap",
     "ConfigError",
     "Interleaved",
     "IntervalInfo",
@@ -46,6 +48,7 @@ __all__ = [
     "ModelObserver",
     "NextTrial",
     "NullPresenter",
+    "PsychometricFit",
     "PsychometricFunction",
     "QueueKeySource",
     "Response",
@@ -66,6 +69,7 @@ __all__ = [
     "TrialRecord",
     "as_presenter",
     "draw_participants",
+    "fit_psychometric",
     "load_study",
     "psychometric",
     "read_header",

@@ -118,7 +118,8 @@ def psychometric(
     q = _check(function, float(threshold), float(slope), guess, lapse, p_threshold)
     a = _alpha(function, float(threshold), float(slope), q)
     xa = np.asarray(x, dtype=np.float64)
-    return guess + (1.0 - guess - lapse) * _core(function, xa, a, float(slope))
+    with np.errstate(under="ignore"):  # far tails: a subnormal probability is still right
+        return guess + (1.0 - guess - lapse) * _core(function, xa, a, float(slope))
 
 
 def inverse(

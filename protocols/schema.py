@@ -19,7 +19,13 @@ A session lives in ``DATA_DIR/sub-<participant>/ses-<session>/``:
 
 Reading (:func:`read_trial_log`) checks every row: field count, types, allowed values and the
 CRC. A last line without its line end (torn by a crash mid-write) is reported separately; a
-corrupt earlier line raises :class:`TrialLogError` naming the line.
+corrupt earlier line raises :class:`TrialLogError` naming the line. A header with missing or
+unknown columns is refused, naming them all. Times written in another unit (a column
+``latency_s`` or ``rt_us`` where the schema has ``latency_ms`` and ``rt_ms``) are refused as
+well, unless the reader asks for ``convert_units=True`` (as ``analysis`` does): then they are
+converted to the schema's unit and each conversion is listed in :attr:`TrialLog.conversions`,
+so that nothing is mixed silently. The session runner never converts: it must not append
+rows in one unit to a log in another.
 """
 
 from __future__ import annotations
@@ -234,6 +240,64 @@ class TrialLogWriter:
         self.close()
 
 
+#: Time units a column name may carry, in milliseconds.
+_UNITS_MS = {"s": 1e3, "ms": 1.0, "us": 1e-3, "ns": 1e-6}
+
+
+def _unit_variant(name: str) -> tuple[str, float] | None:
+    """(schema column, factor to ms) when ``name`` is a float ``*_ms`` column in another unit."""
+    stem, _, unit = name.rpartition("_")
+    if not stem or unit not in _UNITS_MS or unit == "ms":
+        return None
+    target = f"{stem}_ms"
+    kinds = {c[0]: c[1] for c in TRIAL_COLUMNS}
+    if kinds.get(target) not in ("float", "float?"):
+        return None
+    return target, _UNITS_MS[unit]
+
+
+def _map_header(p: Path, got: list[str], convert_units: bool
+                ) -> tuple[list[str], dict[str, float], tuple[str, ...]]:
+    """The schema column of each header cell, the unit factors, and the conversions made."""
+    if got == list(COLUMN_NAMES):
+        return got, {}, ()
+    names: list[str] = []
+    factors: dict[str, float] = {}
+    notes: list[str] = []
+    unknown: list[str] = []
+    for g in got:
+        if g in COLUMN_NAMES:
+            names.append(g)
+            continue
+        v = _unit_variant(g)
+        if v is None:
+            unknown.append(g)
+            names.append(g)
+            continue
+        names.append(v[0])
+        factors[v[0]] = v[1]
+        notes.append(f"{g} -> {v[0]} (x {v[1]:g})")
+    missing = [c for c in COLUMN_NAMES if c not in names]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    parts = []
+    if missing:
+        parts.append("missing column" + ("s " if len(missing) > 1 else " ") + ", ".join(missing))
+    if unknown:
+        parts.append("unknown column" + ("s " if len(unknown) > 1 else " ") + ", ".join(unknown))
+    if dup:
+        parts.append("duplicate column" + ("s " if len(dup) > 1 else " ") + ", ".join(dup))
+    if parts:
+        raise TrialLogError(p, "the column header does not match the trial-log schema: "
+                            + "; ".join(parts), line=1)
+    if factors and not convert_units:
+        raise TrialLogError(p, "times are not in the schema's units ("
+                            + ", ".join(notes) + "); read it with convert_units=True to "
+                            "convert them", line=1)
+    if names[-1] != "crc32":
+        raise TrialLogError(p, "the last column must be crc32", line=1)
+    return names, factors, tuple(notes)
+
+
 @dataclass(frozen=True)
 class TrialLog:
     """A trial log read and checked.
@@ -246,22 +310,34 @@ class TrialLog:
     torn : str or None
         The text of a torn last line (written without its line end), if any.
     torn_line : int or None
+    conversions : tuple of str
+        Columns converted to the schema's units (``"latency_s -> latency_ms (x 1000)"``).
     """
 
     path: str
     rows: list[dict[str, Any]]
     torn: str | None = None
     torn_line: int | None = None
+    conversions: tuple[str, ...] = ()
 
 
-def read_trial_log(folder: str | os.PathLike[str]) -> TrialLog:
+def read_trial_log(folder: str | os.PathLike[str], *, convert_units: bool = False) -> TrialLog:
     """Read and check ``trials.csv`` (see the module notes).
+
+    Parameters
+    ----------
+    folder : path-like
+        The session folder.
+    convert_units : bool
+        Convert time columns written in s, us or ns to the schema's ms (listed in
+        ``conversions``) instead of refusing them.
 
     Raises
     ------
     TrialLogError
-        Wrong header, a wrong number of fields, a bad value or a CRC mismatch on any complete
-        line, naming the line and field. A torn *last* line is returned, not raised.
+        Missing, unknown or (unless converted) re-unitised columns, naming them; a wrong
+        number of fields, a bad value or a CRC mismatch on any complete line, naming the line
+        and field. A torn *last* line is returned, not raised.
     """
     p = Path(folder) / TRIALS_FILE
     try:
@@ -282,13 +358,9 @@ def read_trial_log(folder: str | os.PathLike[str]) -> TrialLog:
         if torn is not None:
             return TrialLog(str(p), [], torn, torn_line)
         raise TrialLogError(p, "empty trial log (no header line)", line=1)
-    if lines[0] != ",".join(COLUMN_NAMES):
-        got = lines[0].split(",")
-        bad = next((i for i, (a, b) in enumerate(zip(got, COLUMN_NAMES, strict=False))
-                    if a != b), min(len(got), len(COLUMN_NAMES)))
-        raise TrialLogError(p, f"unexpected column header at column {bad + 1}: expected "
-                            f"{COLUMN_NAMES[bad] if bad < len(COLUMN_NAMES) else 'nothing'!r}",
-                            line=1)
+    names, factors, notes = _map_header(p, lines[0].split(","), convert_units)
+    kinds = {c[0]: c[1] for c in TRIAL_COLUMNS}
+    cols = [(name, kinds[name]) for name in names[:-1]]
     rows = []
     for i, line in enumerate(lines[1:], start=2):
         cells = line.split(",")
@@ -300,10 +372,13 @@ def read_trial_log(folder: str | os.PathLike[str]) -> TrialLog:
             raise TrialLogError(p, "the row's CRC does not match: the line is corrupt",
                                 line=i, field="crc32")
         row: dict[str, Any] = {}
-        for (name, kind, _), cell in zip(TRIAL_COLUMNS[:-1], cells[:-1], strict=True):
+        for (name, kind), cell in zip(cols, cells[:-1], strict=True):
             try:
                 row[name] = _parse(cell, kind)
             except ValueError as e:
                 raise TrialLogError(p, f"bad value {cell!r}: {e}", line=i, field=name) from None
-        rows.append(row)
-    return TrialLog(str(p), rows, torn, torn_line)
+        for name, f in factors.items():
+            if row[name] is not None:
+                row[name] = row[name] * f
+        rows.append({name: row[name] for name in COLUMN_NAMES[:-1]})
+    return TrialLog(str(p), rows, torn, torn_line, notes)

@@ -31,7 +31,12 @@ def test_all_lists_exactly_the_public_names(name):
                                   "protocols.staircase", "protocols.interleave",
                                   "protocols.observers", "protocols.schema", "protocols.config",
                                   "protocols.session", "protocols.simulate",
-                                  "protocols.estimate", "protocols.validate"])
+                                  "protocols.estimate", "protocols.validate",
+                                  "protocols.fit", "analysis.load", "analysis.estimates",
+                                  "analysis.group", "analysis.figures", "analysis.report",
+                                  "analysis.bids", "analysis.validate",
+                                  "latency_lab.progress", "latency_lab.analyze_cli",
+                                  "latency_lab.bench_analysis"])
 def test_submodule_all_names_exist(name):
     mod = importlib.import_module(name)
     assert mod.__all__

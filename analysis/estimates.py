@@ -1,0 +1,236 @@
+"""Per-session thresholds: reversal averages and maximum-likelihood fits with bootstrap CIs.
+
+For each session, :func:`session_thresholds` gives rows of ``thresholds.csv``:
+
+``reversals``
+    Per staircase, the mean of its last K counted reversals (K from ``--reversals`` or the
+    study's ``reversals_used``), after skipping the first k; and, as staircase ``all``, the
+    mean of the staircases' estimates (the design's estimate). These rows have an SD but no
+    confidence interval: successive reversals of one staircase are correlated, so an interval
+    from their SD would be too narrow. The ML rows carry the interval.
+``ml_<function>``
+    A maximum-likelihood fit (:func:`protocols.fit.fit_psychometric`) of all main-phase trials
+    (staircase ``all``) and, optionally, of each staircase's trials, with the guess rate 0.5,
+    the lapse rate free in [0, 0.06] (or fixed), the threshold bounded by the staircases'
+    floor and ceiling, and a bootstrap confidence interval (by default the expanded
+    parametric interval, 1000 samples per set).
+
+The threshold's proportion correct defaults to the staircases' own target: for an
+n-down-1-up rule, :math:`p = 2^{-1/n}` (70.7 % for 2-down-1-up).
+"""
+
+from __future__ import annotations
+
+import math
+import zlib
+from dataclasses import dataclass, fields
+from typing import Any
+
+import numpy as np
+
+from analysis.load import SessionData
+from protocols import PsychometricFit, StudyConfig, fit_psychometric, reversal_threshold
+from protocols.fit import DEFAULT_LAPSE
+from protocols.psychometric import FUNCTIONS
+
+__all__ = ["THRESHOLD_COLUMNS", "AnalysisOptions", "session_thresholds", "target_p"]
+
+#: The columns of ``thresholds.csv``, in order (the first eight are the stable interface).
+THRESHOLD_COLUMNS = (
+    "participant", "session", "staircase", "method", "threshold_ms", "ci_low_ms",
+    "ci_high_ms", "flags", "sd_ms", "n_trials", "n_reversals", "p_threshold", "slope",
+    "lapse", "deviance", "deviance_p", "true_threshold_ms",
+)
+
+
+@dataclass(frozen=True)
+class AnalysisOptions:
+    """How thresholds are estimated. Every field is checked; errors name the field.
+
+    Attributes
+    ----------
+    reversals : int or None
+        Reversals averaged (the last K); None: the study config's ``reversals_used``.
+    skip : int
+        Reversals skipped at the start of each staircase.
+    function : {"weibull", "logistic", "normal"}
+    lapse : float or (float, float)
+        Fixed lapse rate, or its bounds (default free in [0, 0.06]).
+    p_threshold : float or None
+        Proportion correct of the threshold; None: the staircases' target.
+    n_boot : int
+        Bootstrap samples per set.
+    ci_level : float
+    ci_kind : {"parametric", "nonparametric"}
+    expanded : bool
+        Expand the parametric interval over the slope (see
+        :meth:`protocols.PsychometricFit.expanded_bootstrap`).
+    per_staircase_fits : bool
+        Fit each staircase alone as well as all trials together.
+    seed : int
+        Seed of the bootstrap samples (each session's are derived from it).
+    """
+
+    reversals: int | None = None
+    skip: int = 0
+    function: str = "weibull"
+    lapse: float | tuple[float, float] = DEFAULT_LAPSE
+    p_threshold: float | None = None
+    n_boot: int = 1000
+    ci_level: float = 0.95
+    ci_kind: str = "parametric"
+    expanded: bool = True
+    per_staircase_fits: bool = True
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        def bad(name: str, why: str) -> ValueError:
+            return ValueError(f"analysis option {name}: {why}, got {getattr(self, name)!r}")
+
+        if self.reversals is not None and (not isinstance(self.reversals, int)
+                                           or self.reversals < 1):
+            raise bad("reversals", "must be an integer >= 1")
+        if not isinstance(self.skip, int) or self.skip < 0:
+            raise bad("skip", "must be an integer >= 0")
+        if self.function not in FUNCTIONS:
+            raise bad("function", f"must be one of {', '.join(FUNCTIONS)}")
+        lam = self.lapse if isinstance(self.lapse, tuple) else (self.lapse, self.lapse)
+        if not (len(lam) == 2 and 0 <= lam[0] <= lam[1] < 0.5):
+            raise bad("lapse", "must be a number or (low, high) in [0, 0.5)")
+        if self.p_threshold is not None and not 0.5 < self.p_threshold < 1 - lam[1]:
+            raise bad("p_threshold", "must lie between 0.5 and 1 - lapse")
+        if not isinstance(self.n_boot, int) or self.n_boot < 10:
+            raise bad("n_boot", "must be an integer >= 10")
+        if not 0 < self.ci_level < 1:
+            raise bad("ci_level", "must be in (0, 1)")
+        if self.ci_kind not in ("parametric", "nonparametric"):
+            raise bad("ci_kind", "must be parametric or nonparametric")
+        if self.expanded and self.ci_kind != "parametric":
+            object.__setattr__(self, "expanded", False)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    @property
+    def method(self) -> str:
+        return f"ml_{self.function}"
+
+
+def target_p(study: StudyConfig) -> float:
+    """The proportion correct that the study's staircases converge on.
+
+    An n-down-1-up staircase steps down after n correct responses in a row and up after any
+    wrong one, so it is in equilibrium where :math:`p^n = 1 - p^n`: :math:`p = 2^{-1/n}`
+    (Levitt 1971). For rules with more than one wrong response to step up, the equilibrium
+    is taken where runs of :math:`n_d` correct and of :math:`n_u` wrong responses are equally
+    likely, :math:`p^{n_d} = (1-p)^{n_u}` (solved by bisection). Staircases with different
+    rules give the mean of their targets.
+    """
+    ps = []
+    for c in study.staircases:
+        nd, nu = c.n_down, c.n_up
+        if nu == 1:
+            ps.append(0.5 ** (1.0 / nd))
+            continue
+        lo, hi = 0.0, 1.0
+        for _ in range(100):  # p^nd - (1-p)^nu increases with p
+            mid = 0.5 * (lo + hi)
+            if mid**nd < (1 - mid) ** nu:
+                lo = mid
+            else:
+                hi = mid
+        ps.append(0.5 * (lo + hi))
+    return float(np.mean(ps))
+
+
+def _seed(opts: AnalysisOptions, participant: str, session: int, staircase: str) -> int:
+    return (opts.seed * 1_000_003
+            + zlib.crc32(f"{participant}/{session}/{staircase}".encode())) % 2**32
+
+
+def _fit_row(base: dict[str, Any], fit: PsychometricFit, opts: AnalysisOptions,
+             staircase: str) -> dict[str, Any]:
+    row = dict(base, staircase=staircase, method=opts.method, n_reversals=None, sd_ms=None)
+    row["threshold_ms"] = fit.threshold()
+    row["p_threshold"] = fit.p_threshold
+    row["slope"] = fit.params["slope"]
+    row["lapse"] = fit.params["lapse"]
+    row["deviance"] = fit.deviance
+    row["n_trials"] = fit.n
+    flags = list(fit.flags)
+    if fit.n:
+        lo, hi = fit.ci(level=opts.ci_level, kind=opts.ci_kind,  # type: ignore[arg-type]
+                        expanded=opts.expanded)
+        row["ci_low_ms"], row["ci_high_ms"] = lo, hi
+        row["deviance_p"] = fit.deviance_p()
+    else:
+        row["ci_low_ms"], row["ci_high_ms"] = fit.stimulus_range
+        row["deviance_p"] = None
+    row["flags"] = "; ".join(flags)
+    return row
+
+
+def session_thresholds(sd: SessionData, opts: AnalysisOptions | None = None, *,
+                       true_threshold_ms: float | None = None
+                       ) -> tuple[list[dict[str, Any]], dict[str, PsychometricFit]]:
+    """Rows of ``thresholds.csv`` for one session, and the fits by staircase (``"all"``, ...).
+
+    Every threshold is finite; a row whose estimate may mislead has ``flags`` saying why.
+    """
+    opts = opts or AnalysisOptions()
+    k = opts.reversals or sd.study.reversals_used
+    p_t = opts.p_threshold or target_p(sd.study)
+    base = {"participant": sd.participant, "session": sd.session,
+            "true_threshold_ms": true_threshold_ms}
+    rows: list[dict[str, Any]] = []
+    estimates = []
+    used_levels = []
+    for tr in sd.tracks:
+        est = reversal_threshold(tr.reversal_levels_ms, last=k, skip=opts.skip)
+        flags = [est.flag] if est.flag else []
+        if tr.levels_ms.size == 0:
+            flags = ["no trials"]
+            est_t = float(np.mean(sd.stimulus_range_ms))
+        else:
+            est_t = est.threshold_ms if est.n_used or tr.reversal_levels_ms.size else \
+                float(tr.levels_ms.mean())
+        if not tr.finished:
+            flags.append("the staircase did not finish")
+        estimates.append(est_t)
+        pool = tr.reversal_levels_ms[opts.skip:]
+        used_levels.append(pool[-k:] if pool.size else pool)
+        rows.append(dict(base, staircase=str(tr.index), method="reversals",
+                         threshold_ms=est_t, ci_low_ms=None, ci_high_ms=None,
+                         flags="; ".join(flags), sd_ms=est.sd_ms,
+                         n_trials=int(tr.levels_ms.size), n_reversals=est.n_used,
+                         p_threshold=p_t, slope=None, lapse=None, deviance=None,
+                         deviance_p=None))
+    if rows:
+        allused = np.concatenate(used_levels) if used_levels else np.array([])
+        flags = sorted({f for r in rows for f in r["flags"].split("; ") if f})
+        rows.append(dict(base, staircase="all", method="reversals",
+                         threshold_ms=float(np.mean(estimates)), ci_low_ms=None,
+                         ci_high_ms=None, flags="; ".join(flags),
+                         sd_ms=float(allused.std(ddof=1)) if allused.size > 1 else 0.0,
+                         n_trials=int(sum(r["n_trials"] for r in rows)),
+                         n_reversals=int(allused.size), p_threshold=p_t, slope=None,
+                         lapse=None, deviance=None, deviance_p=None))
+    fits: dict[str, PsychometricFit] = {}
+    groups = [("all", np.concatenate([t.levels_ms for t in sd.tracks]) if sd.tracks else
+               np.array([]), np.concatenate([t.correct for t in sd.tracks]) if sd.tracks else
+               np.array([]))]
+    if opts.per_staircase_fits and len(sd.tracks) > 1:
+        groups += [(str(t.index), t.levels_ms, t.correct) for t in sd.tracks]
+    for name, x, y in groups:
+        fit = fit_psychometric(x, y.astype(np.float64), function=opts.function,  # type: ignore
+                               lapse=opts.lapse, p_threshold=p_t,
+                               stimulus_range=sd.stimulus_range_ms, n_boot=opts.n_boot,
+                               seed=_seed(opts, sd.participant, sd.session, name))
+        fits[name] = fit
+        rows.append(_fit_row(base, fit, opts, name))
+    for r in rows:
+        for key in ("threshold_ms", "ci_low_ms", "ci_high_ms"):
+            v = r.get(key)
+            if v is not None and not math.isfinite(v):  # pragma: no cover - a bug guard
+                raise AssertionError(f"non-finite {key} for {r}")
+    return rows, fits

@@ -1,0 +1,131 @@
+r"""Group and learning statistics over participants' thresholds.
+
+Group
+-----
+For each method, the participants' thresholds (staircase ``all``) in each session, and their
+means over sessions (session ``all``): n, mean, SD (``ddof=1``), SEM, median, range and a
+Student-t interval for the mean,
+
+.. math:: \bar t \pm t_{n-1,\,(1+c)/2}\; s / \sqrt{n},
+
+the figures the paper reports as "15.0 ms, SD 3.1 ms across 12 participants".
+
+Learning
+--------
+Thresholds against session number, with each participant's own mean removed (a fixed effect
+per participant), so that the slope is the within-participant change per session:
+
+.. math::
+
+    \hat b = \frac{\sum_{ij} (s_{ij} - \bar s_i)(t_{ij} - \bar t_i)}
+                  {\sum_{ij} (s_{ij} - \bar s_i)^2},
+    \qquad \mathrm{SE}(\hat b) = \sqrt{\frac{\sum_{ij} r_{ij}^2 / (N - P - 1)}{\sum_{ij}
+    (s_{ij} - \bar s_i)^2}},
+
+with N thresholds from P participants and a t interval on N - P - 1 degrees of freedom.
+Participants with one session add nothing to the slope.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+from scipy import stats
+
+__all__ = ["PAPER", "group_summary", "learning"]
+
+#: The paper's group result (latency thresholds, 12 participants).
+PAPER = {"mean_ms": 15.0, "sd_ms": 3.1, "n": 12}
+
+SUMMARY_COLUMNS = ("method", "session", "n", "mean_ms", "sd_ms", "sem_ms", "ci_low_ms",
+                   "ci_high_ms", "median_ms", "min_ms", "max_ms", "flags")
+LEARNING_COLUMNS = ("method", "n_participants", "n_thresholds", "slope_ms_per_session",
+                    "ci_low", "ci_high", "p_value", "flags")
+
+
+def _describe(values: np.ndarray, level: float) -> dict:
+    n = int(values.size)
+    out = {"n": n, "mean_ms": float(values.mean()), "median_ms": float(np.median(values)),
+           "min_ms": float(values.min()), "max_ms": float(values.max())}
+    if n > 1:
+        sd = float(values.std(ddof=1))
+        sem = sd / math.sqrt(n)
+        h = float(stats.t.ppf((1 + level) / 2, n - 1)) * sem
+        out.update(sd_ms=sd, sem_ms=sem, ci_low_ms=out["mean_ms"] - h,
+                   ci_high_ms=out["mean_ms"] + h, flags="")
+    else:
+        out.update(sd_ms=0.0, sem_ms=None, ci_low_ms=None, ci_high_ms=None,
+                   flags="one participant: no SD or interval")
+    return out
+
+
+def group_summary(thresholds: pd.DataFrame, *, level: float = 0.95) -> pd.DataFrame:
+    """Group statistics per method and session (see the module notes).
+
+    Parameters
+    ----------
+    thresholds : DataFrame
+        Rows of ``thresholds.csv``; only staircase ``all`` is used.
+    level : float
+        Coverage of the interval for the mean.
+
+    Returns
+    -------
+    DataFrame with :data:`SUMMARY_COLUMNS`; ``session`` is the session number as text, or
+    ``all`` for each participant's mean over sessions.
+    """
+    rows = []
+    comb = thresholds[thresholds["staircase"].astype(str) == "all"]
+    for method, g in comb.groupby("method", sort=False):
+        for ses, gs in sorted(g.groupby("session"), key=lambda kv: int(kv[0])):
+            rows.append({"method": method, "session": str(ses),
+                         **_describe(gs["threshold_ms"].to_numpy(float), level)})
+        if g["session"].nunique() > 1:
+            per = g.groupby("participant")["threshold_ms"].mean().to_numpy(float)
+            rows.append({"method": method, "session": "all", **_describe(per, level)})
+    return pd.DataFrame(rows, columns=list(SUMMARY_COLUMNS))
+
+
+def learning(thresholds: pd.DataFrame, *, level: float = 0.95) -> pd.DataFrame:
+    """The within-participant change of threshold per session, per method, with its interval.
+
+    Returns
+    -------
+    DataFrame with :data:`LEARNING_COLUMNS` (a negative slope: thresholds fell). Without
+    repeated sessions the slope is 0 and has no interval, and ``flags`` says why.
+    """
+    rows = []
+    comb = thresholds[thresholds["staircase"].astype(str) == "all"]
+    for method, g in comb.groupby("method", sort=False):
+        s = g["session"].to_numpy(float)
+        t = g["threshold_ms"].to_numpy(float)
+        pid = g["participant"].astype(str).to_numpy()
+        sc = s.copy()
+        tc = t.copy()
+        for p in np.unique(pid):
+            m = pid == p
+            sc[m] -= s[m].mean()
+            tc[m] -= t[m].mean()
+        sxx = float((sc**2).sum())
+        n_p = int(np.unique(pid).size)
+        df = int(t.size - n_p - 1)
+        row = {"method": method, "n_participants": n_p, "n_thresholds": int(t.size)}
+        if sxx == 0:
+            rows.append({**row, "slope_ms_per_session": 0.0, "ci_low": None, "ci_high": None,
+                         "p_value": None, "flags": "one session per participant: no slope"})
+            continue
+        b = float((sc * tc).sum() / sxx)
+        if df < 1:
+            rows.append({**row, "slope_ms_per_session": b, "ci_low": None, "ci_high": None,
+                         "p_value": None,
+                         "flags": "too few repeated sessions for an interval"})
+            continue
+        resid = tc - b * sc
+        se = math.sqrt(float((resid**2).sum()) / df / sxx)
+        h = float(stats.t.ppf((1 + level) / 2, df)) * se
+        p = float(2 * stats.t.sf(abs(b) / se, df)) if se > 0 else 0.0
+        rows.append({**row, "slope_ms_per_session": b, "ci_low": b - h, "ci_high": b + h,
+                     "p_value": p, "flags": ""})
+    return pd.DataFrame(rows, columns=list(LEARNING_COLUMNS))

@@ -1,0 +1,377 @@
+"""``latency-lab analyze``: a data directory into thresholds, group statistics, figures, reports.
+
+:func:`analyze` writes, into ``REPORT_DIR``:
+
+``thresholds.csv``
+    One row per participant, session, staircase (``0``, ``1``, ... or ``all``) and method
+    (``reversals``, ``ml_<function>``): ``participant, session, staircase, method,
+    threshold_ms, ci_low_ms, ci_high_ms, flags``, then ``sd_ms, n_trials, n_reversals,
+    p_threshold, slope, lapse, deviance, deviance_p, true_threshold_ms`` (the last only for
+    simulated studies). Empty cells: not applicable.
+``summary.csv``
+    Group statistics per method and session (:func:`analysis.group.group_summary`).
+``learning.csv``
+    The within-participant slope of threshold over sessions, per method.
+``summary.json``
+    All of the above plus the options, the paper's figures, the notes and versions.
+``figures/``
+    PNG figures (:mod:`analysis.figures`).
+``report.md`` and ``report.html``
+    The human report; the HTML embeds its figures and needs no other file.
+``sub-<id>/ses-<n>/beh/``
+    The BIDS-style export (:mod:`analysis.bids`).
+
+Every file is written whole to a temporary name and renamed, so a crash leaves the previous
+report or the new one, not half of either. The data directory is only read.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+import math
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from analysis import figures as figs
+from analysis.bids import export_bids
+from analysis.estimates import THRESHOLD_COLUMNS, AnalysisOptions, session_thresholds
+from analysis.group import PAPER, group_summary, learning
+from analysis.load import DataError, StudyData, load_data
+
+__all__ = ["AnalysisResult", "analyze"]
+
+Progress = Callable[[int, int, str], Any]
+
+
+@dataclass
+class AnalysisResult:
+    """What :func:`analyze` computed and where it wrote it.
+
+    Attributes
+    ----------
+    thresholds, summary, learning : pandas.DataFrame
+    study : StudyData
+    out_dir : Path
+    files : dict of str to Path
+        Every file written, by role.
+    seconds : float
+    """
+
+    thresholds: pd.DataFrame
+    summary: pd.DataFrame
+    learning: pd.DataFrame
+    study: StudyData
+    out_dir: Path
+    options: AnalysisOptions
+    files: dict[str, Path] = field(default_factory=dict)
+    seconds: float = 0.0
+
+    def group_row(self, method: str | None = None) -> dict[str, Any]:
+        """The group statistics of ``method`` (default the ML method) over participants."""
+        m = method or self.options.method
+        s = self.summary[self.summary["method"] == m]
+        pick = s[s["session"] == "all"] if (s["session"] == "all").any() else s.head(1)
+        return pick.iloc[0].to_dict() if len(pick) else {}
+
+
+def _write_text(path: Path, text: str) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, path)
+    return path
+
+
+def _csv(df: pd.DataFrame, path: Path) -> Path:
+    return _write_text(path, df.to_csv(index=False, float_format="%.6g", na_rep=""))
+
+
+def _jsonable(v: Any) -> Any:
+    if isinstance(v, dict):
+        return {str(k): _jsonable(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_jsonable(x) for x in v]
+    if isinstance(v, np.generic):
+        v = v.item()
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    if v is pd.NA or (isinstance(v, float) and math.isnan(v)):
+        return None
+    if isinstance(v, Path):
+        return str(v)
+    return v
+
+
+def _records(df: pd.DataFrame) -> list[dict[str, Any]]:
+    return [_jsonable({k: (None if (isinstance(v, float) and math.isnan(v)) else v)
+                       for k, v in r.items()}) for r in df.to_dict("records")]
+
+
+def _truth(study: StudyData) -> dict[tuple[str, int], float]:
+    if not study.truth:
+        return {}
+    out = {}
+    for t in study.truth.get("truth", []):
+        try:
+            out[(str(t["participant"]), int(t["session"]))] = float(t["threshold_ms"])
+        except (KeyError, TypeError, ValueError):
+            raise DataError(f"{study.root / 'simulation.json'}: a truth entry lacks "
+                            f"participant, session or threshold_ms") from None
+    return out
+
+
+def _fmt(v: Any, nd: int = 2) -> str:
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return ""
+    if isinstance(v, float):
+        return f"{v:.{nd}f}"
+    return str(v)
+
+
+def _md_table(df: pd.DataFrame, cols: list[str]) -> str:
+    head = "| " + " | ".join(cols) + " |\n|" + "|".join("---" for _ in cols) + "|\n"
+    body = "".join("| " + " | ".join(_fmt(r[c]) for c in cols) + " |\n"
+                   for r in df.to_dict("records"))
+    return head + body
+
+
+def _html_table(df: pd.DataFrame, cols: list[str]) -> str:
+    head = "".join(f"<th>{html.escape(c)}</th>" for c in cols)
+    body = "".join("<tr>" + "".join(f"<td>{html.escape(_fmt(r[c]))}</td>" for c in cols)
+                   + "</tr>" for r in df.to_dict("records"))
+    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+
+
+def _group_line(res: AnalysisResult) -> str:
+    g = res.group_row()
+    if not g:
+        return "No group result."
+    sd = _fmt(g.get("sd_ms"), 1)
+    ci = (f", {int(res.options.ci_level * 100)} % CI of the mean [{_fmt(g['ci_low_ms'], 1)}, "
+          f"{_fmt(g['ci_high_ms'], 1)}] ms" if g.get("ci_low_ms") is not None
+          and not pd.isna(g.get("ci_low_ms")) else "")
+    return (f"Group threshold ({g['method']}): {g['mean_ms']:.1f} ms, SD {sd} ms across "
+            f"{g['n']} participants{ci}. The paper: {PAPER['mean_ms']} ms, SD "
+            f"{PAPER['sd_ms']} ms across {PAPER['n']} participants.")
+
+
+def _methods(o: AnalysisOptions, study: StudyData) -> list[str]:
+    used = sorted({s.study.reversals_used for s in study.sessions})
+    k = o.reversals if o.reversals else (
+        f"{'/'.join(map(str, used))} (the study config's reversals_used)")
+    lapse = (f"free in [{o.lapse[0]:g}, {o.lapse[1]:g}]" if isinstance(o.lapse, tuple)
+             else f"fixed at {o.lapse:g}")
+    return [
+        f"reversals: the mean of each staircase's last {k} counted reversals, skipping the "
+        f"first {o.skip}; staircase 'all' is the mean of the staircases. No interval: "
+        f"successive reversals are correlated, so one from their SD would be too narrow.",
+        f"{o.method}: maximum-likelihood fit of all main-phase trials (and of each "
+        f"staircase's), guess rate 0.5, lapse rate {lapse}, the threshold at the staircases' "
+        f"target proportion correct and bounded by their floor and ceiling. "
+        f"{o.ci_level:.0%} intervals: {'expanded ' if o.expanded else ''}{o.ci_kind} "
+        f"bootstrap, {o.n_boot} samples per set. Goodness of fit: the deviance and its "
+        f"parametric-bootstrap p-value (Wichmann & Hill 2001).",
+    ]
+
+
+def _report_md(res: AnalysisResult, fig_files: dict[str, Path]) -> str:
+    o = res.options
+    comb = res.thresholds[res.thresholds["staircase"] == "all"]
+    lines = [
+        "# Latency threshold report", "",
+        f"Data: `{res.study.root}` ({len(res.study.sessions)} sessions, "
+        f"{len(res.study.participants)} participants).", "",
+        _group_line(res), "",
+        "## Methods", "",
+        *[f"* {m}" for m in _methods(o, res.study)], "",
+        "## Group", "",
+        _md_table(res.summary, ["method", "session", "n", "mean_ms", "sd_ms", "ci_low_ms",
+                                "ci_high_ms", "median_ms", "flags"]),
+        "## Learning across sessions", "",
+        _md_table(res.learning, ["method", "n_participants", "n_thresholds",
+                                 "slope_ms_per_session", "ci_low", "ci_high", "p_value",
+                                 "flags"]),
+        "## Thresholds", "",
+        _md_table(comb, ["participant", "session", "method", "threshold_ms", "ci_low_ms",
+                         "ci_high_ms", "flags"]),
+        "All rows, per staircase too: `thresholds.csv`.", "",
+        "## Figures", "",
+    ]
+    for name, p in fig_files.items():
+        lines += [f"![{name}]({p.relative_to(res.out_dir).as_posix()})", ""]
+    if res.study.notes:
+        lines += ["## Notes", ""] + [f"* {n}" for n in res.study.notes] + [""]
+    lines += [f"Analysed in {res.seconds:.1f} s with latency-lab "
+              f"{_software_version()}.", ""]
+    return "\n".join(lines)
+
+
+_CSS = ("body{font-family:system-ui,sans-serif;max-width:60rem;margin:2rem auto;padding:0 1rem;"
+        "color:#222}table{border-collapse:collapse;font-size:.85rem;margin:.5rem 0 1.5rem}"
+        "td,th{border:1px solid #ccc;padding:.2rem .5rem;text-align:right}th{background:#eee}"
+        "img{max-width:100%;border:1px solid #ddd;margin:.5rem 0}code{background:#f4f4f4}")
+
+
+def _report_html(res: AnalysisResult, fig_files: dict[str, Path]) -> str:
+    comb = res.thresholds[res.thresholds["staircase"] == "all"]
+    parts = [f"<!doctype html><html><head><meta charset='utf-8'><title>Latency threshold "
+             f"report</title><style>{_CSS}</style></head><body>",
+             "<h1>Latency threshold report</h1>",
+             f"<p>Data: <code>{html.escape(str(res.study.root))}</code> "
+             f"({len(res.study.sessions)} sessions, {len(res.study.participants)} "
+             f"participants).</p>",
+             f"<p><strong>{html.escape(_group_line(res))}</strong></p>",
+             "<h2>Methods</h2><ul>" + "".join(
+                 f"<li>{html.escape(m)}</li>" for m in _methods(res.options, res.study))
+             + "</ul>",
+             "<h2>Group</h2>",
+             _html_table(res.summary, ["method", "session", "n", "mean_ms", "sd_ms",
+                                       "ci_low_ms", "ci_high_ms", "median_ms", "flags"]),
+             "<h2>Learning across sessions</h2>",
+             _html_table(res.learning, ["method", "n_participants", "n_thresholds",
+                                        "slope_ms_per_session", "ci_low", "ci_high",
+                                        "p_value", "flags"]),
+             "<h2>Thresholds</h2>",
+             _html_table(comb, ["participant", "session", "method", "threshold_ms",
+                                "ci_low_ms", "ci_high_ms", "flags"]),
+             "<h2>Figures</h2>"]
+    for name, p in fig_files.items():
+        data = base64.b64encode(p.read_bytes()).decode("ascii")
+        parts.append(f"<figure><img alt='{html.escape(name)}' "
+                     f"src='data:image/png;base64,{data}'><figcaption>"
+                     f"{html.escape(name)}</figcaption></figure>")
+    if res.study.notes:
+        parts.append("<h2>Notes</h2><ul>" + "".join(f"<li>{html.escape(n)}</li>"
+                                                    for n in res.study.notes) + "</ul>")
+    parts.append(f"<p><small>Analysed in {res.seconds:.1f} s with latency-lab "
+                 f"{html.escape(_software_version())}.</small></p></body></html>\n")
+    return "\n".join(parts)
+
+
+def _software_version() -> str:
+    try:
+        from importlib.metadata import version
+
+        return version("latency-lab")
+    except Exception:  # pragma: no cover - running from a tree that is not installed
+        return "unknown"
+
+
+def analyze(data_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str],
+            options: AnalysisOptions | None = None, *, progress: Progress | None = None,
+            figures: bool = True, bids: bool = True) -> AnalysisResult:
+    """Analyse every session of ``data_dir`` and write the report to ``out_dir``.
+
+    Parameters
+    ----------
+    data_dir, out_dir : path-like
+        ``out_dir`` is created; it must not be ``data_dir``.
+    options : AnalysisOptions, optional
+    progress : callable, optional
+        ``(done, total, what)``: sessions loaded, sessions fitted, participants drawn.
+    figures, bids : bool
+        Draw the figures; write the BIDS export.
+
+    Raises
+    ------
+    DataError, protocols.TrialLogError
+        Bad data (see :func:`analysis.load.load_data`), naming the file.
+    """
+    t0 = time.perf_counter()
+    opts = options or AnalysisOptions()
+    data = Path(data_dir)
+    out = Path(out_dir)
+    if out.resolve() == data.resolve():
+        raise DataError(f"{out}: the report directory must not be the data directory")
+    study = load_data(data, progress=None if progress is None else
+                      (lambda d, n: progress(d, n, "loading sessions")))
+    truth = _truth(study)
+    rows: list[dict[str, Any]] = []
+    fits: dict[tuple[str, int, str], Any] = {}
+    n = len(study.sessions)
+    if progress is not None:
+        progress(0, n, "fitting")
+    for i, sd in enumerate(study.sessions):
+        r, f = session_thresholds(sd, opts, true_threshold_ms=truth.get((sd.participant,
+                                                                          sd.session)))
+        rows += r
+        for k, v in f.items():
+            fits[(sd.participant, sd.session, k)] = v
+        if progress is not None:
+            progress(i + 1, n, "fitting")
+    thr = pd.DataFrame(rows, columns=list(THRESHOLD_COLUMNS))
+    thr["staircase"] = thr["staircase"].astype(str)
+    if not truth:
+        thr = thr.drop(columns=["true_threshold_ms"])
+    summ = group_summary(thr, level=opts.ci_level)
+    learn = learning(thr, level=opts.ci_level)
+    out.mkdir(parents=True, exist_ok=True)
+    res = AnalysisResult(thr, summ, learn, study, out, opts)
+    res.files["thresholds"] = _csv(thr, out / "thresholds.csv")
+    res.files["summary"] = _csv(summ, out / "summary.csv")
+    res.files["learning"] = _csv(learn, out / "learning.csv")
+
+    fig_files: dict[str, Path] = {}
+    if figures:
+        fd = out / "figures"
+        ml = thr[thr["method"] == opts.method]
+        if progress is not None:
+            progress(0, len(study.participants), "figures")
+        for i, p in enumerate(study.participants):
+            ses = [s for s in study.sessions if s.participant == p]
+            prow = thr[thr["participant"] == p]
+            fig_files[f"staircases sub-{p}"] = figs.staircase_figure(
+                ses, prow, opts.method, fd / f"staircases_sub-{p}.png")
+            pf = {(s.session, "all"): fits[(p, s.session, "all")] for s in ses}
+            cis = {}
+            for s in ses:
+                r = ml[(ml["participant"] == p) & (ml["session"] == s.session)
+                       & (ml["staircase"] == "all")]
+                if len(r):
+                    cis[s.session] = (float(r["ci_low_ms"].iloc[0]),
+                                      float(r["ci_high_ms"].iloc[0]))
+            fig_files[f"psychometric sub-{p}"] = figs.psychometric_figure(
+                ses, pf, fd / f"psychometric_sub-{p}.png", ci=cis)
+            if progress is not None:
+                progress(i + 1, len(study.participants), "figures")
+        fig_files["threshold distribution"] = figs.threshold_figure(
+            thr, opts.method, fd / "thresholds.png")
+        fig_files["learning"] = figs.learning_figure(thr, learn, opts.method,
+                                                     fd / "learning.png")
+        res.files.update({f"figure:{k}": v for k, v in fig_files.items()})
+    if bids:
+        res.files.update({f"bids:{k}": v for k, v in export_bids(study, out).items()})
+    res.seconds = time.perf_counter() - t0
+    res.files["report_md"] = _write_text(out / "report.md", _report_md(res, fig_files))
+    res.files["report_html"] = _write_text(out / "report.html", _report_html(
+        res, fig_files))
+    summary = {
+        "format": "latency-lab-analysis", "version": 1,
+        "software_version": _software_version(), "data_dir": str(data),
+        "options": opts.to_dict(), "sessions": len(study.sessions),
+        "participants": study.participants, "paper": PAPER,
+        "group": _records(summ), "learning": _records(learn), "notes": study.notes,
+        "seconds": res.seconds,
+    }
+    if truth:
+        comb = thr[(thr["staircase"] == "all")]
+        summary["truth"] = {
+            m: {"bias_ms": float((g["threshold_ms"] - g["true_threshold_ms"]).mean()),
+                "rmse_ms": float(np.sqrt(((g["threshold_ms"]
+                                           - g["true_threshold_ms"]) ** 2).mean())),
+                **({"ci_coverage": float(((g["ci_low_ms"] <= g["true_threshold_ms"])
+                                          & (g["true_threshold_ms"] <= g["ci_high_ms"]))
+                                         .mean())} if g["ci_low_ms"].notna().all() else {})}
+            for m, g in comb.groupby("method")}
+    res.files["summary_json"] = _write_text(out / "summary.json",
+                                            json.dumps(_jsonable(summary), indent=2) + "\n")
+    return res

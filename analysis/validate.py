@@ -1,0 +1,121 @@
+"""Validation of the fits by simulation: interval coverage, and the cost of bootstrap precision.
+
+:func:`simulate_staircases` runs a study design against a simulated observer in memory (the
+same :class:`protocols.Staircase` as real sessions); :func:`ci_coverage` fits many such
+datasets and counts how often each kind of 95 % interval covers the observer's true
+threshold; :func:`bootstrap_cost` measures the run time of an interval against its Monte Carlo
+error for several bootstrap counts. ``latency-lab bench --only analysis.coverage`` and
+``--only analysis.bootstrap_cost`` print them.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from protocols import StudyConfig, fit_psychometric, psychometric
+from protocols.staircase import Staircase
+
+__all__ = ["bootstrap_cost", "ci_coverage", "simulate_staircases"]
+
+
+def simulate_staircases(study: StudyConfig, threshold_ms: float, slope: float, lapse: float,
+                        rng: np.random.Generator, *, function: str = "weibull"
+                        ) -> tuple[np.ndarray, np.ndarray]:
+    """Levels and responses of one simulated session's staircases (run one after another)."""
+    xs: list[float] = []
+    ys: list[bool] = []
+    for cfg in study.staircases:
+        s = Staircase(cfg)
+        while not s.finished:
+            p = float(psychometric(s.level, threshold_ms, slope, function=function,  # type: ignore
+                                   lapse=lapse))
+            c = bool(rng.random() < p)
+            xs.append(s.level)
+            ys.append(c)
+            s.update(c)
+    return np.array(xs), np.array(ys)
+
+
+def _range(study: StudyConfig) -> tuple[float, float]:
+    return (min(c.floor_ms for c in study.staircases),
+            max(c.ceiling_ms for c in study.staircases))
+
+
+def ci_coverage(n_datasets: int = 500, *, study: StudyConfig | None = None,
+                threshold_ms: float = 15.0, sd_ms: float = 3.1, slope: float = 3.5,
+                lapse: float = 0.02, n_boot: int = 1000, level: float = 0.95,
+                seed: int = 0) -> dict[str, Any]:
+    """How often each interval covers the true threshold, over simulated datasets.
+
+    Each dataset's observer has a threshold drawn from N(``threshold_ms``, ``sd_ms``) (at
+    least 2 ms), a Weibull slope and a lapse rate; the fit has its defaults (Weibull, lapse
+    free in [0, 0.06], threshold at 70.7 %).
+
+    Returns
+    -------
+    dict
+        ``coverage_expanded`` (the default interval), ``coverage_parametric`` (plain
+        percentile), ``coverage_nonparametric``, ``bias_ms``, ``rmse_ms``, the median widths,
+        ``datasets``, ``seconds``.
+    """
+    study = study or StudyConfig()
+    rng = np.random.default_rng([seed, 77])
+    hits = {"expanded": 0, "parametric": 0, "nonparametric": 0}
+    widths: dict[str, list[float]] = {k: [] for k in hits}
+    err = []
+    t0 = time.perf_counter()
+    for i in range(n_datasets):
+        th = max(2.0, float(rng.normal(threshold_ms, sd_ms)))
+        x, y = simulate_staircases(study, th, slope, lapse, rng)
+        f = fit_psychometric(x, y, stimulus_range=_range(study), n_boot=n_boot, seed=seed + i)
+        err.append(f.threshold() - th)
+        for kind, kw in (("expanded", {}), ("parametric", {"expanded": False}),
+                         ("nonparametric", {"kind": "nonparametric"})):
+            lo, hi = f.ci(level=level, **kw)  # type: ignore[arg-type]
+            hits[kind] += lo <= th <= hi
+            widths[kind].append(hi - lo)
+    e = np.array(err)
+    out: dict[str, Any] = {f"coverage_{k}": v / n_datasets for k, v in hits.items()}
+    out.update({f"median_width_{k}_ms": float(np.median(v)) for k, v in widths.items()})
+    out.update(bias_ms=float(e.mean()), rmse_ms=float(np.sqrt((e**2).mean())),
+               datasets=n_datasets, level=level, n_boot=n_boot,
+               seconds=time.perf_counter() - t0)
+    return out
+
+
+def bootstrap_cost(counts: tuple[int, ...] = (100, 300, 1000, 3000), *, datasets: int = 3,
+                   replicates: int = 10, reference: int = 20000, seed: int = 0,
+                   study: StudyConfig | None = None) -> list[dict[str, Any]]:
+    """Run time of the default interval against its Monte Carlo error, per bootstrap count.
+
+    For each of ``datasets`` simulated sessions, the interval is computed ``replicates`` times
+    with different bootstrap seeds at each count, and once with ``reference`` samples; the
+    error is the RMS difference of the interval's ends from the reference's.
+    """
+    study = study or StudyConfig()
+    rng = np.random.default_rng([seed, 78])
+    data = [simulate_staircases(study, 15.0, 3.5, 0.02, rng) for _ in range(datasets)]
+    refs = []
+    for d, (x, y) in enumerate(data):
+        f = fit_psychometric(x, y, stimulus_range=_range(study), n_boot=reference,
+                             seed=10_000 + d)
+        refs.append(np.array(f.ci()))
+    rows = []
+    for n in counts:
+        sq = []
+        times = []
+        for d, (x, y) in enumerate(data):
+            for r in range(replicates):
+                t0 = time.perf_counter()
+                f = fit_psychometric(x, y, stimulus_range=_range(study), n_boot=n,
+                                     seed=1000 * d + r)
+                ci = np.array(f.ci())
+                times.append(time.perf_counter() - t0)
+                sq.append(((ci - refs[d]) ** 2).mean())
+        rows.append({"n_boot": n, "seconds_median": float(np.median(times)),
+                     "ci_error_ms": float(np.sqrt(np.mean(sq))),
+                     "datasets": datasets, "replicates": replicates, "reference": reference})
+    return rows

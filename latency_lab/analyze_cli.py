@@ -1,0 +1,108 @@
+"""``latency-lab analyze DATA_DIR --out REPORT_DIR``: thresholds, group statistics, report."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from typing import Any
+
+__all__ = ["parse_lapse", "register"]
+
+
+def parse_lapse(text: str) -> float | tuple[float, float]:
+    """``free`` (0 to 0.06), ``LO:HI`` (free between), or a number (fixed)."""
+    t = text.strip().lower()
+    if t == "free":
+        return (0.0, 0.06)
+    try:
+        if ":" in t:
+            lo, hi = (float(v) for v in t.split(":", 1))
+            return (lo, hi)
+        return float(t)
+    except ValueError:
+        raise ValueError(f"--lapse {text!r}: expected 'free', LO:HI or a number") from None
+
+
+def register(sub: Any) -> None:
+    p = sub.add_parser(
+        "analyze", help="trial logs into thresholds, group statistics, figures and a report",
+        description="Read every session in DATA_DIR (sub-<id>/ses-<n>/), estimate each "
+                    "session's thresholds (reversal averages and a maximum-likelihood fit "
+                    "with bootstrap confidence intervals), summarise the group and the "
+                    "learning across sessions, and write thresholds.csv, summary.csv, "
+                    "learning.csv, summary.json, figures/, report.md, a self-contained "
+                    "report.html and a BIDS-style export into REPORT_DIR.")
+    p.add_argument("data_dir", metavar="DATA_DIR")
+    p.add_argument("--out", required=True, metavar="REPORT_DIR")
+    p.add_argument("--function", choices=("weibull", "logistic", "normal"), default="weibull",
+                   help="psychometric function of the ML fit (default weibull)")
+    p.add_argument("--lapse", default="free", metavar="SPEC",
+                   help="lapse rate: 'free' (in [0, 0.06], the default), LO:HI, or a number "
+                        "to fix it")
+    p.add_argument("--p-threshold", type=float, default=None, metavar="P",
+                   help="proportion correct of the threshold (default: the staircases' "
+                        "target, 0.707 for 2-down-1-up)")
+    p.add_argument("--bootstrap", type=int, default=1000, metavar="N",
+                   help="bootstrap samples per set (default 1000)")
+    p.add_argument("--ci", choices=("expanded", "parametric", "nonparametric"),
+                   default="expanded",
+                   help="interval: the parametric bootstrap expanded over the slope (the "
+                        "default), plain parametric, or non-parametric")
+    p.add_argument("--ci-level", type=float, default=0.95, metavar="C")
+    p.add_argument("--reversals", type=int, default=None, metavar="K",
+                   help="reversals averaged (default: the study config's reversals_used)")
+    p.add_argument("--skip", type=int, default=0, metavar="k",
+                   help="reversals skipped at the start of each staircase")
+    p.add_argument("--no-per-staircase", action="store_true",
+                   help="fit only all trials together, not each staircase too")
+    p.add_argument("--no-figures", action="store_true")
+    p.add_argument("--no-bids", action="store_true")
+    p.add_argument("--seed", type=int, default=0, help="bootstrap seed")
+    p.add_argument("--json", action="store_true", help="print summary.json to stdout")
+    p.set_defaults(func=_cmd)
+
+
+def print_group(res: Any) -> None:
+    """The group table beside the paper's result."""
+    from analysis import PAPER
+
+    rows = res.summary[res.summary["session"] == "all"]
+    if rows.empty:
+        rows = res.summary
+    print(f"{'method':<12} {'session':>7} {'n':>3} {'mean ms':>8} {'SD ms':>6} "
+          f"{'95% CI of mean':>16}")
+    for r in rows.to_dict("records"):
+        ci = ("" if r["ci_low_ms"] is None or (isinstance(r["ci_low_ms"], float)
+                                               and math.isnan(r["ci_low_ms"]))
+              else f"[{r['ci_low_ms']:.1f}, {r['ci_high_ms']:.1f}]")
+        print(f"{r['method']:<12} {r['session']:>7} {r['n']:>3} {r['mean_ms']:>8.1f} "
+              f"{r['sd_ms']:>6.1f} {ci:>16}")
+    print(f"{'paper':<12} {'':>7} {PAPER['n']:>3} {PAPER['mean_ms']:>8.1f} "
+          f"{PAPER['sd_ms']:>6.1f}")
+
+
+def _cmd(args: argparse.Namespace) -> int:
+    from analysis import AnalysisOptions, analyze
+    from latency_lab.progress import progress
+
+    lapse = parse_lapse(args.lapse)
+    opts = AnalysisOptions(
+        reversals=args.reversals, skip=args.skip, function=args.function, lapse=lapse,
+        p_threshold=args.p_threshold, n_boot=args.bootstrap, ci_level=args.ci_level,
+        ci_kind="nonparametric" if args.ci == "nonparametric" else "parametric",
+        expanded=args.ci == "expanded", per_staircase_fits=not args.no_per_staircase,
+        seed=args.seed)
+    with progress("analyze") as cb:
+        res = analyze(args.data_dir, args.out, opts, progress=cb,
+                      figures=not args.no_figures, bids=not args.no_bids)
+    if args.json:
+        print((res.out_dir / "summary.json").read_text(), end="")
+        return 0
+    print_group(res)
+    for n in res.study.notes:
+        print(f"note: {n}")
+    print(f"{len(res.study.sessions)} sessions of {len(res.study.participants)} participants "
+          f"analysed in {res.seconds:.1f} s")
+    print(f"report: {res.files['report_html']}")
+    print(f"thresholds: {res.files['thresholds']}")
+    return 0

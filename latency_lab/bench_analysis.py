@@ -1,0 +1,180 @@
+"""Benchmarks of the fits and the analysis (``latency-lab bench --only analysis.*``).
+
+``analysis.fit``
+    One participant's fit plus its default 95 % interval (the expanded parametric bootstrap,
+    1000 samples per set) on a simulated session of the default design, per function; the
+    goal is at most 0.2 s. Alongside, the plain 1000-sample parametric interval, and the
+    ratio to psignifit 4's time for one fit of the same kind of data (live when psignifit
+    is installed, else the time recorded by ``scripts/psignifit_reference.py``).
+``analysis.psignifit``
+    Agreement with psignifit 4's ``threshold(0.707)`` on the recorded reference datasets
+    (``tests/data/psignifit_fits.json``): the largest and median differences per function;
+    the goal is within 1 ms.
+``analysis.coverage``
+    Over 500 simulated datasets (60 with ``--quick``), how often each 95 % interval covers
+    the true threshold; the goal for the default interval is 92-98 %.
+``analysis.bootstrap_cost``
+    Run time against CI error (RMS distance of the interval's ends from a 20 000-sample
+    reference) for 100, 300, 1000 and 3000 bootstrap samples.
+``analysis.report``
+    ``analyze`` of a simulated study of 12 participants: fits, figures, reports, export.
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["bench_bootstrap_cost", "bench_coverage", "bench_fit", "bench_psignifit",
+           "bench_report"]
+
+_REF = Path(__file__).resolve().parents[1] / "tests" / "data" / "psignifit_fits.json"
+FIT_GOAL_S = 0.2
+
+
+def _reference() -> dict[str, Any] | None:
+    try:
+        return json.loads(_REF.read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def _psignifit_seconds(fn: str, data: dict[str, Any], repeat: int) -> tuple[float | None, str]:
+    """psignifit's time for one fit: live (median of runs) if it is installed, else recorded."""
+    try:
+        import warnings
+
+        import psignifit  # type: ignore[import-not-found]
+    except ImportError:
+        ref = _reference()
+        if not ref:
+            return None, "unavailable"
+        key = "weibull" if fn == "weibull" else "normal"
+        secs = [d["psignifit"][key]["seconds"] for d in ref["datasets"]]
+        return (float(statistics.median(secs)),
+                f"recorded by scripts/psignifit_reference.py ({key})")
+    arr = np.column_stack([data["levels_ms"], data["n_correct"], data["n_trials"]])
+    if fn == "weibull":
+        arr = arr[arr[:, 0] > 0]
+        arr[:, 0] = np.log(arr[:, 0])
+        rng = (float(np.log(0.5)), float(np.log(100.0)))
+    else:
+        rng = (0.0, 100.0)
+    sig = {"weibull": "weibull", "logistic": "logistic", "normal": "norm"}[fn]
+    times = []
+    for _ in range(max(1, min(repeat, 3))):
+        t0 = time.perf_counter()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            psignifit.psignifit(arr, sigmoid=sig, experiment_type="2AFC",
+                                stimulus_range=rng, verbose=False)
+        times.append(time.perf_counter() - t0)
+    return float(statistics.median(times)), f"live, this run (median of {len(times)})"
+
+
+def bench_fit(*, quick: bool = False, repeat: int = 5) -> list[dict[str, Any]]:
+    from analysis.validate import simulate_staircases
+    from protocols import StudyConfig, fit_psychometric
+
+    study = StudyConfig()
+    x, y = simulate_staircases(study, 15.0, 3.5, 0.02, np.random.default_rng(5))
+    lv = np.unique(x)
+    data = {"levels_ms": lv, "n_correct": [int(y[x == v].sum()) for v in lv],
+            "n_trials": [int((x == v).sum()) for v in lv]}
+    rows = []
+    for fn in ("weibull", "logistic", "normal"):
+        fit_psychometric(x, y, function=fn, stimulus_range=(0, 100)).ci()  # compile, warm
+        ts, tp = [], []
+        for r in range(repeat):
+            t0 = time.perf_counter()
+            f = fit_psychometric(x, y, function=fn, stimulus_range=(0, 100), seed=r)
+            lo, hi = f.ci()
+            ts.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            g = fit_psychometric(x, y, function=fn, stimulus_range=(0, 100), seed=r)
+            g.ci(expanded=False)
+            tp.append(time.perf_counter() - t0)
+        med = statistics.median(ts)
+        psig, how = ((None, "skipped (--quick)") if quick
+                     else _psignifit_seconds(fn, data, repeat))
+        rows.append({
+            "function": fn, "trials": int(x.size), "threshold_ms": round(f.threshold(), 3),
+            "ci_low_ms": round(lo, 3), "ci_high_ms": round(hi, 3),
+            "seconds_fit_and_default_ci": med,
+            "seconds_fit_and_plain_ci_1000": statistics.median(tp),
+            "goal_seconds": FIT_GOAL_S, "goal_met": med <= FIT_GOAL_S,
+            "psignifit_seconds_one_fit": psig, "psignifit_timing": how,
+            "speedup_vs_psignifit": (psig / med) if psig else None,
+        })
+    return rows
+
+
+def bench_psignifit(*, quick: bool = False, repeat: int = 1) -> list[dict[str, Any]]:
+    from protocols import fit_psychometric
+
+    ref = _reference()
+    if ref is None:
+        return [{"error": f"no reference file {_REF}"}]
+    lo, hi = ref["stimulus_range_ms"]
+    by_fn: dict[str, list[float]] = {}
+    for d in ref["datasets"][: 10 if quick else None]:
+        for fn, r in d["psignifit"].items():
+            f = fit_psychometric(d["levels_ms"], d["n_correct"], n_trials=d["n_trials"],
+                                 function=fn, stimulus_range=(lo, hi))
+            by_fn.setdefault(fn, []).append(f.threshold(0.707) - r["threshold_0707_ms"])
+    rows = []
+    for fn, diffs in by_fn.items():
+        a = np.abs(np.array(diffs))
+        rows.append({"function": fn, "datasets": len(diffs),
+                     "max_abs_diff_ms": float(a.max()), "median_abs_diff_ms": float(
+                         np.median(a)), "mean_diff_ms": float(np.mean(diffs)),
+                     "goal_ms": 1.0, "goal_met": bool(a.max() < 1.0),
+                     "psignifit_version": ref.get("psignifit_version")})
+    return rows
+
+
+def bench_coverage(*, quick: bool = False, repeat: int = 1) -> list[dict[str, Any]]:
+    from analysis.validate import ci_coverage
+
+    r = ci_coverage(60 if quick else 500, seed=1)
+    r["goal"] = "default (expanded) 95 % interval covers 92-98 %"
+    r["goal_met"] = 0.92 <= r["coverage_expanded"] <= 0.98
+    return [r]
+
+
+def bench_bootstrap_cost(*, quick: bool = False, repeat: int = 1) -> list[dict[str, Any]]:
+    from analysis.validate import bootstrap_cost
+
+    if quick:
+        return bootstrap_cost((100, 300), datasets=1, replicates=3, reference=3000)
+    return bootstrap_cost()
+
+
+def bench_report(*, quick: bool = False, repeat: int = 1) -> list[dict[str, Any]]:
+    from analysis import AnalysisOptions, analyze
+    from protocols import simulate_study
+
+    n = 3 if quick else 12
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        simulate_study(Path(tmp) / "data", participants=None, n=n, seed=2)
+        t_sim = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        res = analyze(Path(tmp) / "data", Path(tmp) / "report",
+                      AnalysisOptions(n_boot=1000))
+        t_an = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        analyze(Path(tmp) / "data", Path(tmp) / "report2", AnalysisOptions(n_boot=1000),
+                figures=False, bids=False)
+        t_fit = time.perf_counter() - t0
+    g = res.group_row()
+    return [{"participants": n, "sessions": len(res.study.sessions),
+             "seconds_simulate": t_sim, "seconds_analyze": t_an,
+             "seconds_analyze_without_figures": t_fit, "group_mean_ms": g.get("mean_ms"),
+             "group_sd_ms": g.get("sd_ms")}]

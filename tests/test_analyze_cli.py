@@ -1,0 +1,118 @@
+"""``latency-lab analyze``: output, one-line errors, and a progress bar on a real terminal."""
+
+from __future__ import annotations
+
+import fcntl
+import json
+import os
+import pty
+import select
+import struct
+import subprocess
+import sys
+import termios
+import time
+
+import pandas as pd
+import pytest
+
+from latency_lab.analyze_cli import parse_lapse
+from latency_lab.cli import main
+from protocols import draw_participants, simulate_study
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    d = tmp_path_factory.mktemp("cli") / "data"
+    simulate_study(d, participants=draw_participants(3, seed=8), seed=8)
+    return d
+
+
+def _one_line(capsys, code, args, *needles):
+    assert main(args) == code
+    err = capsys.readouterr().err
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "Traceback" not in err, err
+    for n in needles:
+        assert n in lines[0], lines[0]
+
+
+def test_analyze_prints_the_group_beside_the_paper(data, tmp_path, capsys):
+    out = tmp_path / "rep"
+    assert main(["analyze", str(data), "--out", str(out), "--bootstrap", "100",
+                 "--no-figures"]) == 0
+    text = capsys.readouterr().out
+    assert "ml_weibull" in text and "reversals" in text
+    assert "paper" in text and "15.0" in text and "3.1" in text
+    assert f"report: {out / 'report.html'}" in text
+    thr = pd.read_csv(out / "thresholds.csv", dtype={"staircase": str})
+    assert set(thr["participant"]) == {"S01", "S02", "S03"}
+    assert not (out / "figures").exists()
+
+
+def test_analyze_options_reach_the_fit(data, tmp_path, capsys):
+    out = tmp_path / "rep"
+    assert main(["analyze", str(data), "--out", str(out), "--bootstrap", "50", "--function",
+                 "logistic", "--lapse", "0.01", "--ci", "nonparametric", "--reversals", "6",
+                 "--no-per-staircase", "--no-figures", "--no-bids", "--json"]) == 0
+    js = json.loads(capsys.readouterr().out)
+    assert js["options"]["function"] == "logistic" and js["options"]["lapse"] == 0.01
+    assert js["options"]["ci_kind"] == "nonparametric" and js["options"]["reversals"] == 6
+    thr = pd.read_csv(out / "thresholds.csv", dtype={"staircase": str})
+    ml = thr[thr["method"] == "ml_logistic"]
+    assert list(ml["staircase"]) == ["all"] * 3
+    assert (ml["lapse"] == 0.01).all()
+    assert not list(out.glob("sub-*"))
+
+
+def test_bad_input_is_one_line(data, tmp_path, capsys):
+    _one_line(capsys, 2, ["analyze", str(tmp_path / "none"), "--out", str(tmp_path / "r")],
+              "no such data directory")
+    (tmp_path / "empty").mkdir()
+    _one_line(capsys, 2, ["analyze", str(tmp_path / "empty"), "--out", str(tmp_path / "r")],
+              "no sessions found")
+    _one_line(capsys, 2, ["analyze", str(data), "--out", str(tmp_path / "r"), "--lapse",
+                          "often"], "--lapse 'often'")
+    _one_line(capsys, 2, ["analyze", str(data), "--out", str(tmp_path / "r"), "--bootstrap",
+                          "2"], "analysis option n_boot")
+    _one_line(capsys, 2, ["analyze", str(data), "--out", str(data)], "must not be the data")
+
+
+def test_parse_lapse():
+    assert parse_lapse("free") == (0.0, 0.06)
+    assert parse_lapse("0:0.1") == (0.0, 0.1)
+    assert parse_lapse("0.02") == 0.02
+
+
+@pytest.mark.subprocess
+def test_a_progress_bar_appears_on_a_terminal_only(data, tmp_path):
+    """Run in a real pty: the bar shows after its delay; with a pipe, stderr stays clean."""
+    cmd = [sys.executable, "-m", "latency_lab", "analyze", str(data), "--out",
+           str(tmp_path / "a"), "--bootstrap", "3000"]
+    master, slave = pty.openpty()
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 30, 100, 0, 0))
+    env = dict(os.environ)
+    p = subprocess.Popen(cmd, stdin=slave, stdout=slave, stderr=slave, env=env)
+    os.close(slave)
+    buf = b""
+    deadline = time.monotonic() + 240
+    while time.monotonic() < deadline:
+        r, _, _ = select.select([master], [], [], 0.5)
+        if r:
+            try:
+                chunk = os.read(master, 65536)
+            except OSError:
+                break
+            if not chunk:
+                break
+            buf += chunk
+        elif p.poll() is not None:
+            break
+    assert p.wait(timeout=60) == 0
+    os.close(master)
+    text = buf.decode(errors="replace")
+    assert "analyze: fitting" in text and "%|" in text, text[-2000:]
+    piped = subprocess.run([*cmd[:-1], "100", "--no-figures"], capture_output=True,
+                           text=True, timeout=240)
+    assert piped.returncode == 0
+    assert piped.stderr == ""
