@@ -32,6 +32,7 @@ import html
 import json
 import math
 import os
+import shutil
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -268,7 +269,8 @@ def _software_version() -> str:
 
 def analyze(data_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str],
             options: AnalysisOptions | None = None, *, progress: Progress | None = None,
-            figures: bool = True, bids: bool = True) -> AnalysisResult:
+            figures: bool = True, bids: bool = True,
+            extra_figures: dict[str, Path] | None = None) -> AnalysisResult:
     """Analyse every session of ``data_dir`` and write the report to ``out_dir``.
 
     Parameters
@@ -280,6 +282,9 @@ def analyze(data_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str],
         ``(done, total, what)``: sessions loaded, sessions fitted, participants drawn.
     figures, bids : bool
         Draw the figures; write the BIDS export.
+    extra_figures : dict of str to Path, optional
+        More PNG figures (by caption) to put in the reports, e.g. the demo's frame strip;
+        files outside ``out_dir`` are copied into ``out_dir/figures``.
 
     Raises
     ------
@@ -347,7 +352,17 @@ def analyze(data_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str],
             thr, opts.method, fd / "thresholds.png")
         fig_files["learning"] = figs.learning_figure(thr, learn, opts.method,
                                                      fd / "learning.png")
-        res.files.update({f"figure:{k}": v for k, v in fig_files.items()})
+    for cap, src in (extra_figures or {}).items():
+        src = Path(src)
+        if not src.is_file():
+            raise FileNotFoundError(f"{src}: no such figure")
+        dst = src
+        if not src.resolve().is_relative_to(out.resolve()):
+            dst = out / "figures" / src.name
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(src, dst)
+        fig_files[cap] = dst
+    res.files.update({f"figure:{k}": v for k, v in fig_files.items()})
     if bids:
         res.files.update({f"bids:{k}": v for k, v in export_bids(study, out).items()})
     res.seconds = time.perf_counter() - t0

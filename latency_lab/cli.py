@@ -41,7 +41,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from latency_lab import analyze_cli, bench, demo, simulate_cli, tracker_cli
+    from latency_lab import analyze_cli, bench, demo, replay, simulate_cli, tracker_cli
 
     parser = _Parser(
         prog=PROG,
@@ -52,6 +52,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub.required = True
     demo.register(sub)
     analyze_cli.register(sub)
+    replay.register(sub)
     bench.register(sub)
     simulate_cli.register(sub)
     tracker_cli.register(sub)

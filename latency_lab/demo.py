@@ -1,48 +1,146 @@
-"""``latency-lab demo``: the main job on embedded defaults.
+"""``latency-lab demo``: the main job, a complete simulated study on embedded defaults.
 
-Until the renderer, protocols and analysis packages land, the demo runs the tracker pipeline
-end to end and checks it as it goes: synthetic head sway, inverse kinematics to quantised
-encoder counts, the high-rate stream framing with injected corruption, parsing and unwrapping,
-forward kinematics back to eye positions, and the delay line that injects latency.
+1. **Tracker.** Synthetic head sway (0.15 m at 0.5 Hz, 5 kHz) through inverse kinematics to
+   quantised encoder counts, the high-rate stream framing with 1 % of frames corrupted,
+   the parser, unwrapping and forward kinematics back to eye positions, and the delay line,
+   each checked as it goes (:func:`run_tracker_demo`).
+2. **Study.** Twelve simulated participants with thresholds drawn like the paper's
+   (15.0 ms, SD 3.1 ms), each running one session of two interleaved 2-down-1-up staircases
+   through the real session runner. Every interval goes through the delay line at its
+   latency and the JIT simulator per scanline in metrics-only mode
+   (:class:`latency_lab.pipeline.SimulatedDisplay`); the observer answers from the latency
+   the renderer measured.
+3. **Frames.** A strip of rendered frames for the first participant: the same head motion at
+   0 ms, at that participant's threshold and at 40 ms, each with its error image.
+4. **Analysis.** ``analyze`` of the data into the report, with the group beside the paper.
+
+``--out DIR`` (default ``./latency-lab-demo``) receives ``DIR/data`` (in the format of real
+sessions) and ``DIR/report``. A directory that a previous demo wrote is replaced; any other
+non-empty directory is refused unless ``--force``.
 """
 
 from __future__ import annotations
 
 import argparse
+import shutil
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["register", "run_tracker_demo"]
+__all__ = ["register", "run_demo", "run_tracker_demo"]
+
+MARKER = ".latency-lab-demo"
 
 
 def register(sub: Any) -> None:
     p = sub.add_parser(
-        "demo", help="run the main job on embedded defaults",
-        description="Run the tracker pipeline end to end on embedded defaults: synthetic sway "
-                    "-> IK -> encoder counts -> stream frames (1%% corrupted) -> parser -> FK "
-                    "-> delay line. Nothing to configure.")
-    p.add_argument("--duration", type=float, default=10.0, metavar="S",
-                   help="seconds of synthetic sway (default 10)")
-    p.add_argument("--latency-ms", type=float, default=15.0, metavar="L",
-                   help="latency to inject (default 15 ms, the paper's mean threshold)")
+        "demo", help="run the main job: a complete simulated study, then its report",
+        description="A complete simulated study on embedded defaults: tracker pipeline "
+                    "checks, 12 simulated participants (thresholds drawn like the paper's) "
+                    "with the delay line and the JIT simulator in the loop, a frame strip, "
+                    "and the analysis report. Nothing to configure.")
+    p.add_argument("--out", metavar="DIR", default="latency-lab-demo",
+                   help="where to write data/ and report/ (default ./latency-lab-demo)")
+    p.add_argument("--participants", type=int, default=12, metavar="N")
     p.add_argument("--seed", type=int, default=1)
-    p.add_argument("--out", metavar="DIR", help="also write the recorded trace into DIR")
+    p.add_argument("--force", action="store_true",
+                   help="write into a non-empty directory that no demo wrote")
     p.set_defaults(func=_cmd)
 
 
 def _cmd(args: argparse.Namespace) -> int:
     from latency_lab.cli import CLIError
 
-    if not 0 < args.duration <= 600:
-        raise CLIError("demo: --duration must be in (0, 600] seconds")
-    if not 0 <= args.latency_ms <= 1000:
-        raise CLIError("demo: --latency-ms must be in [0, 1000]")
-    report = run_tracker_demo(duration_s=args.duration, latency_ms=args.latency_ms,
-                              seed=args.seed, out_dir=args.out, echo=print)
-    return 0 if report["ok"] else 1
+    if not 1 <= args.participants <= 500:
+        raise CLIError("demo: --participants must be in [1, 500]")
+    res = run_demo(args.out, participants=args.participants, seed=args.seed,
+                   force=args.force, echo=print)
+    return 0 if res["ok"] else 1
+
+
+def _prepare(out: Path, force: bool) -> None:
+    if out.exists() and not out.is_dir():
+        raise FileExistsError(f"{out}: exists and is not a directory")
+    if out.is_dir() and any(out.iterdir()):
+        if (out / MARKER).exists():
+            for sub in ("data", "report"):
+                if (out / sub).exists():
+                    shutil.rmtree(out / sub)
+        elif not force:
+            raise FileExistsError(f"{out}: not empty and not written by a demo; choose another "
+                                  f"--out or give --force")
+    out.mkdir(parents=True, exist_ok=True)
+    (out / MARKER).write_text("written by latency-lab demo; rerunning the demo replaces "
+                              "data/ and report/\n")
+
+
+def run_demo(out_dir: str | Path = "latency-lab-demo", *, participants: int = 12,
+             seed: int = 1, force: bool = False, echo: Any = print) -> dict[str, Any]:
+    """Run the whole demo (see the module notes); returns its figures and paths."""
+    from analysis import AnalysisOptions, analyze
+    from latency_lab.analyze_cli import print_group
+    from latency_lab.pipeline import SimulatedDisplay, default_renderer, frame_strip
+    from latency_lab.progress import progress
+    from protocols import draw_participants, simulate_study
+
+    t_all = time.perf_counter()
+    out = Path(out_dir)
+    _prepare(out, force)
+    data, report = out / "data", out / "report"
+
+    echo("latency-lab demo: a simulated latency-threshold study, end to end")
+    echo("[1/4] tracker pipeline")
+    trk = run_tracker_demo(duration_s=30.0, latency_ms=15.0, seed=seed, echo=echo)
+    track = trk["track"]
+
+    echo(f"[2/4] study: {participants} simulated participants, two interleaved 2-down-1-up "
+         f"staircases each, delay line + JIT simulator (per scanline, metrics only) per "
+         f"interval")
+    t0 = time.perf_counter()
+    renderer = default_renderer()
+    people = draw_participants(participants, seed=seed)
+    count = {"intervals": 0}
+
+    def factory(p: Any, s: int) -> SimulatedDisplay:
+        def tally(*_: Any) -> None:
+            count["intervals"] += 1
+
+        return SimulatedDisplay(track, renderer, seed=p.seed + s, on_interval=tally)
+
+    with progress("demo") as cb:
+        results = simulate_study(data, participants=people, presenter_factory=factory,
+                                 seed=seed, progress=lambda d, n: cb(d, n, "sessions"))
+    t_study = time.perf_counter() - t0
+    trials = sum(r.n_trials for r in results)
+    echo(f"      {trials} trials, {count['intervals']} intervals rendered in {t_study:.1f} s; "
+         f"data: {data}")
+
+    echo("[3/4] frame strip")
+    first = people[0]
+    lats = sorted({0.0, round(first.threshold_ms * 2) / 2, 40.0})
+    strip = frame_strip(track, lats, report / "figures" / "frame_strip.png",
+                        renderer=renderer, seed=seed)
+    echo(f"      {first.participant} at " + ", ".join(
+        f"{lat:g} ms: swim {sw:.2f} px, RMSE {e:.1f}" for lat, sw, e in
+        zip(strip["latencies_ms"], strip["swim_px"], strip["rmse"], strict=True)))
+
+    echo("[4/4] analysis")
+    with progress("analyze") as cb:
+        res = analyze(data, report, AnalysisOptions(), progress=cb,
+                      extra_figures={"frame strip": Path(strip["path"])})
+    print_group(res)
+    truth = np.array([p.threshold_ms for p in people])
+    echo(f"simulated participants' true thresholds: {truth.mean():.1f} ms, SD "
+         f"{truth.std(ddof=1) if truth.size > 1 else 0.0:.1f} ms")
+    secs = time.perf_counter() - t_all
+    echo(f"report: {res.files['report_html']}")
+    echo(f"data:   {data}")
+    echo(f"demo finished in {secs:.1f} s" + ("" if trk["ok"] else " (tracker checks FAILED)"))
+    return {"ok": bool(trk["ok"]), "seconds": secs, "trials": trials,
+            "intervals": count["intervals"], "report": res, "strip": strip,
+            "data": data, "report_dir": report}
 
 
 def run_tracker_demo(
@@ -61,8 +159,6 @@ def run_tracker_demo(
 
     checks: list[tuple[str, bool]] = []
     url = f"synthetic://sway?amplitude_m=0.15&freq_hz=0.5&rate_hz=5000&duration_s={duration_s:g}"
-    echo("latency-lab demo: the tracker pipeline (the simulated study joins it as the renderer,"
-         " protocols and analysis land)")
 
     # 1. Synthetic sway through inverse kinematics to quantised counts.
     t0 = time.perf_counter()
@@ -144,8 +240,11 @@ def run_tracker_demo(
     for name, c in checks:
         if not c:
             echo(f"  CHECK FAILED: {name}")
-    echo("demo: all checks passed" if ok else "demo: some checks FAILED")
+    echo("      tracker: all checks passed" if ok else "      tracker: some checks FAILED")
+    from latency_lab.pipeline import EyeTrack
+
+    track = EyeTrack(t_ns, left, right, samples[intact], rig, float(src.rate_hz), url)
     return {"ok": ok, "samples": n, "frames_recovered": len(frames),
             "frames_damaged": int(damaged.size), "eye_error_max_mm": float(err_mm.max()),
-            "swim_peak_mm": float(swim_mm.max()), "checks": dict(checks)}
+            "swim_peak_mm": float(swim_mm.max()), "checks": dict(checks), "track": track}
 

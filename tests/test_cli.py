@@ -135,10 +135,41 @@ def test_record_from_emulated_device_over_pty_and_disconnect_keeps_data(tmp_path
     assert 3000 < len(tr.samples) <= 5001
 
 
-def test_demo_runs_and_passes_its_checks(capsys):
-    assert main(["demo", "--duration", "2"]) == 0
-    out = capsys.readouterr().out
-    assert "all checks passed" in out and "recovered" in out
+def test_demo_runs_the_study_and_writes_data_and_report(capsys, tmp_path):
+    from analysis import load_data
+
+    out = tmp_path / "demo"
+    assert main(["demo", "--out", str(out), "--participants", "3"]) == 0
+    text = capsys.readouterr().out
+    assert "tracker: all checks passed" in text and "recovered" in text
+    assert "paper" in text and "15.0" in text
+    assert f"report: {out / 'report' / 'report.html'}" in text
+    assert f"data:   {out / 'data'}" in text
+    data = load_data(out / "data")  # the format of real sessions
+    assert [s.participant for s in data.sessions] == ["S01", "S02", "S03"]
+    main_rows = data.sessions[0].main
+    # the JIT simulator measured each latency interval: injected latency plus its baseline
+    gap = main_rows["measured_latency_ms"] - main_rows["latency_ms"]
+    assert gap.between(0.1, 0.6).all()
+    big = main_rows[main_rows["latency_ms"] >= 10]
+    assert len(big) and (big["swim_latency_px"] > big["swim_reference_px"]).all()
+    hdr = data.sessions[0].header["display"]
+    assert hdr["mode"] == "simulated" and hdr["baseline_latency_ms"] > 0
+    rep = out / "report"
+    for f in ("report.html", "thresholds.csv", "figures/frame_strip.png",
+              "figures/thresholds.png"):
+        assert (rep / f).exists(), f
+    assert "frame strip" in (rep / "report.html").read_text()
+    # a rerun replaces the demo's own output; a foreign directory is refused
+    assert main(["demo", "--out", str(out), "--participants", "2"]) == 0
+    capsys.readouterr()
+    assert len(load_data(out / "data").sessions) == 2
+    other = tmp_path / "mine"
+    other.mkdir()
+    (other / "keep.txt").write_text("precious")
+    _one_line_error(capsys, 2, ["demo", "--out", str(other)], "not written by a demo",
+                    "--force")
+    assert (other / "keep.txt").read_text() == "precious"
 
 
 def test_bench_quick_parser_json(capsys):

@@ -1,0 +1,274 @@
+"""The wiring of one trial interval: tracker -> eye poses -> delay line -> JIT renderer.
+
+The libraries do not import each other; this module composes them (the application owns the
+wiring, as the architecture says):
+
+* :class:`EyeTrack` holds eye poses at the tracker rate, got from any tracker source through
+  the arm's forward kinematics (synthetic sway is inverse-kinematics'd to quantised encoder
+  counts and back, so the poses carry the encoders' quantisation);
+* :class:`SimulatedDisplay` is a session presenter (``protocols.Presenter``) that runs each
+  interval through the whole pipeline in simulated time: a window of the track, the delay
+  line at the interval's latency, the JIT simulator per scanline (metrics only by default),
+  and reports the measured motion-to-photon latency and swim back to the session, which logs
+  them in ``measured_latency_ms`` and ``swim_*_px``.
+
+Time inside an interval is integer nanoseconds from the interval's onset; the simulated
+raster starts there. The renderer needs poses up to each line's latch, so an interval of
+``D`` seconds shows the ``floor(D / frame)`` frames that it holds whole.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["EyeTrack", "SimulatedDisplay", "default_renderer", "frame_strip",
+           "interval_timelines"]
+
+
+@dataclass
+class EyeTrack:
+    """Eye poses at the tracker rate, with the samples they came from.
+
+    Attributes
+    ----------
+    t_ns : (N,) int64
+        Sample times (strictly increasing).
+    left_m, right_m : (N, 3) float64
+        Eye positions in display coordinates.
+    samples : tracker.Samples
+        The raw samples (counts), for traces.
+    rig : tracker.Rig
+    rate_hz : float
+    url : str
+    """
+
+    t_ns: np.ndarray
+    left_m: np.ndarray
+    right_m: np.ndarray
+    samples: Any
+    rig: Any
+    rate_hz: float
+    url: str
+
+    @classmethod
+    def from_source(cls, url: str, *, duration_s: float | None = None) -> EyeTrack:
+        """Read a finite tracker source (``synthetic://...&duration_s=``, ``replay://``)."""
+        from tracker import open_source
+
+        with open_source(url) as src:
+            samples = src.read_all()
+            rig = src.rig
+            rate = float(src.rate_hz)
+        if duration_s is not None:
+            samples = samples[samples.t_ns - samples.t_ns[0] <= round(duration_s * 1e9)]
+        if len(samples) < 2:
+            raise ValueError(f"{url}: the tracker source gave fewer than 2 samples")
+        left, right, _ = rig.eyes_from_counts(samples.counts)
+        return cls(np.asarray(samples.t_ns, np.int64), left, right, samples, rig, rate, url)
+
+    def __len__(self) -> int:
+        return int(self.t_ns.size)
+
+    @property
+    def duration_ns(self) -> int:
+        return int(self.t_ns[-1] - self.t_ns[0])
+
+
+def interval_timelines(track: EyeTrack, start: int, n: int, latency_ns: int, *,
+                       pre: int) -> tuple[Any, Any, np.ndarray]:
+    """The delayed and the true pose timelines of track samples ``start .. start + n - 1``.
+
+    Times are shifted so that sample ``start`` is at 0; the delay line is fed from ``pre``
+    samples earlier, so that the delayed pose exists from the interval's onset.
+    Returns ``(delayed, truth, sample_index)``.
+    """
+    from renderer_sim import PoseTimeline
+    from tracker import DelayLine
+
+    lo = start - pre
+    t = track.t_ns[lo:start + n] - track.t_ns[start]
+    poses = np.hstack([track.left_m[lo:start + n], track.right_m[lo:start + n]])
+    dl = DelayLine(6, int(latency_ns), max_latency_ns=max(int(latency_ns), 1) + 1)
+    dl.push(t, poses)
+    q = t[pre:]
+    d = dl.query(q)
+    if not d.valid.all():
+        raise ValueError("the delay line had no sample for part of the interval "
+                         "(pre-roll shorter than the latency)")
+    delayed = PoseTimeline(q, d.pose[:, :3], d.pose[:, 3:], sample_t_ns=d.sample_t_ns)
+    truth = PoseTimeline(q, poses[pre:, :3], poses[pre:, 3:])
+    return delayed, truth, np.arange(start, start + n)
+
+
+@dataclass
+class SimulatedDisplay:
+    """A session presenter that runs every interval through the delay line and the JIT simulator.
+
+    Parameters
+    ----------
+    track : EyeTrack
+        The head motion; each interval uses a window of it, chosen at random.
+    renderer : renderer_sim.JITRenderer, optional
+        Default: the VGA per-scanline renderer on the built-in light field's geometry.
+    seed : int
+        Chooses the windows.
+    save_traces : bool
+        Write each interval's tracker trace where the session asks (``info.trace_path``).
+    on_interval : callable, optional
+        Called with ``(info, delayed, truth, metrics)`` after each interval (frame strips).
+    """
+
+    track: EyeTrack
+    renderer: Any = None
+    seed: int = 0
+    save_traces: bool = False
+    on_interval: Any = None
+    display_info: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.renderer is None:
+            self.renderer = default_renderer()
+        self._rng = np.random.default_rng([self.seed, 31])
+        m = self.renderer.config.mode
+        host = self.renderer.config.host
+        self.display_info = {
+            "mode": "simulated", "video_mode": m.name, "refresh_hz": m.refresh_hz,
+            "policy": str(self.renderer.config.policy), "tracker": self.track.url,
+            "tracker_rate_hz": self.track.rate_hz, "metrics_only": True,
+            "baseline_latency_ms": host.delay_ns / 1e6,
+            "baseline_method": "the simulator's host-loop delay (no physical display)",
+        }
+
+    # -- the presenter protocol -----------------------------------------------------------
+    def show(self, kind: str, text: str) -> None:
+        return None
+
+    def wait_continue(self, kind: str) -> None:
+        return None
+
+    def present_interval(self, info: Any) -> Any:
+        from protocols import IntervalResult
+
+        rate = self.track.rate_hz
+        n = round(info.duration_s * rate)
+        lat_ns = round(info.latency_ms * 1e6)
+        pre = math.ceil((lat_ns + self.renderer.config.host.delay_ns) * rate / 1e9) + 2
+        if pre + n >= len(self.track):
+            raise ValueError(f"the eye track ({len(self.track)} samples) is too short for an "
+                             f"interval of {n} samples at {info.latency_ms:g} ms")
+        start = int(self._rng.integers(pre, len(self.track) - n))
+        delayed, truth, idx = interval_timelines(self.track, start, n, lat_ns, pre=pre)
+        m = self.renderer.config.mode
+        n_frames = int(m.ns_to_ticks(int(delayed.t_ns[-1]))) // m.frame_ticks
+        if n_frames < 1:
+            raise ValueError(f"an interval of {info.duration_s:g} s holds no complete frame")
+        met = self.renderer.metrics(delayed, range(n_frames), truth=truth)
+        measured = float(np.mean(met["latency_mean_ms"]))
+        swim = float(np.sqrt(np.mean(met["swim_rms_px"] ** 2)))
+        trace = None
+        if self.save_traces:
+            trace = info.trace_path
+            self._write_trace(Path(info.session_dir) / trace, idx, info)
+        if self.on_interval is not None:
+            self.on_interval(info, delayed, truth, met)
+        return IntervalResult(info.latency_ms, measured, swim, trace,
+                              {"frames": n_frames, "latency_max_ms":
+                               float(np.max(met["latency_max_ms"]))})
+
+    def _write_trace(self, path: Path, idx: np.ndarray, info: Any) -> None:
+        from tracker import TraceWriter
+
+        path.parent.mkdir(parents=True, exist_ok=True)
+        s = self.track.samples[idx]
+        with TraceWriter(path, rig=self.track.rig, rate_hz=self.track.rate_hz,
+                         source=self.track.url, overwrite=True,
+                         extra_meta={"trial": info.trial, "interval": info.interval,
+                                     "latency_ms": info.latency_ms}) as w:
+            w.write(s, self.track.left_m[idx], self.track.right_m[idx])
+
+
+def default_renderer(lightfield: Any = None, **config: Any) -> Any:
+    """The paper's renderer: VGA at 60 Hz, per-scanline latch, fixed point, mono."""
+    from renderer_sim import JITRenderer, RenderConfig
+
+    lf = lightfield if lightfield is not None else _default_lf()
+    return JITRenderer(lf, RenderConfig(**config))
+
+
+_LF: Any = None
+
+
+def _default_lf() -> Any:
+    global _LF
+    if _LF is None:
+        from renderer_sim import synthetic_lightfield
+
+        _LF = synthetic_lightfield()
+    return _LF
+
+
+def frame_strip(track: EyeTrack, latencies_ms: list[float], path: str | os.PathLike[str], *,
+                renderer: Any = None, at_s: float = 1.0, seed: int = 0) -> dict[str, Any]:
+    """Render one frame per latency from the same head motion and save them side by side.
+
+    Each column is a rendered frame (per-scanline viewpoints, the delayed head pose) above
+    its difference from the zero-latency ideal frame, so that the image error that latency
+    causes while the head moves is visible. Returns the per-latency RMSE and swim.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    from renderer_sim import intensity_rmse
+
+    r = renderer if renderer is not None else default_renderer()
+    rate = track.rate_hz
+    m = r.config.mode
+    f = max(1, round(at_s * m.refresh_hz))
+    n = math.ceil((f + 2) * m.frame_ns * rate / 1e9) + 2
+    lat_max = round(max(latencies_ms) * 1e6)
+    pre = math.ceil((lat_max + r.config.host.delay_ns) * rate / 1e9) + 2
+    # Start where the head moves fastest, so that the difference shows.
+    v = np.abs(np.diff(track.left_m[:, 0]))
+    lo, hi = pre, len(track) - n - 1
+    if hi <= lo:
+        raise ValueError("the eye track is too short for a frame strip")
+    k = lo + int(np.argmax(v[lo:hi]))
+    start = max(lo, k - int(at_s * rate))
+    mask = r.view_mask()
+    out: dict[str, Any] = {"frame": f, "latencies_ms": list(latencies_ms), "rmse": [],
+                           "swim_px": []}
+    fig, axes = plt.subplots(2, len(latencies_ms), figsize=(3.2 * len(latencies_ms), 5.2),
+                             squeeze=False)
+    fig.subplots_adjust(left=0.02, right=0.98, top=0.9, bottom=0.02, wspace=0.05,
+                        hspace=0.12)
+    for j, lat in enumerate(latencies_ms):
+        delayed, truth, _ = interval_timelines(track, start, n, round(lat * 1e6), pre=pre)
+        res = r.render_frame(delayed, f, truth=truth)
+        img = res.image.astype(np.float64)
+        ideal = r.ideal_image(f, truth)
+        rmse = intensity_rmse(res.image, ideal, mask)
+        out["rmse"].append(rmse)
+        out["swim_px"].append(float(res.summary["swim_rms_px"]))
+        axes[0, j].imshow(img, cmap="gray", vmin=0, vmax=255, interpolation="nearest")
+        axes[0, j].set_title(f"{lat:g} ms: swim {res.summary['swim_rms_px']:.2f} px", fontsize=9)
+        axes[1, j].imshow(np.where(mask, img - ideal, 0.0), cmap="RdBu", vmin=-60, vmax=60,
+                          interpolation="nearest")
+        axes[1, j].set_title(f"minus ideal: RMSE {rmse:.1f} grey levels", fontsize=8)
+        for ax in axes[:, j]:
+            ax.set_axis_off()
+    fig.suptitle(f"Frame {f} from the same head motion at each latency (per-scanline "
+                 f"viewpoints, {m.name})", fontsize=9)
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(p, dpi=80)
+    plt.close(fig)
+    out["path"] = str(p)
+    return out

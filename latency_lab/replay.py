@@ -1,0 +1,265 @@
+"""``latency-lab replay TRACE``: a logged tracker trace through the delay line and the simulator.
+
+The trace's eye poses (as recorded, from the arm's counts) go through the delay line at
+``--latency-ms`` and into the JIT renderer simulator with the chosen viewpoint-update policy
+(``--update``). It writes into ``--out``:
+
+``metrics.csv``
+    One row per frame: ``frame, t_s``, the measured motion-to-photon latency
+    (``latency_mean_ms``, ``latency_max_ms``), the registration error in
+    views (``s_err_rms``, ``s_err_max``) and in pixels of swim (``swim_rms_px``,
+    ``swim_max_px``), and ``flagged_lines``.
+``lines.csv`` (``--per-line``)
+    One row per drawn line of every frame: latch time, latency of its first and last pixel,
+    registration error and swim.
+``latency_across_frame.png``, ``registration_error.png``
+    Latency down the raster lines of the middle frame (it grows down the frame for
+    ``frame:K``, stays flat per scanline), and the registration error over time.
+``frames/`` (``--save-frames``), ``--video FILE``
+    The rendered frames.
+
+It prints the simulated seconds, the wall seconds and ``real-time factor: N`` (simulated
+seconds per wall second of simulation and output; loading the compiled kernels before it
+starts is timed apart).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["METRIC_COLUMNS", "register", "replay"]
+
+METRIC_COLUMNS = ("frame", "t_s", "latency_mean_ms", "latency_max_ms", "s_err_rms",
+                  "s_err_max", "swim_rms_px", "swim_max_px", "flagged_lines")
+LINE_COLUMNS = ("frame", "line", "eye", "latch_t_ns", "sample_t_ns", "latency_first_ms",
+                "latency_last_ms", "s_err_rms", "s_err_max", "swim_px", "flags")
+
+
+def register(sub: Any) -> None:
+    p = sub.add_parser(
+        "replay", help="replay a logged tracker trace through the delay line and the simulator",
+        description="Replay a tracker trace (tracker record, or a session's traces/) through "
+                    "the delay line at --latency-ms and the JIT light-field renderer "
+                    "simulator; write per-frame metrics, plots and optionally the frames.")
+    p.add_argument("trace", metavar="TRACE")
+    p.add_argument("--latency-ms", type=float, required=True, metavar="L",
+                   help="latency injected by the delay line")
+    p.add_argument("--update", default="scanline", metavar="POLICY",
+                   help="viewpoint update: pixel, scanline (the default, the hardware), "
+                        "lines:N or frame:K")
+    p.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="replay only the first S seconds")
+    p.add_argument("--out", default="replay-out", metavar="DIR",
+                   help="output directory (default ./replay-out)")
+    p.add_argument("--save-frames", action="store_true", help="write every frame as PNG")
+    p.add_argument("--video", metavar="FILE", help="write the frames as a video (imageio)")
+    p.add_argument("--per-line", action="store_true", help="also write lines.csv")
+    p.add_argument("--stereo", choices=("line", "field"), default=None,
+                   help="red/green anaglyph stereo, interlaced per line or per field")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.set_defaults(func=_cmd)
+
+
+def _write_csv(path: Path, cols: tuple[str, ...], rows: dict[str, np.ndarray]) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh)
+        w.writerow(cols)
+        n = len(rows[cols[0]])
+        for i in range(n):
+            w.writerow([_cell(rows[c][i]) for c in cols])
+    os.replace(tmp, path)
+
+
+def _cell(v: Any) -> str:
+    if isinstance(v, float | np.floating):
+        return f"{float(v):.6g}"
+    return str(int(v)) if isinstance(v, np.integer | int) else str(v)
+
+
+def replay(trace: str | os.PathLike[str], latency_ms: float, *, update: str = "scanline",
+           duration_s: float | None = None, out_dir: str | os.PathLike[str] = "replay-out",
+           save_frames: bool = False, video: str | None = None, per_line: bool = False,
+           stereo: str | None = None, plots: bool = True) -> dict[str, Any]:
+    """Replay ``trace`` at ``latency_ms`` (see the module notes); returns the summary."""
+    from renderer_sim import JITRenderer, PoseTimeline, RenderConfig, synthetic_lightfield
+    from tracker import DelayLine, read_trace
+
+    if not (np.isfinite(latency_ms) and 0 <= latency_ms <= 1000):
+        raise ValueError(f"--latency-ms must be in [0, 1000], got {latency_ms!r}")
+    if duration_s is not None and not duration_s > 0:
+        raise ValueError(f"--duration must be > 0, got {duration_s!r}")
+    tr = read_trace(trace, allow_truncated=True)
+    t = np.asarray(tr.samples.t_ns, np.int64)
+    if t.size < 2:
+        raise ValueError(f"{trace}: the trace holds fewer than 2 samples")
+    t = t - t[0]
+    keep = slice(None) if duration_s is None else t <= round(duration_s * 1e9)
+    t, left, right = t[keep], tr.left[keep], tr.right[keep]
+    if np.any(np.diff(t) <= 0):
+        raise ValueError(f"{trace}: sample times must increase")
+    cfg = RenderConfig(policy=update, stereo=stereo)  # the policy string is checked here
+    lat_ns = round(latency_ms * 1e6)
+    dl = DelayLine(6, lat_ns, max_latency_ns=lat_ns + 1)
+    dl.push(t, np.hstack([left, right]))
+    # The simulated raster starts once the delayed pose exists.
+    q = t[t >= t[0] + lat_ns]
+    if q.size < 2:
+        raise ValueError(f"{trace}: the trace is shorter than the latency")
+    d = dl.query(q)
+    cfg_host = cfg.host
+    # The raster starts once the host loop has latched a delayed pose.
+    t0 = int(q[0]) + cfg_host.delay_ns + cfg_host.period_ns
+    delayed = PoseTimeline(q - t0, d.pose[:, :3], d.pose[:, 3:], sample_t_ns=d.sample_t_ns - t0)
+    truth = PoseTimeline(q - t0, d.true_pose[:, :3], d.true_pose[:, 3:])
+    lf = synthetic_lightfield()
+    r = JITRenderer(lf, cfg)
+    m = cfg.mode
+    n_frames = int(m.ns_to_ticks(int(delayed.t_ns[-1]))) // m.frame_ticks
+    if n_frames < 1:
+        raise ValueError(f"{trace}: less than one frame of poses after the latency")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    sinks: list[Any] = []
+    if save_frames:
+        from renderer_sim.display import PngSequenceWriter
+
+        sinks.append(PngSequenceWriter(out / "frames"))
+    if video:
+        from renderer_sim.display import VideoWriter
+
+        sinks.append(VideoWriter(video, fps=m.refresh_hz))
+    lines: dict[str, list[np.ndarray]] = {c: [] for c in LINE_COLUMNS}
+    mid = n_frames // 2
+    mid_log = None
+    per_frame = bool(sinks or per_line or cfg.policy.kind == "pixel")
+    # Load (or compile) the kernels before the clock starts: the factor is the simulator's.
+    w0 = time.perf_counter()
+    if per_frame:
+        r.render_frame(delayed, 0, truth=truth, metrics_only=not sinks)
+    else:
+        r.metrics(delayed, range(1), truth=truth)
+    warm = time.perf_counter() - w0
+    w0 = time.perf_counter()
+    try:
+        if per_frame:
+            rows: dict[str, list[float]] = {c: [] for c in METRIC_COLUMNS}
+            for f in range(n_frames):
+                res = r.render_frame(delayed, f, truth=truth, metrics_only=not sinks)
+                for s in sinks:
+                    s.write(res.image)
+                rows["frame"].append(f)
+                for c in METRIC_COLUMNS[2:]:
+                    rows[c].append(res.summary[c])
+                lg = res.log
+                if f == mid:
+                    mid_log = lg
+                if per_line:
+                    lines["frame"].append(np.full(lg.line.size, f))
+                    lines["line"].append(lg.line)
+                    lines["eye"].append(lg.eye)
+                    lines["latch_t_ns"].append(lg.latch_t_ns)
+                    lines["sample_t_ns"].append(lg.sample_t_ns)
+                    lines["latency_first_ms"].append(lg.latency_first_ns / 1e6)
+                    lines["latency_last_ms"].append(lg.latency_last_ns / 1e6)
+                    lines["s_err_rms"].append(lg.s_err_rms)
+                    lines["s_err_max"].append(lg.s_err_max)
+                    lines["swim_px"].append(lg.swim_px)
+                    lines["flags"].append(lg.flags)
+            met = {c: np.asarray(v) for c, v in rows.items()}
+        else:
+            met = r.metrics(delayed, range(n_frames), truth=truth)
+            mid_log = r.render_frame(delayed, mid, truth=truth, metrics_only=True).log
+    finally:
+        for s in sinks:
+            s.close()
+    wall = time.perf_counter() - w0
+    met["t_s"] = np.asarray(met["frame"]) * m.frame_ns / 1e9
+    _write_csv(out / "metrics.csv", METRIC_COLUMNS, met)
+    files = {"metrics": out / "metrics.csv"}
+    if per_line:
+        _write_csv(out / "lines.csv", LINE_COLUMNS,
+                   {c: np.concatenate(v) for c, v in lines.items()})
+        files["lines"] = out / "lines.csv"
+    sim_s = n_frames * m.frame_ns / 1e9
+    if plots and mid_log is not None:
+        files.update(_plots(out, mid_log, met, latency_ms, str(cfg.policy), m.name))
+    if save_frames:
+        files["frames"] = out / "frames"
+    if video:
+        files["video"] = Path(video)
+    return {
+        "trace": str(trace), "latency_ms": latency_ms, "update": str(cfg.policy),
+        "frames": n_frames, "simulated_s": sim_s, "wall_s": wall, "warmup_s": warm,
+        "realtime_factor": sim_s / wall if wall > 0 else float("inf"),
+        "latency_mean_ms": float(np.mean(met["latency_mean_ms"])),
+        "latency_max_ms": float(np.max(met["latency_max_ms"])),
+        "swim_rms_px": float(np.sqrt(np.mean(np.asarray(met["swim_rms_px"]) ** 2))),
+        "s_err_rms": float(np.sqrt(np.mean(np.asarray(met["s_err_rms"]) ** 2))),
+        "files": {k: str(v) for k, v in files.items()},
+    }
+
+
+def _plots(out: Path, log: Any, met: dict[str, np.ndarray], latency_ms: float, policy: str,
+           mode: str) -> dict[str, Path]:
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    files = {}
+    fig, ax = plt.subplots(figsize=(6.5, 3.4))
+    fig.subplots_adjust(left=0.11, right=0.98, top=0.9, bottom=0.14)
+    ax.plot(log.line, log.latency_first_ns / 1e6, lw=1, label="first pixel of the line")
+    ax.plot(log.line, log.latency_last_ns / 1e6, lw=1, label="last pixel of the line")
+    ax.set_xlabel("raster line")
+    ax.set_ylabel("motion-to-photon latency (ms)")
+    ax.set_title(f"Latency across frame {log.frame} ({policy}, {latency_ms:g} ms injected, "
+                 f"{mode})", fontsize=9)
+    ax.legend(fontsize=7)
+    p = out / "latency_across_frame.png"
+    fig.savefig(p, dpi=90)
+    plt.close(fig)
+    files["latency_plot"] = p
+    fig, ax = plt.subplots(figsize=(6.5, 3.4))
+    fig.subplots_adjust(left=0.11, right=0.89, top=0.9, bottom=0.14)
+    ax.plot(met["t_s"], met["swim_rms_px"], lw=1, color="C0")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("swim RMS (px)", color="C0")
+    ax2 = ax.twinx()
+    ax2.plot(met["t_s"], met["s_err_rms"], lw=1, color="C1")
+    ax2.set_ylabel("registration error RMS (views)", color="C1")
+    ax.set_title(f"Registration error over time ({policy}, {latency_ms:g} ms)", fontsize=9)
+    p = out / "registration_error.png"
+    fig.savefig(p, dpi=90)
+    plt.close(fig)
+    files["error_plot"] = p
+    return files
+
+
+def _cmd(args: argparse.Namespace) -> int:
+    import json
+
+    res = replay(args.trace, args.latency_ms, update=args.update, duration_s=args.duration,
+                 out_dir=args.out, save_frames=args.save_frames, video=args.video,
+                 per_line=args.per_line, stereo=args.stereo)
+    if args.json:
+        print(json.dumps(res))
+        return 0
+    print(f"replayed {res['trace']} at {res['latency_ms']:g} ms, update {res['update']}: "
+          f"{res['frames']} frames")
+    print(f"measured latency: mean {res['latency_mean_ms']:.3f} ms, max "
+          f"{res['latency_max_ms']:.3f} ms; swim RMS {res['swim_rms_px']:.3f} px")
+    print(f"simulated seconds: {res['simulated_s']:.3f}")
+    print(f"wall seconds: {res['wall_s']:.3f} (kernels loaded in {res['warmup_s']:.2f} s "
+          f"before, not counted)")
+    print(f"real-time factor: {res['realtime_factor']:.1f}")
+    print(f"metrics: {res['files']['metrics']}")
+    return 0
