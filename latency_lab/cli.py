@@ -41,7 +41,15 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from latency_lab import analyze_cli, bench, demo, replay, simulate_cli, tracker_cli
+    from latency_lab import (
+        analyze_cli,
+        bench,
+        demo,
+        replay,
+        session,
+        simulate_cli,
+        tracker_cli,
+    )
 
     parser = _Parser(
         prog=PROG,
@@ -53,6 +61,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo.register(sub)
     analyze_cli.register(sub)
     replay.register(sub)
+    session.register(sub)
     bench.register(sub)
     simulate_cli.register(sub)
     tracker_cli.register(sub)

@@ -231,9 +231,17 @@ class QueueKeySource:
         """The window's key callback: ``window.on_key(source.push)``."""
         self._q.put((str(name), int(t_ns)))
 
+    def drain(self) -> list[tuple[str, int]]:
+        """Take every queued key event, oldest first."""
+        out = []
+        while True:
+            try:
+                out.append(self._q.get_nowait())
+            except queue.Empty:
+                return out
+
     def clear(self) -> None:
-        while not self._q.empty():
-            self._q.get_nowait()
+        self.drain()
 
     def get(self, timeout_s: float | None) -> tuple[str, int] | None:
         deadline = None if timeout_s is None else time.monotonic() + timeout_s

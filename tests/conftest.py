@@ -57,3 +57,27 @@ def emulator():
     yield make
     for e in made:
         e.kill()
+
+
+@pytest.fixture(scope="module")
+def xvfb():
+    """A private Xvfb server; DISPLAY points at it while the module's tests run."""
+    import signal
+    import subprocess
+    import tempfile
+
+    from helpers import start_xvfb
+
+    with tempfile.TemporaryFile() as log:
+        proc, name = start_xvfb(log)
+        try:
+            with pytest.MonkeyPatch.context() as mp:
+                mp.setenv("DISPLAY", name)
+                yield name
+        finally:
+            proc.send_signal(signal.SIGTERM)
+            try:
+                proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()

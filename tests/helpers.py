@@ -41,3 +41,85 @@ class Emulator:
             self.proc.kill()
         self.proc.communicate()
 
+
+
+# --------------------------------------------------------------------------- X11
+def display_in_use(n: int) -> bool:
+    import os
+
+    return os.path.exists(f"/tmp/.X11-unix/X{n}") or os.path.exists(f"/tmp/.X{n}-lock")
+
+
+def start_xvfb(log):
+    """Start Xvfb on the first free display number from :90; returns (process, name).
+
+    Xvfb must be installed (``apt-get install xvfb``): without it the window tests fail, they
+    do not skip.
+    """
+    import os
+    import shutil
+    import subprocess
+    import time
+
+    import pytest
+
+    exe = shutil.which("Xvfb")
+    if exe is None:
+        pytest.fail("Xvfb is not installed; the window tests need it: apt-get install xvfb",
+                    pytrace=False)
+    for n in range(90, 190):
+        if display_in_use(n):
+            continue
+        proc = subprocess.Popen([exe, f":{n}", "-screen", "0", "1024x768x24", "-nolisten",
+                                 "tcp"], stdin=subprocess.DEVNULL, stdout=log, stderr=log)
+        deadline = time.monotonic() + 15
+        while proc.poll() is None and time.monotonic() < deadline:
+            if os.path.exists(f"/tmp/.X11-unix/X{n}"):
+                return proc, f":{n}"
+            time.sleep(0.02)
+        if proc.poll() is None:  # never came up
+            proc.kill()
+        proc.wait()  # lost a race for this number, or failed: try the next
+    log.seek(0)
+    pytest.fail(f"could not start Xvfb: {log.read().decode(errors='replace')[-2000:]}",
+                pytrace=False)
+
+
+def xdotool(*args: str, timeout: float = 10) -> str:
+    """Run xdotool (``apt-get install xdotool``); its stdout, or AssertionError on failure."""
+    import shutil
+    import subprocess
+
+    import pytest
+
+    exe = shutil.which("xdotool")
+    if exe is None:
+        pytest.fail("xdotool is not installed; the key tests need it: apt-get install xdotool",
+                    pytrace=False)
+    r = subprocess.run([exe, *args], capture_output=True, text=True, timeout=timeout,
+                       stdin=subprocess.DEVNULL)
+    if r.returncode != 0:
+        raise AssertionError(f"xdotool {' '.join(args)} failed: {r.stderr.strip()}")
+    return r.stdout
+
+
+def find_window(title: str, timeout: float = 20) -> str:
+    """The X id of the window titled ``title``, once it is mapped and takes the focus."""
+    import time
+
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            wids = xdotool("search", "--name", title).split()
+        except AssertionError:  # not mapped yet: search finds nothing and exits 1
+            wids = []
+        if wids:
+            # A window can be found before it is viewable; focusing it then fails with
+            # BadMatch. Return it once it takes the focus.
+            try:
+                xdotool("windowfocus", "--sync", wids[0])
+                return wids[0]
+            except AssertionError:
+                pass
+        time.sleep(0.05)
+    raise AssertionError(f"xdotool found no window named {title!r}")

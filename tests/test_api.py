@@ -36,7 +36,8 @@ def test_all_lists_exactly_the_public_names(name):
                                   "analysis.group", "analysis.figures", "analysis.report",
                                   "analysis.bids", "analysis.validate",
                                   "latency_lab.progress", "latency_lab.analyze_cli",
-                                  "latency_lab.bench_analysis"])
+                                  "latency_lab.bench_analysis", "latency_lab.pipeline",
+                                  "latency_lab.replay", "latency_lab.session"])
 def test_submodule_all_names_exist(name):
     mod = importlib.import_module(name)
     assert mod.__all__

@@ -27,7 +27,8 @@ def test_version_through_python_dash_m():
 @pytest.mark.parametrize("args", [
     ["--help"], ["simulate", "--help"], ["tracker", "--help"], ["tracker", "emulate", "--help"],
     ["tracker", "record", "--help"], ["demo", "--help"], ["bench", "--help"],
-    ["tracker", "inspect", "--help"], ["analyze", "--help"],
+    ["tracker", "inspect", "--help"], ["analyze", "--help"], ["replay", "--help"],
+    ["session", "--help"],
 ])
 def test_every_subcommand_has_help(args, capsys):
     assert main(args) == 0

@@ -15,8 +15,6 @@ from __future__ import annotations
 
 import itertools
 import os
-import shutil
-import signal
 import struct
 import subprocess
 import sys
@@ -28,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import display_in_use, xdotool
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -511,52 +510,6 @@ def test_sinks_share_one_interface(tmp_path):
 # --------------------------------------------------------------------------------------------
 
 
-def _display_in_use(n: int) -> bool:
-    return os.path.exists(f"/tmp/.X11-unix/X{n}") or os.path.exists(f"/tmp/.X{n}-lock")
-
-
-@pytest.fixture(scope="module")
-def xvfb():
-    """A private Xvfb server; DISPLAY points at it while this module's tests run."""
-    exe = shutil.which("Xvfb")
-    if exe is None:
-        pytest.fail("Xvfb is not installed; the window tests need it: apt-get install xvfb",
-                    pytrace=False)
-    with tempfile.TemporaryFile() as log:
-        proc, name = _start_xvfb(exe, log)
-        try:
-            with pytest.MonkeyPatch.context() as mp:
-                mp.setenv("DISPLAY", name)
-                yield name
-        finally:
-            proc.send_signal(signal.SIGTERM)
-            try:
-                proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
-
-
-def _start_xvfb(exe: str, log) -> tuple[subprocess.Popen, str]:
-    """Start Xvfb on the first free display number from :90; returns it and its name."""
-    for n in range(90, 190):
-        if _display_in_use(n):
-            continue
-        proc = subprocess.Popen([exe, f":{n}", "-screen", "0", "1024x768x24", "-nolisten",
-                                 "tcp"], stdin=subprocess.DEVNULL, stdout=log, stderr=log)
-        deadline = time.monotonic() + 15
-        while proc.poll() is None and time.monotonic() < deadline:
-            if os.path.exists(f"/tmp/.X11-unix/X{n}"):
-                return proc, f":{n}"
-            time.sleep(0.02)
-        if proc.poll() is None:  # never came up
-            proc.kill()
-        proc.wait()  # lost a race for this number, or failed: try the next
-    log.seek(0)
-    pytest.fail(f"could not start Xvfb: {log.read().decode(errors='replace')[-2000:]}",
-                pytrace=False)
-
-
 @pytest.fixture
 def window(xvfb):
     """Open windows with ``window(w, h, **kwargs)``; all are closed at the end of the test."""
@@ -644,18 +597,6 @@ def test_window_uses_the_injected_clock(window):
     assert a.t_submit_ns == 5_000 and a.t_submit_ns < a.t_flip_done_ns < b.t_submit_ns < 5_100
 
 
-def _xdotool(*args: str, timeout: float = 10) -> str:
-    exe = shutil.which("xdotool")
-    if exe is None:
-        pytest.fail("xdotool is not installed; the key test needs it: apt-get install xdotool",
-                    pytrace=False)
-    r = subprocess.run([exe, *args], capture_output=True, text=True, timeout=timeout,
-                       stdin=subprocess.DEVNULL)
-    if r.returncode != 0:
-        raise AssertionError(f"xdotool {' '.join(args)} failed: {r.stderr.strip()}")
-    return r.stdout
-
-
 def test_window_receives_real_key_presses(window):
     title = f"latency-lab-keys-{os.getpid()}"
     win = window(64, 48, title=title)
@@ -666,14 +607,14 @@ def test_window_receives_real_key_presses(window):
     wids: list[str] = []
     while not wids and time.monotonic() < deadline:
         try:
-            wids = _xdotool("search", "--name", title).split()
+            wids = xdotool("search", "--name", title).split()
         except AssertionError:  # not mapped yet: search finds nothing and exits 1
             time.sleep(0.05)
     assert wids, f"xdotool found no window named {title!r}"
     assert not win.has_exit
     t_sent = time.monotonic_ns()
     # No window manager under Xvfb: focus the window directly (windowactivate needs one).
-    _xdotool("windowfocus", "--sync", wids[0], "key", "1", "Left", "space", "Escape")
+    xdotool("windowfocus", "--sync", wids[0], "key", "1", "Left", "space", "Escape")
     deadline = time.monotonic() + 10
     while len(got) < 4 and time.monotonic() < deadline:
         win.present(grey_ramp(48, 64))  # dispatches events
@@ -715,7 +656,7 @@ def test_window_close_and_bad_arguments(window):
 
 
 def _free_display_number() -> int:
-    return next(n for n in range(199, 400) if not _display_in_use(n))
+    return next(n for n in range(199, 400) if not display_in_use(n))
 
 
 @pytest.mark.parametrize("display_env", ["missing", "unset"])

@@ -71,3 +71,32 @@ def test_frame_strip_shows_error_growing_with_latency(track, tmp_path):
     assert (tmp_path / "strip.png").read_bytes()[:4] == b"\x89PNG"
     assert r["rmse"][0] < 1.0 < r["rmse"][1] < r["rmse"][2]
     assert r["swim_px"][0] < r["swim_px"][1] < r["swim_px"][2]
+
+
+def test_text_frames_are_centred_and_wrapped():
+    from latency_lab.session import text_frame
+
+    f = text_frame("Interval 1", 640, 480)
+    assert f.shape == (480, 640) and f.dtype == np.uint8
+    bright = np.argwhere(f > 128)
+    assert bright.size
+    assert abs(bright[:, 1].mean() - 320) < 40 and abs(bright[:, 0].mean() - 240) < 40
+    long = text_frame("word " * 80, 320, 240, size=14)
+    rows = np.flatnonzero((long > 128).any(axis=1))
+    assert rows.max() - rows.min() > 40  # wrapped onto several lines, inside the frame
+    assert not (long[:, :8] > 128).any() and not (long[:, -8:] > 128).any()
+
+
+def test_observer_specs():
+    from latency_lab.session import parse_observer
+    from protocols import KeyboardObserver, QueueKeySource, SimulatedObserver
+
+    obs, waits = parse_observer("simulated:threshold=12,slope=2,lapse=0,seed=5")
+    assert isinstance(obs, SimulatedObserver) and not waits
+    assert obs.threshold_ms == 12.0 and obs.slope == 2.0
+    kb, waits = parse_observer("keyboard", keys=QueueKeySource())
+    assert isinstance(kb, KeyboardObserver) and waits
+    for bad, msg in (("simulated:threshold=x", "not a number"), ("keyboard:x", "no parameters"),
+                     ("telepathy", "choose keyboard")):
+        with pytest.raises(ValueError, match=msg):
+            parse_observer(bad)
