@@ -52,7 +52,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["BENCHMARKS", "register", "run_benchmarks"]
+__all__ = ["BENCHMARKS", "PLOTS", "register", "run_benchmarks", "write_results"]
 
 TRACKER_RATE_HZ = 5000
 
@@ -67,6 +67,9 @@ def register(sub: Any) -> None:
     p.add_argument("--repeat", type=int, default=5, help="repeats per timing (default 5)")
     p.add_argument("--json", action="store_true",
                    help="print one JSON object per result row on stdout (no table)")
+    p.add_argument("--out", metavar="DIR",
+                   help="also write DIR/bench.csv (every row) and run-time-against-error "
+                        "plots (DIR/<benchmark>.png)")
     p.set_defaults(func=_cmd)
 
 
@@ -84,12 +87,72 @@ def _cmd(args: argparse.Namespace) -> int:
         def emit(row: dict[str, Any]) -> None:
             print(json.dumps(row), flush=True)
 
-        run_benchmarks(names, quick=args.quick, repeat=args.repeat, emit=emit,
-                       echo=lambda m: print(m, file=sys.stderr, flush=True))
+        rows = run_benchmarks(names, quick=args.quick, repeat=args.repeat, emit=emit,
+                              echo=lambda m: print(m, file=sys.stderr, flush=True))
     else:
-        run_benchmarks(names, quick=args.quick, repeat=args.repeat, emit=_print_row,
-                       echo=lambda m: print(m, flush=True))
+        rows = run_benchmarks(names, quick=args.quick, repeat=args.repeat, emit=_print_row,
+                              echo=lambda m: print(m, flush=True))
+    if args.out:
+        files = write_results(rows, args.out)
+        print(f"bench: wrote {', '.join(str(f) for f in files)}",
+              file=sys.stderr if args.json else sys.stdout)
     return 0
+
+
+#: (time column, error column, label columns) of each benchmark's run-time-against-error plot.
+PLOTS: dict[str, tuple[str, str, tuple[str, ...]]] = {
+    "renderer": ("realtime_factor", "error", ("name", "policy", "kernel")),
+    "analysis.bootstrap_cost": ("seconds_median", "ci_error_ms", ("n_boot",)),
+    "simulate.scaling": ("seconds", "speedup_vs_1_worker", ("workers",)),
+    "protocols.staircase_bias": ("trials_per_session", "bias_ms", ("n_reversals",)),
+}
+
+
+def write_results(rows: list[dict[str, Any]], out_dir: str) -> list[Any]:
+    """``bench.csv`` with every row (the union of the columns), and one plot per benchmark
+    listed in :data:`PLOTS` that ran."""
+    import csv
+    from pathlib import Path
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    cols: list[str] = []
+    for r in rows:
+        cols += [k for k in r if k not in cols]
+    path = out / "bench.csv"
+    with open(path, "w", newline="", encoding="utf-8") as fh:
+        w = csv.DictWriter(fh, fieldnames=cols)
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: json.dumps(v) if isinstance(v, list | dict) else v
+                        for k, v in r.items()})
+    files: list[Any] = [path]
+    for name, (tcol, ecol, labels) in PLOTS.items():
+        sel = [r for r in rows if r.get("name") == name and tcol in r and ecol in r
+               and isinstance(r[tcol], int | float) and isinstance(r[ecol], int | float)]
+        if not sel:
+            continue
+        import matplotlib
+
+        matplotlib.use("Agg", force=False)
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(figsize=(6.5, 4))
+        fig.subplots_adjust(left=0.12, right=0.97, top=0.9, bottom=0.13)
+        ax.plot([r[tcol] for r in sel], [r[ecol] for r in sel], "o")
+        for r in sel:
+            ax.annotate(" ".join(str(r.get(k, "")) for k in labels), (r[tcol], r[ecol]),
+                        fontsize=6, xytext=(3, 3), textcoords="offset points")
+        if name == "renderer":
+            ax.set_xscale("log")
+        ax.set_xlabel(tcol)
+        ax.set_ylabel(ecol + (f" ({sel[0]['error_unit']})" if "error_unit" in sel[0] else ""))
+        ax.set_title(f"{name}: run time against error", fontsize=9)
+        p = out / f"{name}.png"
+        fig.savefig(p, dpi=90)
+        plt.close(fig)
+        files.append(p)
+    return files
 
 
 def _print_row(row: dict[str, Any]) -> None:
@@ -380,6 +443,7 @@ BENCHMARKS: dict[str, Callable[..., list[dict[str, Any]]]] = {
     "analysis.coverage": _analysis("bench_coverage"),
     "analysis.bootstrap_cost": _analysis("bench_bootstrap_cost"),
     "analysis.report": _analysis("bench_report"),
+    "simulate.scaling": _analysis("bench_sweep_scaling"),
     "protocols.staircase_bias": bench_staircase_bias,
     "tracker.stream_parse": bench_stream_parse,
     "tracker.hci_parse": bench_hci_parse,

@@ -18,6 +18,9 @@
     reference) for 100, 300, 1000 and 3000 bootstrap samples.
 ``analysis.report``
     ``analyze`` of a simulated study of 12 participants: fits, figures, reports, export.
+``simulate.scaling``
+    One sweep of 8 simulated sessions (the whole pipeline each) on a dask LocalCluster of 1,
+    2, ... worker processes: seconds and the speed-up over one worker.
 """
 
 from __future__ import annotations
@@ -32,7 +35,7 @@ from typing import Any
 import numpy as np
 
 __all__ = ["bench_bootstrap_cost", "bench_coverage", "bench_fit", "bench_psignifit",
-           "bench_report"]
+           "bench_report", "bench_sweep_scaling"]
 
 _REF = Path(__file__).resolve().parents[1] / "tests" / "data" / "psignifit_fits.json"
 FIT_GOAL_S = 0.2
@@ -178,3 +181,25 @@ def bench_report(*, quick: bool = False, repeat: int = 1) -> list[dict[str, Any]
              "seconds_simulate": t_sim, "seconds_analyze": t_an,
              "seconds_analyze_without_figures": t_fit, "group_mean_ms": g.get("mean_ms"),
              "group_sd_ms": g.get("sd_ms")}]
+
+
+def bench_sweep_scaling(*, quick: bool = False, repeat: int = 1) -> list[dict[str, Any]]:
+    """The same sweep on a LocalCluster of 1, 2, ... workers (up to the CPUs)."""
+    import os
+
+    from latency_lab.sweep import parse_grid, run_sweep
+
+    designs = parse_grid(["reversals=6", "used=4"] if quick else [])
+    n = 4 if quick else 8
+    rows = []
+    base = None
+    for w in range(1, max(1, os.cpu_count() or 1) + 1):
+        res = run_sweep(designs, participants=n, seed=5, workers=w, n_boot=200)
+        secs = res["seconds"]
+        per = [r["seconds"] for r in res["participants"]]
+        base = base or secs
+        rows.append({"workers": w, "sessions": res["tasks"], "seconds": secs,
+                     "seconds_per_session_median": float(np.median(per)),
+                     "speedup_vs_1_worker": base / secs,
+                     "note": "includes starting the cluster and each worker's set-up"})
+    return rows

@@ -17,7 +17,19 @@ def register(sub: Any) -> None:
         description="Run N simulated participants (thresholds drawn like the paper's: mean "
                     "15.0 ms, SD 3.1 ms) through the real session code; the data directory "
                     "has the same format as real sessions.")
-    p.add_argument("--out", required=True, metavar="DIR", help="data directory to write")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="data directory to write (with --grid: the sweep's results)")
+    p.add_argument("--grid", action="append", metavar="NAME=V1,V2,...",
+                   help="sweep designs (repeatable): steps=8/4/2,4/2 reversals=12,16 "
+                        "used=8,10 slope=2,3.5 lapse=0,0.02 motion=sway,minjerk; each "
+                        "participant of each design runs through the delay line and the JIT "
+                        "simulator, distributed with dask.distributed")
+    p.add_argument("--workers", type=int, default=None, metavar="W",
+                   help="LocalCluster worker processes (default: the CPUs)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="use this dask scheduler (tcp://host:8786) instead of a LocalCluster")
+    p.add_argument("--bootstrap", type=int, default=1000, metavar="N",
+                   help="bootstrap samples per interval in the sweep's fits")
     p.add_argument("--participants", type=int, default=12, metavar="N")
     p.add_argument("--mean-ms", type=float, default=15.0)
     p.add_argument("--sd-ms", type=float, default=3.1)
@@ -38,6 +50,10 @@ def _cmd(args: argparse.Namespace) -> int:
 
     if args.participants < 1 or args.sessions < 1:
         raise CLIError("simulate: --participants and --sessions must be >= 1")
+    if args.grid:
+        return _sweep(args)
+    if args.workers is not None or args.scheduler:
+        raise CLIError("simulate: --workers and --scheduler go with --grid")
     study = load_study(args.config) if args.config else StudyConfig()
     people = draw_participants(args.participants, mean_ms=args.mean_ms, sd_ms=args.sd_ms,
                                slope=args.slope, lapse=args.lapse, seed=args.seed)
@@ -69,4 +85,34 @@ def _cmd(args: argparse.Namespace) -> int:
     print(f"group (session 1): {group['mean_ms']:.1f} ms, SD {group['sd_ms']:.1f} ms across "
           f"{group['n']} participants (paper: 15.0 ms, SD 3.1 ms across 12)")
     print(f"data written to {args.out}")
+    return 0
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    from latency_lab.cli import CLIError
+    from latency_lab.progress import progress
+    from latency_lab.sweep import parse_grid, run_sweep, write_sweep
+
+    if args.workers is not None and args.workers < 1:
+        raise CLIError("simulate: --workers must be >= 1")
+    designs = parse_grid(args.grid)
+    with progress("simulate") as cb:
+        res = run_sweep(designs, participants=args.participants, seed=args.seed,
+                        scheduler=args.scheduler, workers=args.workers,
+                        n_boot=args.bootstrap, progress=cb)
+    files = write_sweep(res, args.out)
+    if args.json:
+        print(json.dumps({"designs": res["designs"], "seconds": res["seconds"],
+                          "workers": res["workers"]}))
+        return 0
+    print(f"{len(designs)} designs x {args.participants} participants = {res['tasks']} "
+          f"sessions on {res['workers']} workers ({res['scheduler']}) in "
+          f"{res['seconds']:.1f} s")
+    print(f"{'design':<58} {'rev bias':>8} {'rev SD':>7} {'ML bias':>8} {'ML SD':>6} "
+          f"{'ML cover':>8} {'trials':>6}")
+    for d in res["designs"]:
+        print(f"{d['design']:<58} {d['reversal_bias_ms']:>8.2f} {d['reversal_sd_ms']:>7.2f} "
+              f"{d['ml_bias_ms']:>8.2f} {d['ml_sd_ms']:>6.2f} {d['ml_ci_coverage']:>8.2f} "
+              f"{d['trials_mean']:>6.0f}")
+    print(f"results: {files['designs']} (figure {files['figure']})")
     return 0

@@ -250,3 +250,20 @@ def test_simulate_writes_a_study_and_reports_the_group(tmp_path, capsys):
     bad.write_text("[trial]\nisi = 1\n")
     _one_line_error(capsys, 2, ["simulate", "--out", str(tmp_path / "e"), "--config", str(bad)],
                     "unknown key 'isi' in [trial]", str(bad))
+
+
+def test_bench_out_writes_csv_and_run_time_against_error_plots(tmp_path, capsys):
+    import csv
+
+    assert main(["bench", "--quick", "--repeat", "1", "--only", "analysis.bootstrap_cost",
+                 "--only", "analysis.psignifit", "--json", "--out", str(tmp_path)]) == 0
+    rows = [json.loads(ln) for ln in capsys.readouterr().out.splitlines()]
+    psig = [r for r in rows if r["name"] == "analysis.psignifit"]
+    assert psig and all(r["goal_met"] and r["max_abs_diff_ms"] < 1.0 for r in psig)
+    with open(tmp_path / "bench.csv", newline="") as fh:
+        got = list(csv.DictReader(fh))
+    assert len(got) == len(rows) and {r["name"] for r in got} == {
+        "analysis.bootstrap_cost", "analysis.psignifit"}
+    cost = [r for r in got if r["name"] == "analysis.bootstrap_cost"]
+    assert float(cost[0]["ci_error_ms"]) > float(cost[-1]["ci_error_ms"])  # more samples
+    assert (tmp_path / "analysis.bootstrap_cost.png").read_bytes()[:4] == b"\x89PNG"

@@ -1,0 +1,297 @@
+"""``latency-lab simulate --grid``: design sweeps, distributed with dask.distributed.
+
+Each **design** is one combination of the ``--grid`` values:
+
+``steps``
+    The step schedule, e.g. ``8/4/2`` (ms; the last repeats).
+``reversals``
+    Reversals after which each staircase stops.
+``used``
+    Reversals averaged for the reversal estimate.
+``slope``, ``lapse``
+    The simulated observers' Weibull slope and lapse rate.
+``motion``
+    The head motion profile: ``sway``, ``minjerk``, ``random`` or ``still``.
+
+For every design, ``--participants`` simulated participants (thresholds drawn like the
+paper's, 15.0 +- 3.1 ms) each run one session through the real session runner with the delay
+line and the JIT simulator in the loop (metrics only; the observer answers from the latency
+the renderer measured), and the session is analysed as ``analyze`` would. One task is one
+participant of one design; tasks go to a dask.distributed cluster: a LocalCluster of
+``--workers`` processes by default, or the scheduler at ``--scheduler ADDRESS``.
+
+The result per design: bias, SD and RMSE of the reversal and ML estimates against the true
+thresholds, the coverage of the ML fit's 95 % interval, and the trials per session; written
+to ``designs.csv`` (and every participant to ``participants.csv``), ``sweep.json`` and the
+figure ``sweep.png``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import json
+import logging
+import os
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["GRID_KEYS", "Design", "parse_grid", "run_participant", "run_sweep"]
+
+GRID_KEYS = ("steps", "reversals", "used", "slope", "lapse", "motion")
+MOTIONS = ("sway", "minjerk", "random", "still")
+
+
+@dataclass(frozen=True)
+class Design:
+    """One staircase design and observer population (see the module notes)."""
+
+    steps: tuple[float, ...] = (8.0, 4.0, 2.0)
+    reversals: int = 16
+    used: int = 10
+    slope: float = 3.5
+    lapse: float = 0.02
+    motion: str = "sway"
+
+    def label(self) -> str:
+        return (f"steps={'/'.join(f'{s:g}' for s in self.steps)} reversals={self.reversals} "
+                f"used={self.used} slope={self.slope:g} lapse={self.lapse:g} "
+                f"motion={self.motion}")
+
+    def study(self) -> Any:
+        from protocols import StudyConfig
+
+        base = StudyConfig()
+        cfgs = tuple(dataclasses.replace(c, step_sizes_ms=self.steps, n_reversals=self.reversals)
+                     for c in base.staircases)
+        return dataclasses.replace(base, staircases=cfgs, reversals_used=self.used)
+
+
+def _parse_value(key: str, text: str) -> Any:
+    try:
+        if key == "steps":
+            steps = tuple(float(v) for v in text.split("/"))
+            if not steps or any(not s > 0 for s in steps):
+                raise ValueError
+            return steps
+        if key in ("reversals", "used"):
+            v = int(text)
+            if v < 1:
+                raise ValueError
+            return v
+        if key == "slope":
+            v = float(text)
+            if not v > 0:
+                raise ValueError
+            return v
+        if key == "lapse":
+            v = float(text)
+            if not 0 <= v < 0.5:
+                raise ValueError
+            return v
+    except ValueError:
+        raise ValueError(f"--grid {key}: bad value {text!r}") from None
+    if text not in MOTIONS:
+        raise ValueError(f"--grid motion: {text!r} is not one of {', '.join(MOTIONS)}")
+    return text
+
+
+def parse_grid(specs: list[str]) -> list[Design]:
+    """``["steps=8/4/2,4/2", "slope=2,3.5"]`` -> the designs of their cartesian product."""
+    axes: dict[str, list[Any]] = {}
+    for spec in specs:
+        key, eq, vals = spec.partition("=")
+        key = key.strip()
+        if not eq or key not in GRID_KEYS:
+            raise ValueError(f"--grid {spec!r}: expected NAME=V1,V2,... with NAME one of "
+                             f"{', '.join(GRID_KEYS)}")
+        if key in axes:
+            raise ValueError(f"--grid {key} is given twice")
+        values = [_parse_value(key, v.strip()) for v in vals.split(",") if v.strip()]
+        if not values:
+            raise ValueError(f"--grid {key}: no values")
+        axes[key] = values
+    designs = []
+    keys = list(axes)
+    for combo in itertools.product(*(axes[k] for k in keys)):
+        d = Design(**dict(zip(keys, combo, strict=True)))
+        if d.used > d.reversals:
+            raise ValueError(f"--grid: used={d.used} exceeds reversals={d.reversals}")
+        designs.append(d)
+    return designs or [Design()]
+
+
+_TRACKS: dict[str, Any] = {}
+
+
+def _track(motion: str) -> Any:
+    from latency_lab.pipeline import EyeTrack
+
+    if motion not in _TRACKS:
+        _TRACKS[motion] = EyeTrack.from_source(
+            f"synthetic://{motion}?rate_hz=5000&duration_s=30")
+    return _TRACKS[motion]
+
+
+def run_participant(design: Design, participant: Any, *, n_boot: int = 1000) -> dict[str, Any]:
+    """One simulated session of ``design`` through the whole pipeline, analysed."""
+    from analysis import AnalysisOptions, load_data, session_thresholds
+    from latency_lab.pipeline import SimulatedDisplay, default_renderer
+    from protocols import SessionRunner, SimulatedObserver
+
+    t0 = time.perf_counter()
+    study = design.study()
+    with tempfile.TemporaryDirectory(prefix="latency-lab-sweep-") as tmp:
+        pres = SimulatedDisplay(_track(design.motion), _renderer(default_renderer),
+                                seed=participant.seed)
+        obs = SimulatedObserver(participant.threshold_ms, design.slope, lapse=design.lapse,
+                                seed=participant.seed + 1)
+        res = SessionRunner(study, participant=participant.participant, session=1,
+                            data_dir=tmp, observer=obs, presenter=pres,
+                            seed=participant.seed * 7 + 1).run()
+        sd = load_data(tmp).sessions[0]
+        rows, _ = session_thresholds(sd, AnalysisOptions(n_boot=n_boot,
+                                                         per_staircase_fits=False))
+    rev = next(r for r in rows if r["method"] == "reversals" and r["staircase"] == "all")
+    ml = next(r for r in rows if r["method"] == "ml_weibull")
+    truth = participant.threshold_ms
+    return {"design": design.label(), "participant": participant.participant,
+            "true_threshold_ms": truth, "reversal_ms": rev["threshold_ms"],
+            "ml_ms": ml["threshold_ms"], "ml_ci_low_ms": ml["ci_low_ms"],
+            "ml_ci_high_ms": ml["ci_high_ms"],
+            "covered": bool(ml["ci_low_ms"] <= truth <= ml["ci_high_ms"]),
+            "trials": res.n_trials, "flags": "; ".join(f for f in (rev["flags"], ml["flags"])
+                                                       if f),
+            "seconds": time.perf_counter() - t0, "worker_pid": os.getpid()}
+
+
+_RENDERER: Any = None
+
+
+def _renderer(make: Callable[[], Any]) -> Any:
+    global _RENDERER
+    if _RENDERER is None:
+        _RENDERER = make()
+    return _RENDERER
+
+
+def _summarise(designs: list[Design], rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    out = []
+    for d in designs:
+        rs = [r for r in rows if r["design"] == d.label()]
+        if not rs:
+            continue
+        t = np.array([r["true_threshold_ms"] for r in rs])
+        row: dict[str, Any] = {"design": d.label(), **{k: (list(v) if isinstance(v, tuple)
+                                                           else v)
+                                                       for k, v in dataclasses.asdict(d).items()},
+                               "participants": len(rs)}
+        row["steps"] = "/".join(f"{s:g}" for s in d.steps)
+        for name, key in (("reversal", "reversal_ms"), ("ml", "ml_ms")):
+            e = np.array([r[key] for r in rs]) - t
+            row[f"{name}_bias_ms"] = float(e.mean())
+            row[f"{name}_sd_ms"] = float(e.std(ddof=1)) if e.size > 1 else 0.0
+            row[f"{name}_rmse_ms"] = float(np.sqrt((e**2).mean()))
+        row["ml_ci_coverage"] = float(np.mean([r["covered"] for r in rs]))
+        row["trials_mean"] = float(np.mean([r["trials"] for r in rs]))
+        out.append(row)
+    return out
+
+
+def run_sweep(designs: list[Design], *, participants: int = 12, seed: int = 0,
+              scheduler: str | None = None, workers: int | None = None, n_boot: int = 1000,
+              progress: Callable[[int, int, str], Any] | None = None) -> dict[str, Any]:
+    """Run every (design, participant) task on a dask.distributed cluster; see the notes.
+
+    Returns ``{"designs": [...], "participants": [...], "seconds", "workers", "scheduler"}``.
+    """
+    try:
+        from distributed import Client, LocalCluster, as_completed
+    except ImportError:  # pragma: no cover - dev installs have it
+        raise ImportError("simulate --grid needs dask.distributed: pip install "
+                          "'latency-lab[sweep]'") from None
+    from protocols import draw_participants
+
+    if participants < 1:
+        raise ValueError("--participants must be >= 1")
+    people = draw_participants(participants, seed=seed)
+    tasks = [(d, p) for d in designs for p in people]
+    t0 = time.perf_counter()
+    cluster = None
+    if scheduler:
+        client = Client(scheduler, timeout="10s")
+    else:
+        n = workers or min(len(tasks), os.cpu_count() or 1)
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               dashboard_address=None, silence_logs=logging.ERROR)
+        client = Client(cluster)
+    try:
+        n_workers = len(client.scheduler_info()["workers"])
+        futs = [client.submit(run_participant, d, p, n_boot=n_boot, pure=False)
+                for d, p in tasks]
+        rows = []
+        if progress is not None:
+            progress(0, len(futs), "participants")
+        for i, fut in enumerate(as_completed(futs)):
+            rows.append(fut.result())
+            if progress is not None:
+                progress(i + 1, len(futs), "participants")
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    order = {(d.label(), p.participant): i for i, (d, p) in enumerate(tasks)}
+    rows.sort(key=lambda r: order[(r["design"], r["participant"])])
+    return {"designs": _summarise(designs, rows), "participants": rows,
+            "seconds": time.perf_counter() - t0, "workers": n_workers,
+            "scheduler": scheduler or "LocalCluster", "tasks": len(tasks)}
+
+
+def write_sweep(res: dict[str, Any], out_dir: str | os.PathLike[str]) -> dict[str, Path]:
+    """designs.csv, participants.csv, sweep.json and sweep.png into ``out_dir``."""
+    import pandas as pd
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    files = {"designs": out / "designs.csv", "participants": out / "participants.csv",
+             "json": out / "sweep.json", "figure": out / "sweep.png"}
+    pd.DataFrame(res["designs"]).to_csv(files["designs"], index=False, float_format="%.6g")
+    pd.DataFrame(res["participants"]).to_csv(files["participants"], index=False,
+                                             float_format="%.6g")
+    files["json"].write_text(json.dumps(res, indent=2, default=str) + "\n")
+    _figure(res["designs"], files["figure"])
+    return files
+
+
+def _figure(designs: list[dict[str, Any]], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    n = len(designs)
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(10, 0.45 * n + 1.8), sharey=True)
+    fig.subplots_adjust(left=0.42, right=0.98, top=0.9, bottom=0.12 + 0.3 / max(n, 1),
+                        wspace=0.08)
+    y = np.arange(n)
+    for off, name, c in ((-0.15, "reversal", "C0"), (0.15, "ml", "C1")):
+        ax.errorbar([d[f"{name}_bias_ms"] for d in designs], y + off,
+                    xerr=[d[f"{name}_sd_ms"] for d in designs], fmt="o", color=c, capsize=3,
+                    label=f"{name} (bias ± SD)")
+    ax.axvline(0, color="0.5", lw=0.8)
+    ax.set_yticks(y, [d["design"].replace(" ", "\n", 2) for d in designs], fontsize=6)
+    ax.set_xlabel("estimate - truth (ms)")
+    ax.legend(fontsize=7)
+    ax2.barh(y, [d["ml_ci_coverage"] for d in designs], color="C2", height=0.5)
+    ax2.axvline(0.95, color="k", lw=0.8, ls="--")
+    ax2.set_xlim(0, 1)
+    ax2.set_xlabel("ML 95 % CI coverage")
+    fig.suptitle("Design sweep: bias, SD and coverage per design", fontsize=9)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
