@@ -141,6 +141,7 @@ class LivePresenter:
         self._last_rx = 0
         self._error: BaseException | None = None
         self._rec: list[tuple[Any, np.ndarray, np.ndarray]] | None = None
+        self._rec_from = 0
         self._esc = 0  # Escapes pressed and not yet acted on
         self._responding = False
 
@@ -212,7 +213,7 @@ class LivePresenter:
                         self._error = e2
                 continue
             if len(s):
-                self._q.put(s)
+                self._q.put((s, self.clock()))  # stamped on arrival, on the reader thread
             if getattr(self._source, "exhausted", False):
                 return
 
@@ -230,14 +231,16 @@ class LivePresenter:
         n = 0
         while True:
             try:
-                s = self._q.get_nowait()
+                s, t_read = self._q.get_nowait()
             except queue.Empty:
                 return n
             now = self.clock()
             t = np.asarray(s.t_ns, np.int64)
             if self._offset is None:
-                # Sources on their own time base (synthetic, replayed) are shifted once.
-                self._offset = 0 if abs(int(t[-1]) - now) < 1_000_000_000 else now - int(t[-1])
+                # Sources on their own time base (synthetic, replayed: samples released when
+                # due, the first at once) are shifted once, by the first batch's arrival.
+                self._offset = (0 if abs(int(t[-1]) - t_read) < 1_000_000_000
+                                else t_read - int(t[-1]))
             t = t + self._offset
             keep = t > self._last_t
             if not keep.all():
@@ -257,9 +260,12 @@ class LivePresenter:
             if self._rec is not None:
                 from tracker import Samples
 
-                self._rec.append((Samples(t, np.asarray(s.recv_t_ns) + self._offset,
-                                          np.asarray(s.device_t_ns), np.asarray(s.seq),
-                                          np.asarray(s.counts)), left, right))
+                r = t >= self._rec_from  # the interval's own samples, not the ISI's
+                if r.any():
+                    self._rec.append((Samples(
+                        t[r], np.asarray(s.recv_t_ns)[r] + self._offset,
+                        np.asarray(s.device_t_ns)[r], np.asarray(s.seq)[r],
+                        np.asarray(s.counts)[r]), left[r], right[r]))
             n += int(t.size)
 
     def _frames(self, until_ns: int, collect: list[dict[str, float]] | None,
@@ -432,6 +438,7 @@ class LivePresenter:
             self.delay.set_latency(lat_ns, from_t_ns=max(start, self._last_t + 1))
             summaries: list[dict[str, float]] = []
             self._rec = [] if self.save_traces else None
+            self._rec_from = start
             try:
                 self._frames(start + round(info.duration_s * 1e9), summaries, start)
             except _Dropout:
@@ -604,14 +611,17 @@ def _cmd(args: argparse.Namespace) -> int:
     finally:
         if window is not None:
             window.close()
-    th = ", ".join(f"{t:.1f}" for t in res.thresholds_ms)
-    print(f"session {res.status}: {res.n_trials} trials, staircase thresholds {th} ms")
+    from protocols import read_header
+
+    summ = read_header(res.folder).get("summary", {}).get("staircases", [])
+    th = ", ".join(f"{s['threshold_ms']:.1f} ms" + (f" ({s['flag']})" if s.get("flag") else "")
+                   for s in summ) or ", ".join(f"{t:.1f} ms" for t in res.thresholds_ms)
+    print(f"session {res.status}: {res.n_trials} trials; staircase thresholds (reversal "
+          f"averages): {th}")
     for n in pres.notices:
         print(f"note: {n}")
     print(f"data: {res.folder}")
     if res.status != "completed":
-        from protocols import read_header
-
         why = read_header(res.folder).get("abort_reason", "")
         print(f"latency-lab: the session was {res.status} ({why}); everything so far is "
               f"saved: continue with --resume", file=sys.stderr)

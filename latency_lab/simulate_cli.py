@@ -108,10 +108,11 @@ def _sweep(args: argparse.Namespace) -> int:
     print(f"{len(designs)} designs x {args.participants} participants = {res['tasks']} "
           f"sessions on {res['workers']} workers ({res['scheduler']}) in "
           f"{res['seconds']:.1f} s")
-    print(f"{'design':<58} {'rev bias':>8} {'rev SD':>7} {'ML bias':>8} {'ML SD':>6} "
+    w = max(len(d["design"]) for d in res["designs"])
+    print(f"{'design':<{w}} {'rev bias':>8} {'rev SD':>7} {'ML bias':>8} {'ML SD':>6} "
           f"{'ML cover':>8} {'trials':>6}")
     for d in res["designs"]:
-        print(f"{d['design']:<58} {d['reversal_bias_ms']:>8.2f} {d['reversal_sd_ms']:>7.2f} "
+        print(f"{d['design']:<{w}} {d['reversal_bias_ms']:>8.2f} {d['reversal_sd_ms']:>7.2f} "
               f"{d['ml_bias_ms']:>8.2f} {d['ml_sd_ms']:>6.2f} {d['ml_ci_coverage']:>8.2f} "
               f"{d['trials_mean']:>6.0f}")
     print(f"results: {files['designs']} (figure {files['figure']})")

@@ -146,6 +146,7 @@ def run_participant(design: Design, participant: Any, *, n_boot: int = 1000) -> 
     from protocols import SessionRunner, SimulatedObserver
 
     t0 = time.perf_counter()
+    _one_thread_in_workers()
     study = design.study()
     with tempfile.TemporaryDirectory(prefix="latency-lab-sweep-") as tmp:
         pres = SimulatedDisplay(_track(design.motion), _renderer(default_renderer),
@@ -169,6 +170,20 @@ def run_participant(design: Design, participant: Any, *, n_boot: int = 1000) -> 
             "trials": res.n_trials, "flags": "; ".join(f for f in (rev["flags"], ml["flags"])
                                                        if f),
             "seconds": time.perf_counter() - t0, "worker_pid": os.getpid()}
+
+
+def _one_thread_in_workers() -> None:
+    """In a dask worker, the compiled kernels use one thread: the cluster parallelises over
+    tasks, and kernels spreading over every core would make the workers fight for them."""
+    try:
+        from distributed import get_worker
+
+        get_worker()
+    except (ImportError, ValueError):
+        return
+    import numba
+
+    numba.set_num_threads(1)
 
 
 _RENDERER: Any = None
@@ -228,8 +243,10 @@ def run_sweep(designs: list[Design], *, participants: int = 12, seed: int = 0,
         client = Client(scheduler, timeout="10s")
     else:
         n = workers or min(len(tasks), os.cpu_count() or 1)
+        one = {"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1",
+               "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                               dashboard_address=None, silence_logs=logging.ERROR)
+                               dashboard_address=None, silence_logs=logging.ERROR, env=one)
         client = Client(cluster)
     try:
         n_workers = len(client.scheduler_info()["workers"])

@@ -100,3 +100,13 @@ def test_observer_specs():
                      ("telepathy", "choose keyboard")):
         with pytest.raises(ValueError, match=msg):
             parse_observer(bad)
+
+
+def test_the_example_study_config_loads():
+    from pathlib import Path
+
+    from protocols import load_study
+
+    st = load_study(Path(__file__).parents[1] / "examples" / "quick-study.toml")
+    assert st.reversals_used == 4 and [c.start_ms for c in st.staircases] == [40.0, 0.0]
+    assert st.trial.interval_s == 0.5 and not st.trial.cue
