@@ -9,7 +9,7 @@ import pytest
 
 
 @pytest.mark.parametrize("name", ["tracker", "renderer_sim", "protocols", "analysis",
-                                  "latency_lab"])
+                                  "latency_lab", "renderer_sim.mixed_reality"])
 def test_all_lists_exactly_the_public_names(name):
     mod = importlib.import_module(name)
     public = {n for n, v in vars(mod).items()
@@ -37,7 +37,8 @@ def test_all_lists_exactly_the_public_names(name):
                                   "analysis.bids", "analysis.validate",
                                   "latency_lab.progress", "latency_lab.analyze_cli",
                                   "latency_lab.bench_analysis", "latency_lab.pipeline",
-                                  "latency_lab.replay", "latency_lab.session"])
+                                  "latency_lab.replay", "latency_lab.session",
+                                  "latency_lab.sweep", "renderer_sim.mixed_reality.hpo"])
 def test_submodule_all_names_exist(name):
     mod = importlib.import_module(name)
     assert mod.__all__
