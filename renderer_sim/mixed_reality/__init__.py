@@ -1,8 +1,9 @@
 """renderer_sim.mixed_reality: light-field rendering for HPO projector-array displays.
 
-The display model and its observer-to-screen ray lookup table (:mod:`.hpo`) land first; the
-moderngl renderer (per-vertex HPO transform, lighting, shadows, camera reflections) builds on
-them.
+The display model and its observer-to-screen ray lookup table (:mod:`.hpo`), and ray casting
+along those exact rays (:mod:`.raytrace`: a numpy reference, and the same on moderngl through
+headless EGL with the LUT as float32 textures). The rasterising renderer (per-vertex HPO
+transform, tessellation, shadows, camera reflections) builds on them.
 """
 
 from renderer_sim.mixed_reality.hpo import PRESETS, HPODisplay, get_display
