@@ -39,7 +39,8 @@ def test_all_lists_exactly_the_public_names(name):
                                   "latency_lab.bench_analysis", "latency_lab.pipeline",
                                   "latency_lab.replay", "latency_lab.session",
                                   "latency_lab.sweep", "renderer_sim.mixed_reality.hpo",
-                                  "renderer_sim.mixed_reality.raytrace"])
+                                  "renderer_sim.mixed_reality.raytrace",
+                                  "renderer_sim.mixed_reality.projection"])
 def test_submodule_all_names_exist(name):
     mod = importlib.import_module(name)
     assert mod.__all__
