@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from analysis._files import write_text_atomic
 from analysis.load import DataError, StudyData
 from protocols.schema import TRIAL_COLUMNS
 
@@ -64,14 +65,6 @@ def _cell(v: Any) -> str:
     if isinstance(v, np.integer):
         return str(int(v))
     return str(v)
-
-
-def _write(path: Path, text: str) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
-    return path
 
 
 def _sidecar(header: dict[str, Any]) -> dict[str, Any]:
@@ -114,16 +107,16 @@ def export_bids(study: StudyData, out_dir: str | os.PathLike[str]) -> dict[str, 
                             f"{lab!r}")
         labels[p] = lab
     files: dict[str, Path] = {}
-    files["dataset_description"] = _write(out / "dataset_description.json", json.dumps({
+    files["dataset_description"] = write_text_atomic(out / "dataset_description.json", json.dumps({
         "Name": f"latency-lab study ({study.root.name})", "BIDSVersion": BIDS_VERSION,
         "DatasetType": "raw",
         "GeneratedBy": [{"Name": "latency-lab", "Description": "latency-lab analyze"}],
     }, indent=2) + "\n")
     n_ses = {p: sum(1 for s in study.sessions if s.participant == p) for p in labels}
-    files["participants"] = _write(out / "participants.tsv", "participant_id\tsource_id\t"
-                                   "n_sessions\n" + "".join(
-                                       f"sub-{labels[p]}\t{p}\t{n_ses[p]}\n" for p in labels))
-    files["participants_json"] = _write(out / "participants.json", json.dumps({
+    table = "participant_id\tsource_id\tn_sessions\n" + "".join(
+        f"sub-{labels[p]}\t{p}\t{n_ses[p]}\n" for p in labels)
+    files["participants"] = write_text_atomic(out / "participants.tsv", table)
+    files["participants_json"] = write_text_atomic(out / "participants.json", json.dumps({
         "participant_id": {"Description": "BIDS participant label"},
         "source_id": {"Description": "participant ID in the latency-lab data directory"},
         "n_sessions": {"Description": "sessions in the data directory"},
@@ -138,7 +131,7 @@ def export_bids(study: StudyData, out_dir: str | os.PathLike[str]) -> dict[str, 
         for r in sd.trials.to_dict("records"):
             onset = (int(r["t_trial_start_ns"]) - t0) / 1e9
             lines.append("\t".join([_cell(onset)] + [_cell(r[c]) for c in names[1:]]))
-        files[f"{stem}.tsv"] = _write(folder / f"{stem}.tsv", "\n".join(lines) + "\n")
-        files[f"{stem}.json"] = _write(folder / f"{stem}.json",
+        files[f"{stem}.tsv"] = write_text_atomic(folder / f"{stem}.tsv", "\n".join(lines) + "\n")
+        files[f"{stem}.json"] = write_text_atomic(folder / f"{stem}.json",
                                        json.dumps(_sidecar(sd.header), indent=2) + "\n")
     return files

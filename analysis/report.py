@@ -43,6 +43,7 @@ import numpy as np
 import pandas as pd
 
 from analysis import figures as figs
+from analysis._files import write_text_atomic
 from analysis.bids import export_bids
 from analysis.estimates import THRESHOLD_COLUMNS, AnalysisOptions, session_thresholds
 from analysis.group import PAPER, group_summary, learning
@@ -84,16 +85,8 @@ class AnalysisResult:
         return pick.iloc[0].to_dict() if len(pick) else {}
 
 
-def _write_text(path: Path, text: str) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
-    return path
-
-
 def _csv(df: pd.DataFrame, path: Path) -> Path:
-    return _write_text(path, df.to_csv(index=False, float_format="%.6g", na_rep=""))
+    return write_text_atomic(path, df.to_csv(index=False, float_format="%.6g", na_rep=""))
 
 
 def _jsonable(v: Any) -> Any:
@@ -366,8 +359,8 @@ def analyze(data_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str],
     if bids:
         res.files.update({f"bids:{k}": v for k, v in export_bids(study, out).items()})
     res.seconds = time.perf_counter() - t0
-    res.files["report_md"] = _write_text(out / "report.md", _report_md(res, fig_files))
-    res.files["report_html"] = _write_text(out / "report.html", _report_html(
+    res.files["report_md"] = write_text_atomic(out / "report.md", _report_md(res, fig_files))
+    res.files["report_html"] = write_text_atomic(out / "report.html", _report_html(
         res, fig_files))
     summary = {
         "format": "latency-lab-analysis", "version": 1,
@@ -387,6 +380,6 @@ def analyze(data_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str],
                                           & (g["true_threshold_ms"] <= g["ci_high_ms"]))
                                          .mean())} if g["ci_low_ms"].notna().all() else {})}
             for m, g in comb.groupby("method")}
-    res.files["summary_json"] = _write_text(out / "summary.json",
+    res.files["summary_json"] = write_text_atomic(out / "summary.json",
                                             json.dumps(_jsonable(summary), indent=2) + "\n")
     return res

@@ -781,8 +781,6 @@ def fit_psychometric(
     lv, nn, kk, trials = _pool(x, y, nt)
     keep = nn > 0
     lv, nn, kk = lv[keep], nn[keep], kk[keep]
-    if trials is not None and not keep.all():  # pragma: no cover - unique() keeps only used
-        raise AssertionError("pooled levels without trials")
     if stimulus_range is None:
         if lv.size == 0:
             raise ValueError("no trials to fit, and no stimulus_range to bound an estimate")
