@@ -146,7 +146,7 @@ class LivePresenter:
         self._responding = False
 
     # -- set-up ---------------------------------------------------------------------------
-    def open(self, *, first_sample_timeout_s: float = 5.0) -> None:
+    def open(self, *, first_sample_timeout_s: float = 10.0) -> None:
         """Open the tracker, start reading, build the renderer and measure the baseline."""
         from latency_lab.pipeline import _default_lf
         from renderer_sim import JITRenderer, LiveRenderer, PoseBuffer, RenderConfig
@@ -160,9 +160,10 @@ class LivePresenter:
         self._thread.start()
         deadline = time.monotonic() + first_sample_timeout_s
         while self._last_rx == 0:
-            if self._error is not None:
-                raise self._error
+            # The reader thread retries a silent or lost link; only the deadline gives up.
             if time.monotonic() > deadline:
+                if self._error is not None:
+                    raise self._error
                 raise TimeoutError(f"{self.url}: no tracker samples within "
                                    f"{first_sample_timeout_s:g} s")
             self._pump()
@@ -290,7 +291,7 @@ class LivePresenter:
                     collect.append(res.summary)
             if self._esc:
                 self._esc -= 1
-                self._pause("pause")
+                self._pause()
 
     # -- baseline -------------------------------------------------------------------------
     def measure_baseline(self, seconds: float = 1.0) -> dict[str, Any]:
@@ -383,7 +384,7 @@ class LivePresenter:
                 time.sleep(0.01)
         return None
 
-    def _pause(self, why: str) -> None:
+    def _pause(self) -> None:
         from protocols import AbortSession
 
         self._screen("Paused. Press any key to go on, or Escape again to stop.")
@@ -421,7 +422,7 @@ class LivePresenter:
             k = self._wait_key()
             if k != "escape":
                 return
-            self._pause("pause")
+            self._pause()
             return
 
     def present_interval(self, info: Any) -> Any:
@@ -430,7 +431,7 @@ class LivePresenter:
         self._end_response()
         if self._esc:
             self._esc -= 1
-            self._pause("pause")
+            self._pause()
         lat_ns = round(info.latency_ms * 1e6)
         while True:
             self._pump()

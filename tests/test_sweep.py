@@ -80,3 +80,7 @@ def test_simulate_grid_cli(tmp_path, capsys):
     assert (tmp_path / "s" / "designs.csv").exists()
     assert main(["simulate", "--out", str(tmp_path / "x"), "--grid", "speed=3"]) == 2
     assert "NAME one of" in capsys.readouterr().err
+    assert main(["simulate", "--out", str(tmp_path / "y"), "--workers", "2"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "go with --grid" in err[0]
+    assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
