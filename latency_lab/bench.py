@@ -105,6 +105,7 @@ PLOTS: dict[str, tuple[str, str, tuple[str, ...]]] = {
     "analysis.bootstrap_cost": ("seconds_median", "ci_error_ms", ("n_boot",)),
     "simulate.scaling": ("seconds", "speedup_vs_1_worker", ("workers",)),
     "protocols.staircase_bias": ("trials_per_session", "bias_ms", ("n_reversals",)),
+    "mixed_reality.tessellation": ("seconds", "psnr_db", ("scene", "tessellation")),
 }
 
 
@@ -426,6 +427,16 @@ def bench_renderer(*, quick: bool = False, repeat: int = 3) -> list[dict[str, An
     return renderer_rows(quick=quick, repeat=min(repeat, 3))
 
 
+def _mr(name: str) -> Callable[..., list[dict[str, Any]]]:
+    def run(*, quick: bool = False, repeat: int = 3) -> list[dict[str, Any]]:
+        from latency_lab import bench_mr
+
+        return getattr(bench_mr, name)(quick=quick, repeat=min(repeat, 3))
+
+    run.__name__ = name
+    return run
+
+
 def _analysis(name: str) -> Callable[..., list[dict[str, Any]]]:
     def run(*, quick: bool = False, repeat: int = 5) -> list[dict[str, Any]]:
         from latency_lab import bench_analysis
@@ -448,4 +459,7 @@ BENCHMARKS: dict[str, Callable[..., list[dict[str, Any]]]] = {
     "tracker.stream_parse": bench_stream_parse,
     "tracker.hci_parse": bench_hci_parse,
     "tracker.pty_stream": bench_pty_stream,
+    "mixed_reality.tessellation": _mr("bench_tessellation"),
+    "mixed_reality.features": _mr("bench_features"),
+    "mixed_reality.skips": _mr("bench_skips"),
 }

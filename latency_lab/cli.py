@@ -45,6 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
         analyze_cli,
         bench,
         demo,
+        render_cli,
         replay,
         session,
         simulate_cli,
@@ -64,6 +65,7 @@ def build_parser() -> argparse.ArgumentParser:
     session.register(sub)
     bench.register(sub)
     simulate_cli.register(sub)
+    render_cli.register(sub)
     tracker_cli.register(sub)
     return parser
 

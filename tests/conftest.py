@@ -81,3 +81,32 @@ def xvfb():
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.wait()
+
+
+def pytest_addoption(parser):
+    parser.addoption("--regen-golden", action="store_true", default=False,
+                     help="rewrite the golden reference images (tests/data/mr_golden) from "
+                          "this machine's renders instead of comparing with them")
+
+
+@pytest.fixture(scope="module")
+def gl_ctx():
+    """A headless OpenGL context (EGL; Mesa llvmpipe on these machines), checked for GL
+    errors when the module's tests are done."""
+    from renderer_sim.mixed_reality.raytrace import GLUnavailable, create_context
+
+    try:
+        ctx = create_context()
+    except GLUnavailable as e:  # pragma: no cover - .ci/run installs Mesa's EGL
+        pytest.skip(str(e))
+    yield ctx
+    err = ctx.error
+    ctx.release()
+    assert err == "GL_NO_ERROR", f"OpenGL error left at the end of the module: {err}"
+
+
+@pytest.fixture
+def gl(gl_ctx):
+    """The module's GL context, asserted free of GL errors after each test."""
+    yield gl_ctx
+    assert gl_ctx.error == "GL_NO_ERROR"

@@ -40,7 +40,17 @@ def test_all_lists_exactly_the_public_names(name):
                                   "latency_lab.replay", "latency_lab.session",
                                   "latency_lab.sweep", "renderer_sim.mixed_reality.hpo",
                                   "renderer_sim.mixed_reality.raytrace",
-                                  "renderer_sim.mixed_reality.projection"])
+                                  "renderer_sim.mixed_reality.projection",
+                                  "renderer_sim.mixed_reality.mesh",
+                                  "renderer_sim.mixed_reality.scene",
+                                  "renderer_sim.mixed_reality.raster",
+                                  "renderer_sim.mixed_reality.reference",
+                                  "renderer_sim.mixed_reality.colour",
+                                  "renderer_sim.mixed_reality.environment",
+                                  "renderer_sim.mixed_reality.camera",
+                                  "renderer_sim.mixed_reality.calibration",
+                                  "renderer_sim.mixed_reality.outputs",
+                                  "latency_lab.render_cli", "latency_lab.bench_mr"])
 def test_submodule_all_names_exist(name):
     mod = importlib.import_module(name)
     assert mod.__all__

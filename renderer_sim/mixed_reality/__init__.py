@@ -1,12 +1,23 @@
-"""renderer_sim.mixed_reality: light-field rendering for HPO projector-array displays.
+"""renderer_sim.mixed_reality: light-field rendering of mixed-reality scenes for HPO displays.
 
-The display model and its observer-to-screen ray lookup table (:mod:`.hpo`), and ray casting
-along those exact rays (:mod:`.raytrace`: a numpy reference, and the same on moderngl through
-headless EGL with the LUT as float32 textures), and the per-vertex HPO projection with the
-error of rasterising it linearly (:mod:`.projection`). The rasterising renderer
-(tessellation, shadows, camera reflections) builds on them.
+- :mod:`.hpo`: the projector-array display model and its observer-to-screen ray lookup table;
+- :mod:`.projection`: the per-vertex HPO projection and the error of rasterising it linearly;
+- :mod:`.mesh`: triangle meshes, primitives, mesh files (trimesh) and tessellation;
+- :mod:`.scene`: scene files (TOML/JSON) and the built-in scenes;
+- :mod:`.raster`: the moderngl renderer (headless EGL): per-vertex HPO transforms, per-pixel
+  Blinn-Phong, normal maps, shadow maps, Schlick reflections of the light probe and the
+  camera, shader variants and the other skips;
+- :mod:`.reference`: the ray-traced reference along the exact LUT rays, with the same shading;
+  :mod:`.raytrace`: ray casting of analytic spheres, numpy and GL;
+- :mod:`.environment` (HDR light probes), :mod:`.camera` (camera feeds), :mod:`.colour`
+  (sRGB), :mod:`.calibration` (the per-module warp) and :mod:`.outputs` (module images,
+  observer views, the 1-axis light field, Looking Glass quilts).
 """
 
 from renderer_sim.mixed_reality.hpo import PRESETS, HPODisplay, get_display
+from renderer_sim.mixed_reality.raster import Renderer
+from renderer_sim.mixed_reality.reference import ReferenceTracer
+from renderer_sim.mixed_reality.scene import MRScene, load_scene, scene_names
 
-__all__ = ["PRESETS", "HPODisplay", "get_display"]
+__all__ = ["PRESETS", "HPODisplay", "MRScene", "ReferenceTracer", "Renderer", "get_display",
+           "load_scene", "scene_names"]

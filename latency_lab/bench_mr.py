@@ -1,0 +1,203 @@
+"""Benchmarks of the mixed-reality renderer (``latency-lab bench --only mixed_reality.*``).
+
+All on the ``small`` preset, headless through EGL (llvmpipe on the CPU machines).
+
+``mixed_reality.tessellation``
+    For each built-in scene and each maximum edge length (``tessellation``, metres on the
+    display, null for none): ``seconds`` per module (median over the modules measured),
+    ``psnr_db`` of the module images against the ray-traced reference
+    (:class:`~renderer_sim.mixed_reality.reference.ReferenceTracer`, the exact LUT rays
+    through the untessellated scene) and ``geometric_error_px``, the largest distance between
+    where the linear rasteriser puts a point of an edge and where the exact HPO projection
+    puts it (:func:`~renderer_sim.mixed_reality.projection.edge_error_px`, over every edge
+    of the tessellated meshes). The scene's default level has ``"default": true``; the goal
+    is at least 35 dB there.
+``mixed_reality.features``
+    Module-pixels shaded per second for each scene's feature set (which shader variants it
+    compiles), rendering every module.
+``mixed_reality.skips``
+    What each skip saves (:data:`~renderer_sim.mixed_reality.raster.SKIPS`): every module of
+    each scene rendered with no skips, with each skip alone and with all of them, with the
+    speed-up over none; the goal is at least 2x on the ``plain`` scene (no shadows, no
+    reflections). Also an off-axis variant of ``plain`` that many modules do not see, for
+    the frustum culling.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+import time
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+__all__ = ["bench_features", "bench_skips", "bench_tessellation"]
+
+LEVELS = (math.inf, 0.08, 0.04, 0.02, 0.01, 0.005)
+
+
+def _gl():
+    from renderer_sim.mixed_reality.raytrace import GLUnavailable, create_context
+
+    try:
+        return create_context()
+    except GLUnavailable as e:
+        return str(e)
+
+
+def _time_modules(r, modules, repeat: int) -> tuple[float, np.ndarray]:
+    """Median seconds per module (each module timed ``repeat`` times), and the images."""
+    r.render_module(modules[0])  # warm up: first-use compilation in the driver
+    per, images = [], []
+    for k in modules:
+        ts = []
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            img = r.render_module(k)
+            ts.append(time.perf_counter() - t0)
+        per.append(statistics.median(ts))
+        images.append(img)
+    return statistics.median(per), np.stack(images)
+
+
+def _geometric_error(r, modules) -> float:
+    from renderer_sim.mixed_reality.mesh import tessellate
+    from renderer_sim.mixed_reality.projection import edge_error_px
+
+    worst = 0.0
+    for obj in r.scene.objects:
+        m = tessellate(obj.mesh, r.tessellation_m)
+        e = np.sort(np.stack([m.faces, np.roll(m.faces, -1, axis=1)], axis=2).reshape(-1, 2),
+                    axis=1)
+        e = np.unique(e, axis=0)
+        a, b = m.positions[e[:, 0]], m.positions[e[:, 1]]
+        for k in modules:
+            worst = max(worst, float(edge_error_px(r.display, k, a, b, samples=17).max()))
+    return worst
+
+
+def bench_tessellation(*, quick: bool = False, repeat: int = 3) -> list[dict[str, Any]]:
+    from renderer_sim.mixed_reality.colour import psnr
+    from renderer_sim.mixed_reality.hpo import get_display
+    from renderer_sim.mixed_reality.raster import Renderer
+    from renderer_sim.mixed_reality.reference import ReferenceTracer
+    from renderer_sim.mixed_reality.scene import load_scene, scene_names
+
+    ctx = _gl()
+    if isinstance(ctx, str):
+        return [{"skipped": ctx}]
+    display = get_display("small")
+    modules = [0, 15] if quick else [0, 5, 10, 15]
+    levels = (math.inf, 0.04, 0.01) if quick else LEVELS
+    rows = []
+    try:
+        for name in scene_names():
+            scene = load_scene(name)
+            ref = ReferenceTracer(scene, display)
+            t0 = time.perf_counter()
+            refs = np.stack([ref.module_image(display, k) for k in modules])
+            ref_s = (time.perf_counter() - t0) / len(modules)
+            ref.close()
+            default = ref.scene.tessellation_m
+            for level in sorted(set(levels) | {default}, reverse=True):
+                with Renderer(scene, display, ctx=ctx, tessellation_m=level) as r:
+                    sec, imgs = _time_modules(r, modules, max(1, repeat))
+                    rows.append({
+                        "scene": name,
+                        "tessellation": None if math.isinf(level) else level,
+                        "default": bool(level == default),
+                        "triangles": r.stats.triangles, "seconds": sec,
+                        "psnr_db": psnr(imgs, refs),
+                        "geometric_error_px": _geometric_error(r, modules),
+                        "reference_seconds": ref_s, "modules": modules,
+                        "features": "+".join(k for k, v in r.scene.features().items() if v)
+                        or "plain"})
+    finally:
+        ctx.release()
+    return rows
+
+
+def bench_features(*, quick: bool = False, repeat: int = 3) -> list[dict[str, Any]]:
+    from renderer_sim.mixed_reality.hpo import get_display
+    from renderer_sim.mixed_reality.raster import Renderer
+    from renderer_sim.mixed_reality.scene import load_scene, scene_names
+
+    ctx = _gl()
+    if isinstance(ctx, str):
+        return [{"skipped": ctx}]
+    display = get_display("small")
+    rows = []
+    try:
+        for name in scene_names():
+            with Renderer(load_scene(name), display, ctx=ctx) as r:
+                r.render()
+                ts = []
+                for _ in range(max(1, repeat)):
+                    t0 = time.perf_counter()
+                    r.render()
+                    ts.append(time.perf_counter() - t0)
+                sec = statistics.median(ts)
+                rows.append({
+                    "scene": name, "features": "+".join(
+                        k for k, v in r.scene.features().items() if v) or "plain",
+                    "variants": sorted(r.stats.programs), "seconds": sec,
+                    "module_pixels_per_s": display.pixels / sec,
+                    "renderer": ctx.info.get("GL_RENDERER", "?")})
+    finally:
+        ctx.release()
+    return rows
+
+
+def _offaxis_plain():
+    from renderer_sim.mixed_reality.scene import BUILTIN_SCENES, parse_scene
+
+    d = BUILTIN_SCENES["plain"]
+    objs = [dict(o, position=[o["position"][0] + 0.09, *o["position"][1:]])
+            for o in d["objects"][1:]]
+    return parse_scene(dict(d, name="plain-offaxis", objects=objs),
+                       source="plain, moved off axis")
+
+
+def bench_skips(*, quick: bool = False, repeat: int = 3) -> list[dict[str, Any]]:
+    from renderer_sim.mixed_reality.hpo import get_display
+    from renderer_sim.mixed_reality.raster import SKIPS, Renderer
+    from renderer_sim.mixed_reality.scene import load_scene, scene_names
+
+    ctx = _gl()
+    if isinstance(ctx, str):
+        return [{"skipped": ctx}]
+    display = get_display("small")
+    scenes = [(n, load_scene(n)) for n in scene_names()] + [("plain-offaxis",
+                                                             _offaxis_plain())]
+    configs = [("none", ())] + [(s, (s,)) for s in SKIPS] + [("all", SKIPS)]
+    rows = []
+    try:
+        for name, scene in scenes:
+            base = None
+            ref_img = None
+            for label, skips in configs:
+                with Renderer(replace(scene), display, ctx=ctx, skip=set(skips)) as r:
+                    r.render()
+                    ts = []
+                    for i in range(max(1, repeat)):
+                        t0 = time.perf_counter()
+                        img = r.render(t_s=(i + 1) / 30)  # a new camera frame each time
+                        ts.append(time.perf_counter() - t0)
+                    sec = statistics.median(ts)
+                    if base is None:
+                        base, ref_img = sec, img
+                    diff = int(np.abs(img.astype(np.int16) - ref_img).max())
+                    frames = max(1, repeat) + 1
+                    st = r.stats
+                    rows.append({"scene": name, "skips": label, "seconds": sec,
+                                 "speedup_vs_none": base / sec,
+                                 "max_diff_vs_none": diff,
+                                 "shadow_passes_per_frame": st.shadow_passes / frames,
+                                 "draws_skipped_per_frame": st.draws_skipped / frames,
+                                 "modules_skipped_per_frame": st.modules_skipped / frames,
+                                 "camera_uploads_per_frame": st.camera_uploads / frames})
+    finally:
+        ctx.release()
+    return rows

@@ -1,0 +1,206 @@
+"""``latency-lab render``: a mixed-reality scene's module images for an HPO display.
+
+Writes ``module_NNN.png`` (what the display's optical modules take as input) and
+``manifest.json`` (the display, the scene, the render statistics) into ``--out``; optionally
+simulated observer views (``view_<x>.png``), a 1-axis light field for the JIT simulator
+(``lightfield.npy`` + ``lightfield.json``) and a Looking Glass quilt of its views.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import time
+from typing import Any
+
+import numpy as np
+
+__all__ = ["parse_modules", "register"]
+
+
+def register(sub: Any) -> None:
+    p = sub.add_parser(
+        "render", help="render a mixed-reality scene for an HPO light-field display",
+        description="Render a mixed-reality scene (a built-in name or a .toml/.json scene "
+                    "file) into one image per optical module of an HPO display, on OpenGL "
+                    "through headless EGL.")
+    p.add_argument("scene", nargs="?", help="a built-in scene (see --list-scenes) or a file")
+    p.add_argument("--list-scenes", action="store_true",
+                   help="print the built-in scenes' names, one per line, and exit")
+    p.add_argument("--display", default="small", metavar="PRESET",
+                   help="display preset: small (16 x 320x240) or large (200 x 640x400)")
+    p.add_argument("--out", metavar="DIR", help="output directory (created if needed)")
+    p.add_argument("--modules", metavar="LIST",
+                   help="modules to render, e.g. 0-3,8 (default: all)")
+    p.add_argument("--tessellation", type=float, metavar="METRES",
+                   help="maximum edge length on this display (default: the scene's, scaled); "
+                        "'inf' turns tessellation off")
+    p.add_argument("--camera", metavar="SOURCE",
+                   help="camera feed: synthetic, synthetic:WxH, video:PATH, webcam[:N] "
+                        "(default: the scene's)")
+    p.add_argument("--time", type=float, default=0.0, metavar="S",
+                   help="time of the camera frame, seconds (default 0)")
+    p.add_argument("--calibration", metavar="FILE",
+                   help="per-module displacement maps (.npz), or 'synthetic' for made-up ones")
+    p.add_argument("--views", metavar="X,...",
+                   help="also write what eyes at these x (metres) on the observer line see")
+    p.add_argument("--lightfield", type=int, metavar="N",
+                   help="also write a 1-axis light field of N views for the JIT simulator")
+    p.add_argument("--lightfield-size", default="256x192", metavar="WxH",
+                   help="view size of --lightfield (default 256x192)")
+    p.add_argument("--quilt", metavar="COLSxROWS",
+                   help="with --lightfield: also write a Looking Glass quilt, e.g. 8x6")
+    p.add_argument("--no-skip", action="store_true",
+                   help="turn off the renderer's skips (for comparison; same images, slower)")
+    p.set_defaults(func=_cmd)
+
+
+def parse_modules(spec: str | None, n: int) -> list[int]:
+    """``"0-3,8"`` to ``[0, 1, 2, 3, 8]``, checked against ``n`` modules."""
+    if spec is None:
+        return list(range(n))
+    out: list[int] = []
+    for part in spec.split(","):
+        part = part.strip()
+        try:
+            if "-" in part:
+                a, b = (int(x) for x in part.split("-", 1))
+                if a > b:
+                    raise ValueError
+                out.extend(range(a, b + 1))
+            else:
+                out.append(int(part))
+        except ValueError:
+            raise ValueError(f"--modules: {part!r} is not a module number or range "
+                             f"(e.g. 0-3,8)") from None
+    bad = [k for k in out if not 0 <= k < n]
+    if bad:
+        raise ValueError(f"--modules: module {bad[0]} is outside 0-{n - 1}")
+    return sorted(set(out))
+
+
+def _size(spec: str, what: str) -> tuple[int, int]:
+    try:
+        a, b = (int(x) for x in spec.lower().split("x"))
+    except ValueError:
+        raise ValueError(f"{what}: expected AxB, got {spec!r}") from None
+    if a < 1 or b < 1:
+        raise ValueError(f"{what}: sizes must be >= 1, got {spec!r}")
+    return a, b
+
+
+def _cmd(args: argparse.Namespace) -> int:
+    from latency_lab.cli import CLIError
+    from renderer_sim.mixed_reality.scene import load_scene, scene_names
+
+    if args.list_scenes:
+        print("\n".join(scene_names()))
+        return 0
+    if not args.scene or not args.out:
+        raise CLIError("render: give a SCENE and --out DIR (or --list-scenes)")
+    from renderer_sim.mixed_reality.hpo import get_display
+
+    display = get_display(args.display)
+    modules = parse_modules(args.modules, display.n_modules)
+    scene = load_scene(args.scene)
+    views = []
+    if args.views:
+        try:
+            views = [float(x) for x in args.views.split(",")]
+        except ValueError:
+            raise CLIError(f"render: --views: not a list of numbers: {args.views!r}") from None
+        if not all(math.isfinite(x) for x in views):
+            raise CLIError("render: --views must be finite")
+    if views and len(modules) != display.n_modules:
+        raise CLIError("render: --views needs every module (leave out --modules)")
+    if args.quilt and not args.lightfield:
+        raise CLIError("render: --quilt goes with --lightfield N")
+    if args.lightfield is not None and args.lightfield < 2:
+        raise CLIError("render: --lightfield needs at least 2 views")
+    lf_w, lf_h = _size(args.lightfield_size, "--lightfield-size")
+    quilt = _size(args.quilt, "--quilt") if args.quilt else None
+    if quilt and quilt[0] * quilt[1] < args.lightfield:
+        raise CLIError(f"render: a {args.quilt} quilt holds fewer than {args.lightfield} views")
+    camera = None
+    if args.camera:
+        from renderer_sim.mixed_reality.camera import open_camera
+
+        camera = open_camera(args.camera)
+    calibration = None
+    if args.calibration:
+        from renderer_sim.mixed_reality.calibration import Calibration
+
+        calibration = (Calibration.synthetic(display) if args.calibration == "synthetic"
+                       else Calibration.load(args.calibration))
+    from renderer_sim.mixed_reality.outputs import (
+        observer_view,
+        quilt_name,
+        save_lightfield,
+        write_module_images,
+    )
+    from renderer_sim.mixed_reality.outputs import (
+        quilt as make_quilt,
+    )
+    from renderer_sim.mixed_reality.raster import Renderer
+
+    t0 = time.perf_counter()
+    try:
+        with Renderer(scene, display, tessellation_m=args.tessellation, camera=camera,
+                      calibration=calibration, skip=not args.no_skip) as r:
+            images = np.stack([r.render_module(k, args.time) for k in modules])
+            seconds = time.perf_counter() - t0
+            lf = None
+            if args.lightfield:
+                from renderer_sim.lightfield import LightFieldGeometry
+
+                pitch = display.screen_w_m / lf_w
+                zone = display.full_view_zone_m() or display.viewing_zone_m()
+                spacing = (zone[1] - zone[0]) / (args.lightfield - 1)
+                geom = LightFieldGeometry(
+                    n_views=args.lightfield, width_px=lf_w, height_px=lf_h,
+                    pixel_pitch_m=pitch, capture_z_m=display.observer_d_m,
+                    camera_spacing_m=spacing, capture_x0_m=zone[0])
+                xs = [geom.camera_x_m(k) for k in range(args.lightfield)]
+                lf = (r.render_views(xs, capture_z_m=display.observer_d_m, width=lf_w,
+                                     height=lf_h, pixel_pitch_m=pitch,
+                                     capture_y_m=display.observer_h_m, t_s=args.time), geom)
+            stats = r.stats.as_dict()
+            scale = r.scale
+    finally:
+        if camera is not None:
+            camera.close()
+    extra = {"scene": scene.name, "scene_scale": scale, "modules": modules,
+             "features": scene.features(),
+             "tessellation_m": args.tessellation, "camera_time_s": args.time,
+             "calibration": args.calibration, "stats": stats}
+    os.makedirs(args.out, exist_ok=True)
+    write_module_images(args.out, list(images), display=display, extra=extra,
+                        modules=modules)
+    from renderer_sim.display import encode_png
+
+    written = [f"{len(modules)} module images"]
+    if views:
+        for x in views:
+            img = observer_view(display, images, x)
+            _write(os.path.join(args.out, f"view_{x:+.4f}.png"), encode_png(img))
+        written.append(f"{len(views)} observer views")
+    if lf is not None:
+        data, geom = lf
+        save_lightfield(args.out, data, geom)
+        written.append(f"a {geom.n_views}-view light field")
+        if quilt:
+            q = make_quilt(data, *quilt)
+            _write(os.path.join(args.out, quilt_name("quilt", quilt[0], quilt[1],
+                                                     lf_w / lf_h)), encode_png(q))
+            written.append("a quilt")
+    print(f"render: {scene.name} on the {display.name} display: {', '.join(written)} "
+          f"({stats['modules_skipped']} modules saw nothing) in {seconds:.2f} s -> {args.out}")
+    return 0
+
+
+def _write(path: str, data: bytes) -> None:
+    tmp = path + ".tmp"
+    with open(tmp, "wb") as f:
+        f.write(data)
+    os.replace(tmp, path)

@@ -1,0 +1,337 @@
+r"""The reference the rasteriser is measured against: ray tracing along the exact LUT rays.
+
+Every module pixel's ray (:meth:`HPODisplay.ray_lut`) is intersected with the scene's
+triangles as authored, before any tessellation (Möller–Trumbore in float64, compiled with
+numba, objects culled by their bounding boxes), and shaded with the arithmetic of the
+rasteriser's fragment shader (:mod:`~renderer_sim.mixed_reality.raster`): barycentric
+normals, texture coordinates and tangents; Blinn-Phong for each light with the eye at the
+ray's origin; tangent-space normal maps; Schlick reflections of the same environment (the
+probe's cube map sampled as GL does, the camera image warped by the same mapping). Shadows
+are exact: a shadow ray to each shadow-casting light, where the rasteriser uses 3 x 3 PCF
+on 512 x 512 maps, so shadow edges are where the two differ most apart from the linear
+HPO approximation itself.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from renderer_sim.mixed_reality.colour import reinhard, srgb_decode, to_srgb8
+from renderer_sim.mixed_reality.hpo import HPODisplay
+from renderer_sim.mixed_reality.raytrace import module_rays
+from renderer_sim.mixed_reality.scene import MRScene, normal_map_image
+
+__all__ = ["ReferenceTracer", "intersect"]
+
+
+@njit(cache=True)
+def _box_hit(ox, oy, oz, ix, iy, iz, lo, hi, tmax):
+    t0, t1 = 0.0, tmax
+    for a in range(3):
+        o = ox if a == 0 else (oy if a == 1 else oz)
+        inv = ix if a == 0 else (iy if a == 1 else iz)
+        ta = (lo[a] - o) * inv
+        tb = (hi[a] - o) * inv
+        if ta > tb:
+            ta, tb = tb, ta
+        t0 = max(t0, ta)
+        t1 = min(t1, tb)
+        if t0 > t1:
+            return False
+    return True
+
+
+@njit(parallel=True, cache=True)
+def _intersect(o, d, tmax, v0, e1, e2, obj_start, obj_end, obj_lo, obj_hi, obj_on, any_hit):
+    n = o.shape[0]
+    t_out = np.full(n, np.inf)
+    tri_out = np.full(n, -1, np.int64)
+    u_out = np.zeros(n)
+    v_out = np.zeros(n)
+    for r in prange(n):
+        ox, oy, oz = o[r, 0], o[r, 1], o[r, 2]
+        dx, dy, dz = d[r, 0], d[r, 1], d[r, 2]
+        ix = 1.0 / dx if dx != 0.0 else 1e300
+        iy = 1.0 / dy if dy != 0.0 else 1e300
+        iz = 1.0 / dz if dz != 0.0 else 1e300
+        best = tmax[r]
+        hit = -1
+        bu = 0.0
+        bv = 0.0
+        for k in range(obj_start.shape[0]):
+            if not obj_on[k]:
+                continue
+            if not _box_hit(ox, oy, oz, ix, iy, iz, obj_lo[k], obj_hi[k], best):
+                continue
+            for j in range(obj_start[k], obj_end[k]):
+                px = dy * e2[j, 2] - dz * e2[j, 1]
+                py = dz * e2[j, 0] - dx * e2[j, 2]
+                pz = dx * e2[j, 1] - dy * e2[j, 0]
+                det = e1[j, 0] * px + e1[j, 1] * py + e1[j, 2] * pz
+                if abs(det) < 1e-300:
+                    continue
+                inv = 1.0 / det
+                sx, sy, sz = ox - v0[j, 0], oy - v0[j, 1], oz - v0[j, 2]
+                u = (sx * px + sy * py + sz * pz) * inv
+                if u < 0.0 or u > 1.0:
+                    continue
+                qx = sy * e1[j, 2] - sz * e1[j, 1]
+                qy = sz * e1[j, 0] - sx * e1[j, 2]
+                qz = sx * e1[j, 1] - sy * e1[j, 0]
+                v = (dx * qx + dy * qy + dz * qz) * inv
+                if v < 0.0 or u + v > 1.0:
+                    continue
+                t = (e2[j, 0] * qx + e2[j, 1] * qy + e2[j, 2] * qz) * inv
+                if t > 1e-9 and t < best:
+                    best = t
+                    hit = j
+                    bu = u
+                    bv = v
+                    if any_hit:
+                        break
+            if any_hit and hit >= 0:
+                break
+        if hit >= 0:
+            t_out[r] = best
+            tri_out[r] = hit
+            u_out[r] = bu
+            v_out[r] = bv
+    return t_out, tri_out, u_out, v_out
+
+
+def intersect(origins: np.ndarray, dirs: np.ndarray, triangles: np.ndarray,
+              tmax: np.ndarray | float = np.inf) -> tuple[np.ndarray, ...]:
+    """Nearest hits of rays (R, 3) with triangles (T, 3, 3): ``(t, triangle, u, v)``, with
+    ``t = inf`` and triangle -1 where a ray misses; ``u``, ``v`` are the barycentric
+    weights of corners 1 and 2."""
+    tri = np.ascontiguousarray(triangles, dtype=np.float64)
+    o = np.ascontiguousarray(origins, dtype=np.float64).reshape(-1, 3)
+    d = np.ascontiguousarray(dirs, dtype=np.float64).reshape(-1, 3)
+    tm = np.broadcast_to(np.asarray(tmax, dtype=np.float64), (o.shape[0],)).copy()
+    lo, hi = tri.reshape(-1, 3).min(axis=0), tri.reshape(-1, 3).max(axis=0)
+    return _intersect(o, d, tm, tri[:, 0].copy(), tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0],
+                      np.array([0]), np.array([tri.shape[0]]), lo[None], hi[None],
+                      np.array([True]), False)
+
+
+def _bilinear_repeat(img: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """GL LINEAR + REPEAT sampling of an (H, W, C) uint8 image: values / 255."""
+    h, w = img.shape[:2]
+    x = u * w - 0.5
+    y = v * h - 0.5
+    x0 = np.floor(x)
+    y0 = np.floor(y)
+    fx = (x - x0)[..., None]
+    fy = (y - y0)[..., None]
+    x0 = x0.astype(np.int64)
+    y0 = y0.astype(np.int64)
+    im = img.astype(np.float64) / 255.0
+
+    def at(yy, xx):
+        return im[np.mod(yy, h), np.mod(xx, w)]
+
+    return ((1 - fy) * ((1 - fx) * at(y0, x0) + fx * at(y0, x0 + 1))
+            + fy * ((1 - fx) * at(y0 + 1, x0) + fx * at(y0 + 1, x0 + 1)))
+
+
+class ReferenceTracer:
+    """Ray-traces a scene with the rasteriser's shading (see the module notes).
+
+    Parameters
+    ----------
+    scene : MRScene
+        Scaled to fit ``display`` as the rasteriser scales it (:meth:`MRScene.fitted`).
+    display : HPODisplay
+    camera : CameraFeed, optional
+        Overrides the scene's camera source (used only when a material reflects).
+    """
+
+    def __init__(self, scene: MRScene, display: HPODisplay, *, camera=None):
+        self.scene = sc = scene.fitted(display)
+        tris, normals, uvs, tangents, obj_of = [], [], [], [], []
+        starts, ends, los, his = [], [], [], []
+        n = 0
+        for k, obj in enumerate(sc.objects):
+            m = obj.mesh
+            tris.append(m.triangles())
+            normals.append(m.normals[m.faces])
+            uvs.append(m.uvs[m.faces])
+            tangents.append(m.tangents()[m.faces])
+            obj_of.append(np.full(m.n_faces, k))
+            starts.append(n)
+            n += m.n_faces
+            ends.append(n)
+            lo, hi = m.bounds()
+            pad = 1e-9 * (1.0 + np.abs(hi - lo).max())
+            los.append(lo - pad)
+            his.append(hi + pad)
+        self.tri = np.concatenate(tris)
+        self.v0 = self.tri[:, 0].copy()
+        self.e1 = self.tri[:, 1] - self.tri[:, 0]
+        self.e2 = self.tri[:, 2] - self.tri[:, 0]
+        self.fn = np.cross(self.e1, self.e2)
+        self.tri_n = np.concatenate(normals)
+        self.tri_uv = np.concatenate(uvs)
+        self.tri_t = np.concatenate(tangents)
+        self.obj_of = np.concatenate(obj_of)
+        self.starts = np.asarray(starts, dtype=np.int64)
+        self.ends = np.asarray(ends, dtype=np.int64)
+        self.obj_lo = np.asarray(los)
+        self.obj_hi = np.asarray(his)
+        self.all_on = np.ones(len(sc.objects), dtype=bool)
+        self.casters = np.array([o.cast_shadows for o in sc.objects])
+        self.env = None
+        if sc.has_probe and (sc.reflective or sc.has_skybox):
+            from renderer_sim.mixed_reality.environment import get_probe
+
+            self.env = get_probe(sc.environment.probe).astype(np.float32)
+        self.feed = None
+        self._own_feed = False
+        if sc.uses_camera:
+            if camera is None:
+                from renderer_sim.mixed_reality.camera import open_camera
+
+                camera = open_camera(sc.camera.source)
+                self._own_feed = True
+            self.feed = camera
+        self.normal_maps = {o.material.normal_map: normal_map_image(o.material.normal_map,
+                                                                    sc.base_dir)
+                            for o in sc.objects if o.material.normal_map}
+
+    def close(self) -> None:
+        if self._own_feed and self.feed is not None:
+            self.feed.close()
+
+    def _hits(self, o, d, tmax, on, any_hit):
+        return _intersect(np.ascontiguousarray(o), np.ascontiguousarray(d), tmax, self.v0,
+                          self.e1, self.e2, self.starts, self.ends, self.obj_lo, self.obj_hi,
+                          on, any_hit)
+
+    def _environment(self, r: np.ndarray, cam_img: np.ndarray | None) -> np.ndarray:
+        sc = self.scene
+        if self.env is not None:
+            from renderer_sim.mixed_reality.environment import sample_cube
+
+            e = sample_cube(self.env, r) * sc.environment.intensity
+        else:
+            e = np.broadcast_to(np.asarray(sc.background, dtype=np.float64), r.shape).copy()
+        if cam_img is not None:
+            from renderer_sim.mixed_reality.camera import camera_uv, sample_image_bilinear
+
+            h, w = cam_img.shape[:2]
+            u, v, wt = camera_uv(r, sc.camera.fov_deg, w / h)
+            cam = srgb_decode(sample_image_bilinear(cam_img, u, v)) * sc.camera.gain
+            a = (wt * sc.camera.mix)[:, None]
+            e = e * (1 - a) + cam * a
+        return e
+
+    def shade(self, origins: np.ndarray, dirs: np.ndarray, t_s: float = 0.0) -> np.ndarray:
+        """Linear RGB (R, 3) float64 of rays (R, 3), before exposure and encoding."""
+        sc = self.scene
+        o = np.asarray(origins, dtype=np.float64).reshape(-1, 3)
+        d = np.asarray(dirs, dtype=np.float64).reshape(-1, 3)
+        t, tri, bu, bv = self._hits(o, d, np.full(o.shape[0], np.inf), self.all_on, False)
+        hit = tri >= 0
+        out = np.empty((o.shape[0], 3))
+        if sc.has_skybox:
+            from renderer_sim.mixed_reality.environment import sample_cube
+
+            out[~hit] = sample_cube(self.env, d[~hit]) * sc.environment.intensity
+        else:
+            out[~hit] = np.asarray(sc.background, dtype=np.float64)
+        if not hit.any():
+            return out
+        j = tri[hit]
+        w = np.column_stack([1 - bu[hit] - bv[hit], bu[hit], bv[hit]])[..., None]
+        p = o[hit] + t[hit, None] * d[hit]
+        n = (self.tri_n[j] * w).sum(axis=1)
+        n /= np.linalg.norm(n, axis=1, keepdims=True)
+        back = np.einsum("ij,ij->i", self.fn[j], d[hit]) > 0
+        n[back] *= -1
+        ng = n.copy()
+        uv = (self.tri_uv[j] * w).sum(axis=1)
+        tan = (self.tri_t[j] * w).sum(axis=1)
+        eye = o[hit]
+        v = eye - p
+        v /= np.linalg.norm(v, axis=1, keepdims=True)
+        objs = self.obj_of[j]
+        mats = [ob.material for ob in sc.objects]
+        albedo = np.array([m.albedo for m in mats])[objs]
+        ks = np.array([m.specular for m in mats])[objs]
+        shin = np.array([m.shininess for m in mats])[objs]
+        refl = np.array([m.reflectivity for m in mats])[objs]
+        for k, m in enumerate(mats):
+            if not m.normal_map:
+                continue
+            sel = objs == k
+            nn, tt = n[sel], tan[sel, :3]
+            tt = tt - nn * np.einsum("ij,ij->i", nn, tt)[:, None]
+            tt /= np.maximum(np.linalg.norm(tt, axis=1, keepdims=True), 1e-12)
+            bb = np.cross(nn, tt) * np.where(tan[sel, 3:4] < 0, -1.0, 1.0)
+            tn = _bilinear_repeat(self.normal_maps[m.normal_map], uv[sel, 0] * m.uv_scale,
+                                  uv[sel, 1] * m.uv_scale) * 2.0 - 1.0
+            nm = tt * tn[:, 0:1] + bb * tn[:, 1:2] + nn * tn[:, 2:3]
+            n[sel] = nm / np.linalg.norm(nm, axis=1, keepdims=True)
+        c = albedo * np.asarray(sc.ambient)
+        for lt in sc.lights:
+            if lt.type == "directional":
+                ld = np.broadcast_to(-lt.unit_direction, p.shape)
+                atten = np.ones(p.shape[0])
+                dist = np.full(p.shape[0], np.inf)
+            else:
+                big_l = np.asarray(lt.position) - p
+                dist = np.linalg.norm(big_l, axis=1)
+                ld = big_l / dist[:, None]
+                atten = 1.0 / (dist * dist)
+                if lt.type == "spot":
+                    e0 = math.cos(math.radians(lt.outer_deg))
+                    e1 = math.cos(math.radians(lt.inner_deg))
+                    x = np.clip((np.einsum("ij,j->i", -ld, lt.unit_direction) - e0) / (e1 - e0),
+                                0.0, 1.0)
+                    atten = atten * x * x * (3 - 2 * x)
+            ndl = np.einsum("ij,ij->i", n, ld)
+            lit = ndl > 0
+            vis = np.ones(p.shape[0])
+            if lt.shadows and lit.any():
+                so = p[lit] + ng[lit] * 1e-6 * sc.screen_w_m
+                tm = dist[lit] * (1 - 1e-9) if lt.type != "directional" else \
+                    np.full(lit.sum(), np.inf)
+                _, st, _, _ = self._hits(so, ld[lit], tm, self.casters, True)
+                vis[lit] = np.where(st >= 0, 0.0, 1.0)
+            h = ld + v
+            h /= np.maximum(np.linalg.norm(h, axis=1, keepdims=True), 1e-300)
+            ndh = np.maximum(np.einsum("ij,ij->i", n, h), 0.0)
+            with np.errstate(under="ignore"):
+                spec = ks * ndh ** shin
+            term = albedo * np.maximum(ndl, 0)[:, None] + spec[:, None]
+            col = np.asarray(lt.colour) * lt.intensity
+            c += np.where(lit, vis * atten, 0.0)[:, None] * col * term
+        if sc.reflective:
+            cam_img = self.feed.frame(t_s) if self.feed is not None else None
+            r = -v - 2 * np.einsum("ij,ij->i", n, -v)[:, None] * n
+            nv = np.maximum(np.einsum("ij,ij->i", n, v), 0.0)
+            with np.errstate(under="ignore"):
+                f = refl + (1 - refl) * (1 - nv) ** 5
+            f = np.where(refl >= 1e-6, f, 0.0)
+            sel = f > 0
+            if sel.any():
+                env = self._environment(r[sel], cam_img)
+                c[sel] = c[sel] * (1 - f[sel, None]) + env * f[sel, None]
+        out[hit] = c
+        return out
+
+    def encode(self, linear: np.ndarray) -> np.ndarray:
+        """Exposure, optional tone map and 8-bit sRGB, as the shader does."""
+        c = linear * self.scene.exposure
+        if self.scene.tone_map == "reinhard":
+            c = reinhard(c)
+        return to_srgb8(c)
+
+    def module_image(self, display: HPODisplay, module: int, t_s: float = 0.0) -> np.ndarray:
+        """The reference image of one module: (H, W, 3) uint8 sRGB, row 0 at the top."""
+        o, d = module_rays(display, module)
+        lin = self.shade(o.reshape(-1, 3), d.reshape(-1, 3), t_s)
+        return self.encode(lin).reshape(display.module_h, display.module_w, 3)

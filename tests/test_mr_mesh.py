@@ -1,0 +1,160 @@
+"""Meshes: primitives, transforms, tangents, mesh files and crack-free tessellation."""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from renderer_sim.mixed_reality.mesh import (
+    Mesh,
+    box,
+    cylinder,
+    load_mesh_file,
+    make_primitive,
+    plane,
+    sphere,
+    tessellate,
+    torus,
+)
+
+
+def _area(m: Mesh) -> float:
+    c = m.triangles()
+    return 0.5 * float(np.linalg.norm(np.cross(c[:, 1] - c[:, 0], c[:, 2] - c[:, 0]),
+                                      axis=1).sum())
+
+
+def _facing_out(m: Mesh) -> float:
+    """Fraction of faces whose winding agrees with their vertex normals."""
+    c = m.triangles()
+    fn = np.cross(c[:, 1] - c[:, 0], c[:, 2] - c[:, 0])
+    return float(np.mean(np.einsum("ij,ij->i", fn, m.normals[m.faces].sum(axis=1)) > 0))
+
+
+def _directed_edges_by_position(m: Mesh) -> Counter:
+    key = np.round(m.positions, 9)
+    out: Counter = Counter()
+    for f in m.faces:
+        for a, b in ((f[0], f[1]), (f[1], f[2]), (f[2], f[0])):
+            out[(tuple(key[a]), tuple(key[b]))] += 1
+    return out
+
+
+@pytest.mark.parametrize("mesh", [plane(1, 1), box((1, 2, 3)), sphere(0.5), cylinder(),
+                                  torus()], ids=["plane", "box", "sphere", "cylinder", "torus"])
+def test_primitives_face_outwards_and_tessellation_keeps_the_surface(mesh):
+    assert _facing_out(mesh) == 1.0
+    t = tessellate(mesh, 0.1)
+    assert t.edge_lengths().max() <= 0.1
+    assert _facing_out(t) == 1.0
+    assert _area(t) == pytest.approx(_area(mesh), rel=1e-12)
+    lo, hi = mesh.bounds()
+    tlo, thi = t.bounds()
+    np.testing.assert_allclose(tlo, lo, atol=1e-12)
+    np.testing.assert_allclose(thi, hi, atol=1e-12)
+
+
+def test_tessellating_a_closed_box_leaves_no_cracks():
+    # Every directed edge of a closed surface has its reverse on the neighbouring face; a
+    # T-junction (one side split, the other not) would leave an edge without a twin.
+    t = tessellate(box((1.0, 0.3, 0.7)), 0.13)
+    edges = _directed_edges_by_position(t)
+    assert all(edges[(b, a)] == 1 for (a, b), n in edges.items() if n == 1)
+    assert set(edges.values()) == {1}
+
+
+@given(st.lists(st.integers(-1000, 1000), min_size=9, max_size=9),
+       st.floats(0.02, 2.0))
+def test_tessellation_of_any_triangle(coords, max_edge):
+    p = np.array(coords, dtype=float).reshape(3, 3) / 1000
+    n = np.cross(p[1] - p[0], p[2] - p[0])
+    if not np.linalg.norm(n) > 1e-3:
+        return  # degenerate triangles have no normal to give the mesh
+    m = Mesh(p, np.tile(n, (3, 1)), np.array([[0, 0], [1, 0], [0, 1]], float),
+             np.array([[0, 1, 2]]))
+    t = tessellate(m, max_edge)
+    assert t.edge_lengths().max() <= max_edge
+    assert _area(t) == pytest.approx(_area(m), rel=1e-9)
+    assert _facing_out(t) == 1.0
+    # New vertices lie on the triangle's plane, inside it (barycentric weights in [0, 1]).
+    a = np.column_stack([p[1] - p[0], p[2] - p[0]])
+    w, *_ = np.linalg.lstsq(a, (t.positions - p[0]).T, rcond=None)
+    assert np.all(w > -1e-9)
+    assert np.all(w.sum(axis=0) < 1 + 1e-9)
+    # Attributes are interpolated linearly: uv is the barycentric weights themselves.
+    np.testing.assert_allclose(t.uvs, w.T, atol=1e-9)
+
+
+def test_tessellation_leaves_small_triangles_alone_and_checks_its_argument():
+    s = sphere(0.5, 24, 12)
+    assert tessellate(s, 10.0).n_faces == s.n_faces
+    assert tessellate(s, None) is s
+    assert tessellate(s, math.inf) is s
+    for bad in (0.0, -1.0, math.nan):
+        with pytest.raises(ValueError, match="maximum edge length"):
+            tessellate(s, bad)
+    with pytest.raises(ValueError, match="more than"):
+        tessellate(plane(100.0, 100.0), 1e-3)
+
+
+def test_tangents_are_unit_orthogonal_and_follow_u():
+    m = plane(2.0, 1.0)
+    t = m.tangents()
+    np.testing.assert_allclose(t[:, :3], np.tile([1.0, 0.0, 0.0], (4, 1)), atol=1e-12)
+    # v runs towards -z on the plane; B = w N x T must be that way.
+    b = t[:, 3:4] * np.cross(m.normals, t[:, :3])
+    np.testing.assert_allclose(b, np.tile([0.0, 0.0, -1.0], (4, 1)), atol=1e-12)
+    for mesh in (sphere(), torus(), cylinder(), box()):
+        t = mesh.tangents()
+        np.testing.assert_allclose(np.linalg.norm(t[:, :3], axis=1), 1.0, atol=1e-9)
+        n = mesh.normals / np.linalg.norm(mesh.normals, axis=1, keepdims=True)
+        assert np.abs(np.einsum("ij,ij->i", n, t[:, :3])).max() < 1e-9
+        assert set(np.unique(t[:, 3])) <= {-1.0, 1.0}
+
+
+def test_transforms_keep_normals_outward():
+    m = box((1.0, 1.0, 1.0)).transformed((1.0, 2.0, 3.0), (30.0, 45.0, 10.0), (2.0, 1.0, 0.5))
+    assert _facing_out(m) == 1.0
+    np.testing.assert_allclose(np.linalg.norm(m.normals, axis=1), 1.0)
+    mirrored = sphere().transformed(scale=(-1.0, 1.0, 1.0))
+    assert _facing_out(mirrored) == 1.0
+    with pytest.raises(ValueError, match="non-zero"):
+        box().transformed(scale=0.0)
+
+
+def test_bad_meshes_are_refused():
+    p = np.eye(3)
+    n = np.tile([0.0, 0.0, 1.0], (3, 1))
+    uv = np.zeros((3, 2))
+    with pytest.raises(ValueError, match="outside"):
+        Mesh(p, n, uv, np.array([[0, 1, 3]]))
+    with pytest.raises(ValueError, match="finite"):
+        Mesh(p * np.nan, n, uv, np.array([[0, 1, 2]]))
+    with pytest.raises(ValueError, match="non-zero"):
+        Mesh(p, n * 0, uv, np.array([[0, 1, 2]]))
+    with pytest.raises(ValueError, match="unknown primitive 'teapot'"):
+        make_primitive("teapot")
+    with pytest.raises(ValueError, match="unknown parameter 'size' for a sphere"):
+        make_primitive("sphere", size=1.0)
+
+
+def test_obj_files_load_through_trimesh(tmp_path):
+    obj = tmp_path / "quad.obj"
+    obj.write_text("v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\n"
+                   "vn 0 0 1\nf 1/1/1 2/2/1 3/3/1\nf 1/1/1 3/3/1 4/4/1\n")
+    m = load_mesh_file(obj)
+    assert m.n_faces == 2
+    assert _area(m) == pytest.approx(1.0)
+    np.testing.assert_allclose(m.normals[:, 2], 1.0)
+    assert _facing_out(m) == 1.0
+    with pytest.raises(FileNotFoundError, match=r"nope.obj: no such mesh file"):
+        load_mesh_file(tmp_path / "nope.obj")
+    bad = tmp_path / "bad.obj"
+    bad.write_text("this is not a mesh\n")
+    with pytest.raises(ValueError, match=r"bad.obj"):
+        load_mesh_file(bad)
