@@ -63,12 +63,11 @@ def _time_modules(r, modules, repeat: int) -> tuple[float, np.ndarray]:
 
 
 def _geometric_error(r, modules) -> float:
-    from renderer_sim.mixed_reality.mesh import tessellate
     from renderer_sim.mixed_reality.projection import edge_error_px
 
     worst = 0.0
-    for obj in r.scene.objects:
-        m = tessellate(obj.mesh, r.tessellation_m)
+    for obj in r.objects:
+        m = obj.mesh  # as the renderer tessellated it
         e = np.sort(np.stack([m.faces, np.roll(m.faces, -1, axis=1)], axis=2).reshape(-1, 2),
                     axis=1)
         e = np.unique(e, axis=0)
@@ -172,32 +171,36 @@ def bench_skips(*, quick: bool = False, repeat: int = 3) -> list[dict[str, Any]]
     scenes = [(n, load_scene(n)) for n in scene_names()] + [("plain-offaxis",
                                                              _offaxis_plain())]
     configs = [("none", ())] + [(s, (s,)) for s in SKIPS] + [("all", SKIPS)]
+    reps = max(3, repeat) if quick else max(7, repeat)
     rows = []
     try:
         for name, scene in scenes:
-            base = None
-            ref_img = None
-            for label, skips in configs:
-                with Renderer(replace(scene), display, ctx=ctx, skip=set(skips)) as r:
-                    r.render()
-                    ts = []
-                    for i in range(max(1, repeat)):
+            rs = [Renderer(replace(scene), display, ctx=ctx, skip=set(s)) for _, s in configs]
+            try:
+                imgs = [r.render() for r in rs]  # warm-up, and the images to compare
+                times: list[list[float]] = [[] for _ in rs]
+                for i in range(reps):  # round robin, so that drifts hit every config alike
+                    for j, r in enumerate(rs):
                         t0 = time.perf_counter()
-                        img = r.render(t_s=(i + 1) / 30)  # a new camera frame each time
-                        ts.append(time.perf_counter() - t0)
-                    sec = statistics.median(ts)
-                    if base is None:
-                        base, ref_img = sec, img
-                    diff = int(np.abs(img.astype(np.int16) - ref_img).max())
-                    frames = max(1, repeat) + 1
+                        r.render(t_s=(i + 1) / 30)  # a new camera frame each time
+                        times[j].append(time.perf_counter() - t0)
+                base = statistics.median(times[0])
+                for (label, _), r, img, ts in zip(configs, rs, imgs, times, strict=True):
+                    frames = reps + 1
                     st = r.stats
-                    rows.append({"scene": name, "skips": label, "seconds": sec,
-                                 "speedup_vs_none": base / sec,
-                                 "max_diff_vs_none": diff,
-                                 "shadow_passes_per_frame": st.shadow_passes / frames,
-                                 "draws_skipped_per_frame": st.draws_skipped / frames,
-                                 "modules_skipped_per_frame": st.modules_skipped / frames,
-                                 "camera_uploads_per_frame": st.camera_uploads / frames})
+                    sec = statistics.median(ts)
+                    rows.append({
+                        "scene": name, "skips": label, "seconds": sec,
+                        "speedup_vs_none": base / sec,
+                        "max_diff_vs_none": int(np.abs(img.astype(np.int16) - imgs[0]).max()),
+                        "triangles": st.triangles,
+                        "shadow_passes_per_frame": st.shadow_passes / frames,
+                        "draws_skipped_per_frame": st.draws_skipped / frames,
+                        "triangles_culled_per_frame": st.triangles_culled / frames,
+                        "camera_uploads_per_frame": st.camera_uploads / frames})
+            finally:
+                for r in rs:
+                    r.release()
     finally:
         ctx.release()
     return rows

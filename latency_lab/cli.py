@@ -72,10 +72,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _exit_code(exc: BaseException) -> int | None:
     """Exit code for an expected error, or None for a bug."""
+    from renderer_sim.mixed_reality.raytrace import GLUnavailable
     from tracker import DisconnectedError, PortError, TrackerError
 
     if isinstance(exc, CLIError):
         return exc.code
+    if isinstance(exc, GLUnavailable):  # names the Debian packages to install
+        return 1
     if isinstance(exc, DisconnectedError):
         return 1
     if isinstance(exc, PortError | ValueError | FileNotFoundError | FileExistsError |

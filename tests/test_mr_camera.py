@@ -165,7 +165,7 @@ def test_video_camera_without_imageio_ffmpeg(monkeypatch, tmp_path):
 
 def test_webcam_without_cv2(monkeypatch):
     monkeypatch.setitem(sys.modules, "cv2", None)
-    with pytest.raises(ValueError, match="pip install opencv-python-headless"):
+    with pytest.raises(ValueError, match=r"pip install .latency-lab\[webcam\]."):
         WebcamCamera(0)
     with pytest.raises(ValueError, match="opencv-python-headless"):
         open_camera("webcam")

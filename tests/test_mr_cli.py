@@ -107,6 +107,17 @@ def test_render_errors_are_one_line(tmp_path, capsys):
     assert not (tmp_path / "x").exists()  # nothing written for bad input
 
 
+def test_missing_opengl_is_a_one_line_hint(tmp_path, capsys, monkeypatch):
+    import moderngl
+
+    def no_egl(**kw):
+        raise RuntimeError("eglGetDisplay failed")
+
+    monkeypatch.setattr(moderngl, "create_standalone_context", no_egl)
+    _one_line_error(capsys, 1, ["render", "plain", "--out", str(tmp_path / "x")],
+                    "no headless OpenGL 3.3 context", "libegl1, libegl-mesa0 and libgl1-mesa-dri")
+
+
 def test_parse_modules():
     assert parse_modules("0-2,7,1", 8) == [0, 1, 2, 7]
     assert parse_modules(None, 3) == [0, 1, 2]

@@ -158,3 +158,35 @@ def test_obj_files_load_through_trimesh(tmp_path):
     bad.write_text("this is not a mesh\n")
     with pytest.raises(ValueError, match=r"bad.obj"):
         load_mesh_file(bad)
+
+
+def test_flat_triangles_keep_their_long_edges_without_cracks():
+    # A box facing the screen: its front and back faces are flat in z, the sides are not.
+    b = box((1.0, 0.6, 0.4))
+    full = tessellate(b, 0.1)
+    lean = tessellate(b, 0.1, flat_tol=1e-12)
+    assert lean.n_faces < full.n_faces
+    assert _area(lean) == pytest.approx(_area(b), rel=1e-12)
+    edges = _directed_edges_by_position(lean)
+    assert set(edges.values()) == {1}
+    assert all(edges[(b_, a)] == 1 for (a, b_) in edges)  # closed: no T-junctions
+    # Every edge that stayed long lies in a flat face.
+    c = lean.triangles()
+    long = lean.edge_lengths() > 0.1
+    z_span = c[..., 2].max(axis=1) - c[..., 2].min(axis=1)
+    assert np.all(z_span[long.any(axis=1)] <= 1e-12)
+    # Rotated off the screen's plane nothing is flat, and nothing is skipped.
+    turned = b.transformed(rotation_deg=(0.0, 30.0, 0.0))
+    assert tessellate(turned, 0.1, flat_tol=1e-12).n_faces == tessellate(turned, 0.1).n_faces
+
+
+def test_gltf_files_load_through_trimesh(tmp_path):
+    import trimesh
+
+    path = tmp_path / "box.glb"
+    trimesh.creation.box(extents=(1.0, 2.0, 3.0)).export(path)
+    m = load_mesh_file(path)
+    assert m.n_faces == 12
+    lo, hi = m.bounds()
+    np.testing.assert_allclose(hi - lo, [1.0, 2.0, 3.0])
+    assert _area(m) == pytest.approx(22.0)

@@ -195,5 +195,42 @@ void main() { float x = (floor(gl_FragCoord.x) + 0.5) / 256.0;
     x = (np.arange(256) + 0.5) / 256
     np.testing.assert_allclose(out[:, 0], srgb_encode(x), atol=2e-6)
     np.testing.assert_allclose(out[:, 1], srgb_decode(x), atol=2e-6)
+    gl.detect_framebuffer(0).use()
     for o in (fbo, tex, vao, quad, prog):
         o.release()
+
+
+SKY_SCENE = {
+    "name": "sky-test", "tone_map": "reinhard", "exposure": 1.5,
+    "environment": {"probe": "sky", "intensity": 0.8, "skybox": True},
+    "materials": {"chrome": {"albedo": [0.4, 0.4, 0.45], "specular": 0.6, "shininess": 80.0,
+                             "reflectivity": 0.7},
+                  "floor": {"albedo": [0.5, 0.45, 0.4]}},
+    "objects": [
+        {"mesh": "plane", "params": {"width": 0.3, "depth": 0.2}, "material": "floor",
+         "position": [0.0, -0.05, -0.05]},
+        {"mesh": "sphere", "params": {"radius": 0.03}, "material": "chrome",
+         "position": [0.0, -0.02, -0.04]},
+    ],
+    "lights": [{"type": "point", "position": [0.05, 0.06, 0.04], "intensity": 0.004,
+                "shadows": True}],
+}
+
+
+def test_skybox_point_light_shadows_and_tone_mapping_match_the_reference(gl):
+    scene = parse_scene(SKY_SCENE, source="sky-test")
+    assert scene.features() == {"shadows": True, "reflections": True, "camera": False,
+                                "normal_maps": False, "skybox": True}
+    d = get_display("small")
+    ref = ReferenceTracer(scene, d)
+    modules = [2, 12]
+    refs = np.stack([ref.module_image(d, k) for k in modules])
+    with Renderer(scene, d, ctx=gl) as r:
+        imgs = r.render(modules=modules)
+        assert r.stats.shadow_passes == 6  # six 2D maps for the point light, once
+        assert r.stats.camera_uploads == 0
+    assert psnr(imgs, refs) >= 35.0
+    # The sky fills what no object covers: the top rows are the probe, not the background.
+    top = imgs[:, :10].reshape(-1, 3).astype(float)
+    assert top.std(axis=0).max() > 1.0 or top.mean() > 40
+    assert np.abs(top.mean(axis=0) - r.background8).max() > 20

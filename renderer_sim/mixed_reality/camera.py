@@ -55,7 +55,7 @@ __all__ = ["CAMERA_GLSL", "CameraFeed", "SyntheticCamera", "VideoCamera", "Webca
            "camera_uv", "open_camera", "sample_image_bilinear"]
 
 _VIDEO_HINT = "pip install 'latency-lab[video]'"
-_CV2_HINT = "pip install opencv-python-headless"
+_CV2_HINT = "pip install 'latency-lab[webcam]' (opencv-python-headless)"
 _SPECS = "'synthetic', 'synthetic:WxH', 'video:PATH', 'webcam', 'webcam:N'"
 
 

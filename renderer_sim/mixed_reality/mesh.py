@@ -339,10 +339,15 @@ def load_mesh_file(path: str | os.PathLike[str]) -> Mesh:
 
 # -- tessellation ---------------------------------------------------------------------------
 
-def tessellate(mesh: Mesh, max_edge: float | None) -> Mesh:
+def tessellate(mesh: Mesh, max_edge: float | None, *, flat_tol: float | None = None) -> Mesh:
     """Split edges until none is longer than ``max_edge`` (see the module notes).
 
-    ``None`` or ``inf`` returns the mesh unchanged.
+    ``None`` or ``inf`` returns the mesh unchanged. With ``flat_tol``, an edge is left
+    whole, however long, where every triangle on it is *flat*: its corners differ in z by no
+    more than ``flat_tol``, so that the HPO projection is exactly linear over it
+    (:mod:`~renderer_sim.mixed_reality.projection`). Triangles on either side of a texture
+    seam or crease count as sharing the edge (edges are matched by position), so skipping
+    never opens a crack.
     """
     if max_edge is None or math.isinf(max_edge):
         return mesh
@@ -353,6 +358,8 @@ def tessellate(mesh: Mesh, max_edge: float | None) -> Mesh:
         corners = p[f]
         length = np.linalg.norm(corners - np.roll(corners, -1, axis=1), axis=2)  # (F, 3)
         marked = length > max_edge
+        if flat_tol is not None and marked.any():
+            marked &= _touches_depth(p, f, corners, flat_tol)
         if not marked.any():
             break
         e = np.stack([f, np.roll(f, -1, axis=1)], axis=2).reshape(-1, 2)  # (3F, 2)
@@ -376,6 +383,22 @@ def tessellate(mesh: Mesh, max_edge: float | None) -> Mesh:
             raise ValueError(f"tessellating to {max_edge} m would make more than "
                              f"{MAX_TRIANGLES} triangles; use a longer maximum edge")
     return Mesh(p, n, uv, f)
+
+
+def _touches_depth(p: np.ndarray, f: np.ndarray, corners: np.ndarray,
+                   tol: float) -> np.ndarray:
+    """(F, 3): whether any triangle on each face edge (matched by position) spans more
+    than ``tol`` in z."""
+    z = corners[..., 2]
+    deep = (z.max(axis=1) - z.min(axis=1)) > tol  # (F,)
+    _, pid = np.unique(p, axis=0, return_inverse=True)
+    pid = pid.reshape(-1)[f]  # (F, 3) position ids
+    e = np.sort(np.stack([pid, np.roll(pid, -1, axis=1)], axis=2).reshape(-1, 2), axis=1)
+    _, inv = np.unique(e, axis=0, return_inverse=True)
+    inv = inv.reshape(-1)
+    any_deep = np.zeros(inv.max() + 1, dtype=bool)
+    any_deep[inv[np.repeat(deep, 3)]] = True
+    return any_deep[inv].reshape(-1, 3)
 
 
 def _split_faces(f: np.ndarray, mid: np.ndarray) -> np.ndarray:

@@ -54,8 +54,9 @@ __all__ = ["SHADOW_SIZE", "SKIPS", "RenderStats", "Renderer", "light_matrices"]
 SHADOW_SIZE = 512
 #: The renderer's skips: shader variants per the scene's features (no shadow, reflection,
 #: camera or tangent-frame work where nothing needs it), shadow maps cached across modules,
-#: objects culled per module frustum.
-SKIPS = ("variants", "shadow_cache", "culling")
+#: objects and clusters of triangles culled per module frustum, and no tessellation of edges
+#: at constant depth (where the linear HPO rasterisation is exact).
+SKIPS = ("variants", "shadow_cache", "culling", "flat_edges")
 
 
 @dataclass
@@ -66,6 +67,7 @@ class RenderStats:
     modules_skipped: int = 0
     draws: int = 0
     draws_skipped: int = 0
+    triangles_culled: int = 0
     shadow_passes: int = 0
     shadow_cache_hits: int = 0
     camera_uploads: int = 0
@@ -398,10 +400,25 @@ def _light_code(lights: tuple[Light, ...], shadow_first: list[int], with_shadows
 
 # -- the renderer -------------------------------------------------------------------------------
 
+CHUNK = 256  # triangles per culling cluster
+
+
 class _Object:
     def __init__(self, ctx, obj, mesh: Mesh, base: Mesh, with_tangents: bool):
         self.obj = obj
         self.mat = obj.material
+        # Faces sorted along x and cut into clusters with their own bounds, so that a module
+        # draws only the clusters its (mostly horizontal) frustum reaches.
+        corners = mesh.positions[mesh.faces]
+        order = np.argsort(corners[:, :, 0].mean(axis=1), kind="stable")
+        mesh = Mesh(mesh.positions, mesh.normals, mesh.uvs, mesh.faces[order])
+        self.mesh = mesh
+        corners = corners[order]
+        starts = np.arange(0, mesh.n_faces, CHUNK)
+        self.chunk_first = starts
+        self.chunk_count = np.minimum(CHUNK, mesh.n_faces - starts)
+        self.chunk_lo = np.minimum.reduceat(corners.min(axis=1), starts, axis=0)
+        self.chunk_hi = np.maximum.reduceat(corners.max(axis=1), starts, axis=0)
         cols = [mesh.positions, mesh.normals, mesh.uvs]
         if with_tangents:
             cols.append(mesh.tangents())
@@ -421,6 +438,17 @@ class _Object:
                   self.shadow_ibo):
             if o is not None:
                 o.release()
+
+
+def _runs(seen: np.ndarray, first: np.ndarray, count: np.ndarray) -> list[tuple[int, int]]:
+    """Contiguous ``(first face, faces)`` runs of the visible clusters."""
+    out: list[tuple[int, int]] = []
+    for f, n in zip(first[seen], count[seen], strict=True):
+        if out and out[-1][0] + out[-1][1] == f:
+            out[-1] = (out[-1][0], out[-1][1] + int(n))
+        else:
+            out.append((int(f), int(n)))
+    return out
 
 
 def _vao(ctx, prog, o: _Object):
@@ -490,6 +518,7 @@ class Renderer:
         self._feed = camera
         self._own_feed = False
         self._released = False
+        self._member_names: dict[int, frozenset] = {}
         try:
             self._setup(calibration)
         except BaseException:
@@ -499,6 +528,9 @@ class Renderer:
     # -- set-up ---------------------------------------------------------------------------
     def _setup(self, calibration) -> None:
         ctx, sc, d = self.ctx, self.scene, self.display
+        # moderngl re-binds its current framebuffer after creating one; on a shared context
+        # that may be one its owner has released since, so start from the default.
+        ctx.detect_framebuffer(0).use()
         f = sc.features()
         self.features = f
         all_on = "variants" not in self.skips
@@ -562,7 +594,8 @@ class Renderer:
         self.objects: list[_Object] = []
         for obj in sc.objects:
             nm = bool(obj.material.normal_map) or all_on
-            mesh = tessellate(obj.mesh, self.tessellation_m)
+            mesh = tessellate(obj.mesh, self.tessellation_m, flat_tol=(
+                1e-9 * sc.screen_w_m if "flat_edges" in self.skips else None))
             o = _Object(ctx, obj, mesh, obj.mesh, nm)
             prog = self._program(obj.material, pinhole=False)
             o.prog_key = self._key(obj.material, pinhole=False)
@@ -662,6 +695,13 @@ class Renderer:
             self._flat_normal = ctx.texture((1, 1), 3, bytes([128, 128, 255]))
         return self._flat_normal
 
+    def _names(self, prog) -> frozenset:
+        """The program's uniform and attribute names (moderngl's ``in`` is a linear scan)."""
+        names = self._member_names.get(prog.glo)
+        if names is None:
+            names = self._member_names[prog.glo] = frozenset(prog)
+        return names
+
     def _check(self, what: str) -> None:
         err = self.ctx.error
         if err != "GL_NO_ERROR":
@@ -714,22 +754,27 @@ class Renderer:
         self._camera_t = t_s
         self.stats.camera_uploads += 1
 
-    def _visible(self, lo, hi, centre: np.ndarray) -> bool:
-        """Whether the box ``lo``-``hi`` may be seen by the module at ``centre``."""
+    def _visible(self, lo: np.ndarray, hi: np.ndarray, centre: np.ndarray) -> np.ndarray:
+        """Whether each box ``lo``-``hi`` ((B, 3) each) may be seen by the module at
+        ``centre``: False where all its corners are outside one side of the frustum."""
         d = self.display
-        c = _corners(lo, hi)
+        lo, hi = np.atleast_2d(lo), np.atleast_2d(hi)
+        sel = np.array([[(i >> k) & 1 for k in range(3)] for i in range(8)], dtype=bool)
+        c = np.where(sel[None], hi[:, None, :], lo[:, None, :])  # (B, 8, 3)
         p = centre
         w2, h2 = d.screen_w_m / 2, d.screen_h_m / 2
         # Horizontal: S_x = P_x + (X_x - P_x) (-P_z) / (X_z - P_z) in [-w2, w2].
-        num = (c[:, 0] - p[0]) * (-p[2])
-        den = c[:, 2] - p[2]
-        if np.all(num + (p[0] - w2) * den > 0) or np.all(num + (p[0] + w2) * den < 0):
-            return False
+        num = (c[..., 0] - p[0]) * (-p[2])
+        den = c[..., 2] - p[2]
+        out = np.all(num + (p[0] - w2) * den > 0, axis=1) | np.all(num + (p[0] + w2) * den < 0,
+                                                                   axis=1)
         # Vertical (the observer line): S_y = h + (X_y - h) D / (D - X_z) in [-h2, h2].
         hh, dd = d.observer_h_m, d.observer_d_m
-        num = (c[:, 1] - hh) * dd
-        den = dd - c[:, 2]
-        return not (np.all(num + (hh - h2) * den > 0) or np.all(num + (hh + h2) * den < 0))
+        num = (c[..., 1] - hh) * dd
+        den = dd - c[..., 2]
+        out |= np.all(num + (hh - h2) * den > 0, axis=1) | np.all(num + (hh + h2) * den < 0,
+                                                                  axis=1)
+        return ~out
 
     def _set_common(self, prog, centre, pinhole: bool, screen_lo, screen_size, viewport,
                     depth_ab, row: int) -> None:
@@ -743,21 +788,21 @@ class Renderer:
                 "module_row": int(row), "exposure": float(self.scene.exposure),
                 "background": tuple(float(v) for v in self.scene.background)}
         for k, v in vals.items():
-            if k in prog:
+            if k in self._names(prog):
                 prog[k].value = v
 
     def _bind_shared(self, prog) -> None:
         unit = 0
         self.ox_tex.use(unit)
-        if "ox_tex" in prog:
+        if "ox_tex" in self._names(prog):
             prog["ox_tex"].value = unit
         unit += 1
-        if self.env_tex is not None and "env_tex" in prog:
+        if self.env_tex is not None and "env_tex" in self._names(prog):
             self.env_tex.use(unit)
             prog["env_tex"].value = unit
             prog["env_intensity"].value = float(self.scene.environment.intensity)
         unit += 1
-        if "camera_tex" in prog:
+        if "camera_tex" in self._names(prog):
             cam = self.scene.camera
             if self.camera_tex is not None:
                 self.camera_tex.use(unit)
@@ -769,7 +814,7 @@ class Renderer:
             prog["cam_gain"].value = float(cam.gain)
             prog["cam_on"].value = 1.0 if self.features["camera"] else 0.0
         unit += 1
-        if "shadow_maps" in prog:
+        if "shadow_maps" in self._names(prog):
             n = len(self.shadow_mats)
             for j, t in enumerate(self.shadow_tex):
                 t.use(unit + 1 + j)
@@ -778,7 +823,7 @@ class Renderer:
                           "f4"),
                       "shadow_texel": np.array([t for _, t, _ in self.shadow_mats], "f4")}
             for name, arr in arrays.items():
-                if name in prog:
+                if name in self._names(prog):
                     prog[name].write(arr[:prog[name].array_length].tobytes())
 
     def _set_lights(self, prog) -> None:
@@ -798,7 +843,7 @@ class Renderer:
             cast[i] = 1.0 if lt.shadows else 0.0
         for name, arr in (("l_pos", pos), ("l_dir", dirs), ("l_col", col), ("l_cone", cone),
                           ("l_cast", cast)):
-            if name in prog:  # the compiler may shorten an array to the part in use
+            if name in self._names(prog):  # the compiler may shorten an array to the part in use
                 prog[name].write(arr[:prog[name].array_length].tobytes())
 
     def _set_material(self, prog, mat, unit: int) -> None:
@@ -808,9 +853,9 @@ class Renderer:
                 "uv_scale": float(mat.uv_scale),
                 "nm_on": 1.0 if mat.normal_map else 0.0}
         for k, v in vals.items():
-            if k in prog:
+            if k in self._names(prog):
                 prog[k].value = v
-        if "normal_tex" in prog:
+        if "normal_tex" in self._names(prog):
             self._normal_texture(mat).use(unit)
             prog["normal_tex"].value = unit
 
@@ -826,9 +871,19 @@ class Renderer:
         ctx = self.ctx
         fbo.use()
         fbo.viewport = (0, 0, *size)
-        visible = [o for o in self.objects
-                   if "culling" not in self.skips or pinhole
-                   or self._visible(o.lo, o.hi, centre)]
+        cull = "culling" in self.skips and not pinhole
+        visible = []
+        for o in self.objects:
+            if not cull:
+                visible.append((o, [(0, o.n_faces)]))
+                continue
+            if not self._visible(o.lo, o.hi, centre)[0]:
+                self.stats.triangles_culled += o.n_faces
+                continue
+            seen = self._visible(o.chunk_lo, o.chunk_hi, centre)
+            runs = _runs(seen, o.chunk_first, o.chunk_count)
+            self.stats.triangles_culled += o.n_faces - sum(n for _, n in runs)
+            visible.append((o, runs))
         self.stats.draws_skipped += len(self.objects) - len(visible)
         bg = self.background8 / 255.0
         fbo.clear(float(bg[0]), float(bg[1]), float(bg[2]), 1.0, depth=1.0)
@@ -842,7 +897,7 @@ class Renderer:
             return False
         ctx.enable(ctx.DEPTH_TEST)
         ctx.disable(ctx.CULL_FACE)
-        for o in visible:
+        for o, runs in visible:
             key = self._key(o.mat, pinhole)
             prog = self._program(o.mat, pinhole)
             if key not in o.vaos:
@@ -851,7 +906,8 @@ class Renderer:
             self._bind_shared(prog)
             self._set_lights(prog)
             self._set_material(prog, o.mat, unit=15)
-            o.vaos[key].render()
+            for first, count in runs:
+                o.vaos[key].render(vertices=3 * count, first=3 * first)
             self.stats.draws += 1
         return True
 

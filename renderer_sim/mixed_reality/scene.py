@@ -537,7 +537,7 @@ def scene_names() -> list[str]:
 BUILTIN_SCENES: dict[str, dict] = {
     "museum-case": {
         "name": "museum-case",
-        "tessellation_m": 0.01,
+        "tessellation_m": 0.02,
         "ambient": [0.04, 0.04, 0.045],
         "background": [0.02, 0.02, 0.025],
         "environment": {"probe": "studio", "intensity": 0.6, "skybox": False},
@@ -574,7 +574,7 @@ BUILTIN_SCENES: dict[str, dict] = {
     },
     "still-life": {
         "name": "still-life",
-        "tessellation_m": 0.01,
+        "tessellation_m": 0.02,
         "ambient": [0.05, 0.05, 0.05],
         "background": [0.03, 0.03, 0.04],
         "materials": {
@@ -604,7 +604,7 @@ BUILTIN_SCENES: dict[str, dict] = {
     },
     "plain": {
         "name": "plain",
-        "tessellation_m": 0.01,
+        "tessellation_m": 0.02,
         "ambient": [0.06, 0.06, 0.06],
         "background": [0.03, 0.03, 0.04],
         "materials": {
