@@ -64,3 +64,29 @@ def test_points_outside_the_volume_are_refused():
         project_exact(D, 0, np.array([0.0, 0.0, D.observer_d_m + 1]))
     with pytest.raises(ValueError, match="module must be in"):
         project_exact(D, 99, np.zeros(3))
+
+
+@given(st.integers(0, 15), st.lists(st.integers(-300, 300), min_size=3, max_size=3),
+       st.lists(st.integers(1, 200), min_size=3, max_size=3))
+def test_frustum_culling_never_drops_a_visible_box(module, corner, size):
+    # Any box that a point inside projects onto the screen from must be kept.
+    from renderer_sim.mixed_reality.raster import frustum_visible
+
+    d = get_display("small")
+    lo = np.array(corner, dtype=float) / 1000 * [1, 1, 0.5] + [0, 0, -0.1]
+    hi = lo + np.array(size, dtype=float) / 1000 * [1, 1, 0.5]
+    lo[2], hi[2] = max(lo[2], -0.29), min(hi[2], 0.9)
+    if not lo[2] < hi[2]:
+        return
+    t = np.linspace(0.0, 1.0, 7)
+    g = np.stack(np.meshgrid(t, t, t, indexing="ij"), axis=-1).reshape(-1, 3)
+    pts = lo + g * (hi - lo)
+    px = project_exact(d, module, pts)
+    inside = np.any((px[:, 0] >= -0.5) & (px[:, 0] <= d.module_w - 0.5)
+                    & (px[:, 1] >= -0.5) & (px[:, 1] <= d.module_h - 0.5))
+    seen = bool(frustum_visible(d, d.module_positions()[module], lo, hi)[0])
+    if inside:
+        assert seen
+    # A box entirely to one side is culled (the test is not vacuous).
+    far = frustum_visible(d, d.module_positions()[module], lo + [5.0, 0, 0], hi + [5.0, 0, 0])
+    assert not far[0]

@@ -234,3 +234,58 @@ def test_skybox_point_light_shadows_and_tone_mapping_match_the_reference(gl):
     top = imgs[:, :10].reshape(-1, 3).astype(float)
     assert top.std(axis=0).max() > 1.0 or top.mean() > 40
     assert np.abs(top.mean(axis=0) - r.background8).max() > 20
+
+
+def test_moving_an_object_re_renders_the_shadows_once(gl):
+    scene = load_scene("still-life")
+    with Renderer(scene, TINY, ctx=gl) as r:
+        before = r.render()
+        passes = r.stats.shadow_passes
+        r.render()
+        assert r.stats.shadow_passes == passes  # still: cached
+        r.transform_object("ball", position=(0.03, 0.0, 0.0))
+        moved = r.render()
+        assert r.stats.shadow_passes == 2 * passes  # once more, for the new geometry
+        r.render()
+        assert r.stats.shadow_passes == 2 * passes
+        assert np.abs(moved.astype(int) - before).max() > 50
+        # Moving it back restores the image; bad moves are refused and change nothing.
+        r.transform_object("ball")
+        np.testing.assert_array_equal(r.render(), before)
+        with pytest.raises(ValueError, match=r"no object 'teapot'.*ball"):
+            r.transform_object("teapot")
+        with pytest.raises(ValueError, match="must lie between the modules"):
+            r.transform_object("ball", position=(0.0, 0.0, 5.0))
+        np.testing.assert_array_equal(r.render(), before)
+    # The same move through the scene file gives the same image.
+    d = json_copy(BUILTIN_SCENES["still-life"])
+    ball = next(o for o in d["objects"] if o["name"] == "ball")
+    ball["position"][0] += 0.03
+    with Renderer(parse_scene(d), TINY, ctx=gl) as r:
+        np.testing.assert_array_equal(r.render(), moved)
+
+
+def json_copy(d):
+    import json
+
+    return json.loads(json.dumps(d))
+
+
+def test_observer_views_agree_with_a_pinhole_eye(gl):
+    # The whole HPO chain (LUT, projection, which module an eye sees) against an ordinary
+    # pinhole camera at the eye: they differ only by the display's discrete modules.
+    from renderer_sim.mixed_reality.outputs import observer_view
+
+    d = get_display("small")
+    with Renderer(load_scene("plain"), d, ctx=gl) as r:
+        modules = r.render()
+
+        def pinhole(x):
+            return r.render_views([x], capture_z_m=d.observer_d_m, width=d.module_w,
+                                  height=d.module_h, pixel_pitch_m=d.screen_w_m / d.module_w,
+                                  capture_y_m=d.observer_h_m)[0]
+
+        for x in (-0.06, 0.0, 0.06):
+            assert psnr(observer_view(d, modules, x), pinhole(x)) > 28.0
+        wrong = psnr(observer_view(d, modules, 0.06), pinhole(-0.06))
+        assert wrong < psnr(observer_view(d, modules, 0.06), pinhole(0.06)) - 3.0

@@ -25,9 +25,13 @@ Skipping what a scene does not need
   no environment or camera code for matte materials (and the camera is never uploaded when no
   material reflects), no tangent frame without a normal map.
 * Shadow maps depend only on the lights and the geometry: they are rendered once and cached
-  across modules and frames (:meth:`Renderer.invalidate_shadows`).
-* Objects whose bounds lie outside a module's frustum are not drawn, and modules that see no
-  object get the background without a draw.
+  across modules and frames, until an object moves (:meth:`Renderer.transform_object`) or
+  :meth:`Renderer.invalidate_shadows` is called.
+* Objects whose bounds lie outside a module's frustum (:func:`frustum_visible`) are not
+  drawn, nor are clusters of 256 triangles (sorted along x) outside it, and modules that see
+  no object get the background without a draw.
+* Triangles at constant depth are not tessellated: the linear rasterisation is exact there
+  (:func:`~renderer_sim.mixed_reality.mesh.tessellate` with ``flat_tol``).
 
 ``Renderer(..., skip=False)`` turns all of that off while drawing the same image (shadow
 lookups, Fresnel, normal maps and the camera are computed and multiplied by zero where the
@@ -40,7 +44,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Iterable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -49,7 +53,8 @@ from renderer_sim.mixed_reality.hpo import HPODisplay
 from renderer_sim.mixed_reality.mesh import Mesh, tessellate
 from renderer_sim.mixed_reality.scene import Light, MRScene, normal_map_image
 
-__all__ = ["SHADOW_SIZE", "SKIPS", "RenderStats", "Renderer", "light_matrices"]
+__all__ = ["SHADOW_SIZE", "SKIPS", "RenderStats", "Renderer", "frustum_visible",
+           "light_matrices"]
 
 SHADOW_SIZE = 512
 #: The renderer's skips: shader variants per the scene's features (no shadow, reflection,
@@ -430,14 +435,44 @@ class _Object:
         self.lo, self.hi = base.bounds()
         self.shadow_vbo = ctx.buffer(base.positions.astype("f4").tobytes())
         self.shadow_ibo = ctx.buffer(base.faces.astype("i4").tobytes())
-        self.vao = None
+        self.vaos: dict[tuple, object] = {}
         self.shadow_vao = None
 
     def release(self) -> None:
-        for o in (self.vao, self.shadow_vao, self.vbo, self.ibo, self.shadow_vbo,
+        for o in (*self.vaos.values(), self.shadow_vao, self.vbo, self.ibo, self.shadow_vbo,
                   self.shadow_ibo):
             if o is not None:
                 o.release()
+
+
+def frustum_visible(display: HPODisplay, centre: np.ndarray, lo: np.ndarray,
+                    hi: np.ndarray) -> np.ndarray:
+    """Whether each box ``lo``-``hi`` ((B, 3) each) may be seen by the module at ``centre``.
+
+    Conservative: False only where all eight corners lie beyond one side of the module's
+    HPO frustum (horizontally the planes through the module and the screen's left and right
+    edges, vertically those through the observer line and its top and bottom edges), so a
+    box that is culled is certainly invisible. Boxes must lie between the module line and
+    the observer line.
+    """
+    d = display
+    lo, hi = np.atleast_2d(lo), np.atleast_2d(hi)
+    sel = np.array([[(i >> k) & 1 for k in range(3)] for i in range(8)], dtype=bool)
+    c = np.where(sel[None], hi[:, None, :], lo[:, None, :])  # (B, 8, 3)
+    p = centre
+    w2, h2 = d.screen_w_m / 2, d.screen_h_m / 2
+    # Horizontal: S_x = P_x + (X_x - P_x) (-P_z) / (X_z - P_z) in [-w2, w2].
+    num = (c[..., 0] - p[0]) * (-p[2])
+    den = c[..., 2] - p[2]
+    out = np.all(num + (p[0] - w2) * den > 0, axis=1) | np.all(num + (p[0] + w2) * den < 0,
+                                                               axis=1)
+    # Vertical (the observer line): S_y = h + (X_y - h) D / (D - X_z) in [-h2, h2].
+    hh, dd = d.observer_h_m, d.observer_d_m
+    num = (c[..., 1] - hh) * dd
+    den = dd - c[..., 2]
+    out |= np.all(num + (hh - h2) * den > 0, axis=1) | np.all(num + (hh + h2) * den < 0,
+                                                              axis=1)
+    return ~out
 
 
 def _runs(seen: np.ndarray, first: np.ndarray, count: np.ndarray) -> list[tuple[int, int]]:
@@ -591,27 +626,10 @@ class Renderer:
         self._flat_normal = None
         # Programs and objects.
         self.programs: dict[tuple, object] = {}
-        self.objects: list[_Object] = []
-        for obj in sc.objects:
-            nm = bool(obj.material.normal_map) or all_on
-            mesh = tessellate(obj.mesh, self.tessellation_m, flat_tol=(
-                1e-9 * sc.screen_w_m if "flat_edges" in self.skips else None))
-            o = _Object(ctx, obj, mesh, obj.mesh, nm)
-            prog = self._program(obj.material, pinhole=False)
-            o.prog_key = self._key(obj.material, pinhole=False)
-            o.vao = _vao(ctx, prog, o)
-            o.vaos = {o.prog_key: o.vao}
-            self.objects.append(o)
-            self.stats.triangles += mesh.n_faces
-            if nm:
-                self._normal_texture(obj.material)
+        self.shadow_prog = None
         if self.shadow_mats:
             self.shadow_prog = ctx.program(vertex_shader=_SHADOW_VS, fragment_shader=_SHADOW_FS)
-            for o in self.objects:
-                o.shadow_vao = ctx.vertex_array(self.shadow_prog, [(o.shadow_vbo, "3f",
-                                                                    "in_pos")],
-                                                index_buffer=o.shadow_ibo,
-                                                index_element_size=4)
+        self.objects: list[_Object] = [self._make_object(obj) for obj in sc.objects]
         self.quad = ctx.buffer(np.array([-1, -1, 1, -1, -1, 1, 1, 1], dtype="f4").tobytes())
         self.sky_vao = None
         if sc.has_skybox:
@@ -637,6 +655,69 @@ class Renderer:
             bg = reinhard(bg)
         self.background8 = to_srgb8(bg)
         self._check("set-up")
+
+    def _make_object(self, obj) -> _Object:
+        ctx = self.ctx
+        nm = bool(obj.material.normal_map) or "variants" not in self.skips
+        mesh = tessellate(obj.mesh, self.tessellation_m, flat_tol=(
+            1e-9 * self.scene.screen_w_m if "flat_edges" in self.skips else None))
+        o = _Object(ctx, obj, mesh, obj.mesh, nm)
+        key = self._key(obj.material, pinhole=False)
+        o.vaos[key] = _vao(ctx, self._program(obj.material, pinhole=False), o)
+        if self.shadow_prog is not None:
+            o.shadow_vao = ctx.vertex_array(self.shadow_prog, [(o.shadow_vbo, "3f", "in_pos")],
+                                            index_buffer=o.shadow_ibo, index_element_size=4)
+        self.stats.triangles += mesh.n_faces
+        if nm:
+            self._normal_texture(obj.material)
+        return o
+
+    def _fit_depth(self) -> None:
+        """Scene bounds, the depth range they allow, and the shadow maps fitted to them."""
+        lo = np.min([o.obj.mesh.bounds()[0] for o in self.objects], axis=0)
+        hi = np.max([o.obj.mesh.bounds()[1] for o in self.objects], axis=0)
+        pz, d = -self.display.module_z_m, self.display.observer_d_m
+        if not (lo[2] > pz and hi[2] < d):
+            raise ValueError(
+                f"scene {self.scene.name!r} spans z = {lo[2]:.4g} .. {hi[2]:.4g} m; on the "
+                f"{self.display.name} display it must lie between the modules (z = {pz:.4g}) "
+                f"and the observer line (z = {d:.4g})")
+        self.lo, self.hi = lo, hi
+        mats = []
+        for i, lt in enumerate(self.scene.lights):
+            if self.shadow_first[i] >= 0:
+                mats.extend(light_matrices(lt, lo, hi))
+        self.shadow_mats = mats
+        self._shadows_valid = False
+
+    def transform_object(self, name: str, position=(0.0, 0.0, 0.0),
+                         rotation_deg=(0.0, 0.0, 0.0)) -> None:
+        """Move an object from where the scene put it: rotated about the centre of its
+        bounds (degrees about x, then y, then z), then moved by ``position`` (metres, on
+        this display). The shadow maps are re-rendered before the next module."""
+        names = [o.obj.name for o in self.objects]
+        if name not in names:
+            raise ValueError(f"no object {name!r} in scene {self.scene.name!r}; objects: "
+                             f"{', '.join(names)}")
+        i = names.index(name)
+        old = self.objects[i]
+        authored = self.scene.objects[i]
+        lo, hi = authored.mesh.bounds()
+        c = 0.5 * (lo + hi)
+        moved = authored.mesh.transformed(position=-c).transformed(
+            position=c + np.asarray(position, dtype=np.float64), rotation_deg=rotation_deg)
+        new = self._make_object(replace(authored, mesh=moved))
+        self.objects[i] = new
+        try:
+            self._fit_depth()
+        except ValueError:  # leave the scene as it was
+            self.objects[i] = old
+            self.stats.triangles -= new.n_faces
+            new.release()
+            self._fit_depth()
+            raise
+        self.stats.triangles -= old.n_faces
+        old.release()
 
     def _key(self, mat, pinhole: bool) -> tuple:
         all_on = "variants" not in self.skips
@@ -755,26 +836,7 @@ class Renderer:
         self.stats.camera_uploads += 1
 
     def _visible(self, lo: np.ndarray, hi: np.ndarray, centre: np.ndarray) -> np.ndarray:
-        """Whether each box ``lo``-``hi`` ((B, 3) each) may be seen by the module at
-        ``centre``: False where all its corners are outside one side of the frustum."""
-        d = self.display
-        lo, hi = np.atleast_2d(lo), np.atleast_2d(hi)
-        sel = np.array([[(i >> k) & 1 for k in range(3)] for i in range(8)], dtype=bool)
-        c = np.where(sel[None], hi[:, None, :], lo[:, None, :])  # (B, 8, 3)
-        p = centre
-        w2, h2 = d.screen_w_m / 2, d.screen_h_m / 2
-        # Horizontal: S_x = P_x + (X_x - P_x) (-P_z) / (X_z - P_z) in [-w2, w2].
-        num = (c[..., 0] - p[0]) * (-p[2])
-        den = c[..., 2] - p[2]
-        out = np.all(num + (p[0] - w2) * den > 0, axis=1) | np.all(num + (p[0] + w2) * den < 0,
-                                                                   axis=1)
-        # Vertical (the observer line): S_y = h + (X_y - h) D / (D - X_z) in [-h2, h2].
-        hh, dd = d.observer_h_m, d.observer_d_m
-        num = (c[..., 1] - hh) * dd
-        den = dd - c[..., 2]
-        out |= np.all(num + (hh - h2) * den > 0, axis=1) | np.all(num + (hh + h2) * den < 0,
-                                                                  axis=1)
-        return ~out
+        return frustum_visible(self.display, centre, lo, hi)
 
     def _set_common(self, prog, centre, pinhole: bool, screen_lo, screen_size, viewport,
                     depth_ab, row: int) -> None:
@@ -979,6 +1041,7 @@ class Renderer:
             self._check("light-field views")
             return np.stack(out)
         finally:
+            self.fbo.use()  # not the framebuffer about to go (moderngl re-binds it later)
             for o in (fbo, rb, tex):
                 o.release()
 
