@@ -461,5 +461,6 @@ BENCHMARKS: dict[str, Callable[..., list[dict[str, Any]]]] = {
     "tracker.pty_stream": bench_pty_stream,
     "mixed_reality.tessellation": _mr("bench_tessellation"),
     "mixed_reality.features": _mr("bench_features"),
+    "mixed_reality.large": _mr("bench_large"),
     "mixed_reality.skips": _mr("bench_skips"),
 }

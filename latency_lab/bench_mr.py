@@ -15,6 +15,12 @@ All on the ``small`` preset, headless through EGL (llvmpipe on the CPU machines)
 ``mixed_reality.features``
     Module-pixels shaded per second for each scene's feature set (which shader variants it
     compiles), rendering every module.
+``mixed_reality.large``
+    The ``large`` preset (200 modules of 640 x 400, 51.2 Mpixel): seconds for every module of
+    each built-in scene (one frame of the whole display; 20 modules with ``--quick``), frames
+    per second and module-pixels per second, on the ``renderer`` it reports (llvmpipe on the
+    CPU machines; the goal on one GPU is 30 fps), and the PSNR of three modules against the
+    reference.
 ``mixed_reality.skips``
     What each skip saves (:data:`~renderer_sim.mixed_reality.raster.SKIPS`): every module of
     each scene rendered with no skips, with each skip alone and with all of them, with the
@@ -33,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["bench_features", "bench_skips", "bench_tessellation"]
+__all__ = ["bench_features", "bench_large", "bench_skips", "bench_tessellation"]
 
 LEVELS = (math.inf, 0.08, 0.04, 0.02, 0.01, 0.005)
 
@@ -143,6 +149,48 @@ def bench_features(*, quick: bool = False, repeat: int = 3) -> list[dict[str, An
                         k for k, v in r.scene.features().items() if v) or "plain",
                     "variants": sorted(r.stats.programs), "seconds": sec,
                     "module_pixels_per_s": display.pixels / sec,
+                    "renderer": ctx.info.get("GL_RENDERER", "?")})
+    finally:
+        ctx.release()
+    return rows
+
+
+def bench_large(*, quick: bool = False, repeat: int = 3) -> list[dict[str, Any]]:
+    from renderer_sim.mixed_reality.colour import psnr
+    from renderer_sim.mixed_reality.hpo import get_display
+    from renderer_sim.mixed_reality.raster import Renderer
+    from renderer_sim.mixed_reality.reference import ReferenceTracer
+    from renderer_sim.mixed_reality.scene import load_scene, scene_names
+
+    ctx = _gl()
+    if isinstance(ctx, str):
+        return [{"skipped": ctx}]
+    display = get_display("large")
+    modules = list(range(0, display.n_modules, 10)) if quick else None
+    n = display.n_modules if modules is None else len(modules)
+    check = [0, display.n_modules // 2, display.n_modules - 1]
+    rows = []
+    try:
+        for name in (["museum-case"] if quick else scene_names()):
+            scene = load_scene(name)
+            with Renderer(scene, display, ctx=ctx) as r:
+                r.render(modules=[0])
+                ts = []
+                for i in range(max(1, repeat if not quick else 1)):
+                    t0 = time.perf_counter()
+                    r.render(t_s=(i + 1) / 30, modules=modules)
+                    ts.append(time.perf_counter() - t0)
+                sec = statistics.median(ts)
+                imgs = r.render(modules=check)
+                ref = ReferenceTracer(scene, display)
+                refs = np.stack([ref.module_image(display, k) for k in check])
+                ref.close()
+                rows.append({
+                    "scene": name, "modules": n, "seconds": sec,
+                    "display_fps": n / display.n_modules / sec,
+                    "module_pixels_per_s": n * display.module_w * display.module_h / sec,
+                    "psnr_db": psnr(imgs, refs), "tessellation": r.tessellation_m,
+                    "default": True, "scene_scale": r.scale,
                     "renderer": ctx.info.get("GL_RENDERER", "?")})
     finally:
         ctx.release()

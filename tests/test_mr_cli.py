@@ -143,3 +143,13 @@ def test_bench_tessellation_rows(capsys):
                    key=lambda r: r["tessellation"])
         assert best["geometric_error_px"] < none["geometric_error_px"] / 10
         assert best["psnr_db"] > none["psnr_db"]
+
+
+@pytest.mark.slow
+def test_bench_large_rows(capsys):
+    assert main(["bench", "--quick", "--repeat", "1", "--only", "mixed_reality.large",
+                 "--json"]) == 0
+    (row,) = [json.loads(ln) for ln in capsys.readouterr().out.strip().splitlines()]
+    assert row["modules"] == 20 and row["psnr_db"] >= 35 and row["display_fps"] > 0
+    assert row["module_pixels_per_s"] == pytest.approx(20 * 640 * 400 / row["seconds"])
+    assert row["renderer"]
