@@ -436,6 +436,7 @@ class _Object:
         self.shadow_vbo = ctx.buffer(base.positions.astype("f4").tobytes())
         self.shadow_ibo = ctx.buffer(base.faces.astype("i4").tobytes())
         self.vaos: dict[tuple, object] = {}
+        self.runs: dict[tuple, list[tuple[int, int]]] = {}  # visible clusters per module
         self.shadow_vao = None
 
     def release(self) -> None:
@@ -939,13 +940,17 @@ class Renderer:
             if not cull:
                 visible.append((o, [(0, o.n_faces)]))
                 continue
-            if not self._visible(o.lo, o.hi, centre)[0]:
-                self.stats.triangles_culled += o.n_faces
-                continue
-            seen = self._visible(o.chunk_lo, o.chunk_hi, centre)
-            runs = _runs(seen, o.chunk_first, o.chunk_count)
+            key = (float(centre[0]), float(centre[1]), float(centre[2]))
+            runs = o.runs.get(key)
+            if runs is None:  # the geometry is still: once per module, then cached
+                runs = []
+                if self._visible(o.lo, o.hi, centre)[0]:
+                    runs = _runs(self._visible(o.chunk_lo, o.chunk_hi, centre),
+                                 o.chunk_first, o.chunk_count)
+                o.runs[key] = runs
             self.stats.triangles_culled += o.n_faces - sum(n for _, n in runs)
-            visible.append((o, runs))
+            if runs:
+                visible.append((o, runs))
         self.stats.draws_skipped += len(self.objects) - len(visible)
         bg = self.background8 / 255.0
         fbo.clear(float(bg[0]), float(bg[1]), float(bg[2]), 1.0, depth=1.0)
