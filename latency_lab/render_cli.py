@@ -51,6 +51,9 @@ def register(sub: Any) -> None:
                    help="view size of --lightfield (default 256x192)")
     p.add_argument("--quilt", metavar="COLSxROWS",
                    help="with --lightfield: also write a Looking Glass quilt, e.g. 8x6")
+    p.add_argument("--reference", action="store_true",
+                   help="also ray-trace the rendered modules along the exact LUT rays "
+                        "(reference_NNN.png) and report the renderer's PSNR against them")
     p.add_argument("--no-skip", action="store_true",
                    help="turn off the renderer's skips (for comparison; same images, slower)")
     p.set_defaults(func=_cmd)
@@ -114,6 +117,8 @@ def _cmd(args: argparse.Namespace) -> int:
             raise CLIError("render: --views must be finite")
     if views and len(modules) != display.n_modules:
         raise CLIError("render: --views needs every module (leave out --modules)")
+    if args.reference and args.calibration:
+        raise CLIError("render: --reference compares unwarped images; leave out --calibration")
     if args.quilt and not args.lightfield:
         raise CLIError("render: --quilt goes with --lightfield N")
     if args.lightfield is not None and args.lightfield < 2:
@@ -167,13 +172,25 @@ def _cmd(args: argparse.Namespace) -> int:
                                      capture_y_m=display.observer_h_m, t_s=args.time), geom)
             stats = r.stats.as_dict()
             scale = r.scale
+        psnrs = None
+        if args.reference:
+            from renderer_sim.mixed_reality.colour import psnr
+            from renderer_sim.mixed_reality.reference import ReferenceTracer
+
+            tracer = ReferenceTracer(scene, display, camera=camera)
+            try:
+                refs = [tracer.module_image(display, k, args.time) for k in modules]
+            finally:
+                tracer.close()
+            psnrs = [psnr(a, b) for a, b in zip(images, refs, strict=True)]
     finally:
         if camera is not None:
             camera.close()
     extra = {"scene": scene.name, "scene_scale": scale, "modules": modules,
              "features": scene.features(),
              "tessellation_m": args.tessellation, "camera_time_s": args.time,
-             "calibration": args.calibration, "stats": stats}
+             "calibration": args.calibration, "stats": stats,
+             "psnr_db_vs_reference": psnrs}
     os.makedirs(args.out, exist_ok=True)
     write_module_images(args.out, list(images), display=display, extra=extra,
                         modules=modules)
@@ -184,7 +201,7 @@ def _cmd(args: argparse.Namespace) -> int:
         for x in views:
             img = observer_view(display, images, x)
             _write(os.path.join(args.out, f"view_{x:+.4f}.png"), encode_png(img))
-        written.append(f"{len(views)} observer views")
+        written.append(f"{len(views)} observer view{'s' if len(views) != 1 else ''}")
     if lf is not None:
         data, geom = lf
         save_lightfield(args.out, data, geom)
@@ -194,6 +211,13 @@ def _cmd(args: argparse.Namespace) -> int:
             _write(os.path.join(args.out, quilt_name("quilt", quilt[0], quilt[1],
                                                      lf_w / lf_h)), encode_png(q))
             written.append("a quilt")
+    if psnrs is not None:
+        width = len(str(display.n_modules - 1))
+        for k, img in zip(modules, refs, strict=True):
+            _write(os.path.join(args.out, f"reference_{k:0{max(3, width)}d}.png"),
+                   encode_png(img))
+        written.append(f"references (PSNR {min(psnrs):.1f} dB at worst, median "
+                       f"{float(np.median(psnrs)):.1f} dB)")
     print(f"render: {scene.name} on the {display.name} display: {', '.join(written)} "
           f"({stats['modules_skipped']} modules saw nothing) in {seconds:.2f} s -> {args.out}")
     return 0

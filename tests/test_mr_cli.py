@@ -45,6 +45,34 @@ def test_render_writes_module_images_views_and_a_manifest(tmp_path, capsys):
     assert view.shape == (240, 320, 3) and view.std() > 5
 
 
+def test_render_with_the_reference(tmp_path, capsys):
+    out = tmp_path / "ref"
+    assert main(["render", "museum-case", "--out", str(out), "--modules", "3,12",
+                 "--reference"]) == 0
+    assert "references (PSNR" in capsys.readouterr().out
+    man = json.loads((out / "manifest.json").read_text())
+    psnrs = man["extra"]["psnr_db_vs_reference"]
+    assert len(psnrs) == 2 and min(psnrs) >= 35
+    from renderer_sim.mixed_reality.colour import psnr
+
+    got = psnr(read_png(out / "module_012.png"), read_png(out / "reference_012.png"))
+    assert got == pytest.approx(psnrs[1])
+    _one_line_error(capsys, 2, ["render", "plain", "--out", str(tmp_path / "x"), "--reference",
+                                "--calibration", "synthetic"], "leave out --calibration")
+
+
+def test_example_scene_file_renders(tmp_path, capsys):
+    from pathlib import Path
+
+    example = Path(__file__).resolve().parents[1] / "examples" / "scenes" / "gallery.toml"
+    assert main(["render", str(example), "--out", str(tmp_path / "g"), "--modules", "8",
+                 "--reference"]) == 0
+    man = json.loads((tmp_path / "g" / "manifest.json").read_text())
+    assert man["extra"]["scene"] == "gallery" and man["extra"]["psnr_db_vs_reference"][0] >= 35
+    assert man["extra"]["features"] == {"shadows": True, "reflections": True, "camera": True,
+                                        "normal_maps": True, "skybox": True}
+
+
 def test_render_some_modules_on_the_large_display(tmp_path, capsys):
     out = tmp_path / "large"
     assert main(["render", "museum-case", "--display", "large", "--out", str(out),
