@@ -230,13 +230,19 @@ def test_warp_numpy_rejects_bad_input(args, match):
 
 # ---------------------------------------------------------------------------- GL warp
 @pytest.fixture(scope="module")
-def ctx():
+def _module_ctx():
     try:
         c = create_context()
     except GLUnavailable as e:
         pytest.skip(str(e))
     yield c
     c.release()
+
+
+@pytest.fixture
+def ctx(_module_ctx):
+    yield _module_ctx
+    assert _module_ctx.error == "GL_NO_ERROR"  # checked after each test
 
 
 def _gl_warp(ctx, warp, img, module):

@@ -326,7 +326,9 @@ def test_gl_camera_mapping_matches_numpy():
         for obj in (vao, quad, prog, fbo, *outs, dtex, cam):
             obj.release()
     finally:
+        err = ctx.error
         ctx.release()
+    assert err == "GL_NO_ERROR"
     uvw, colour = got
     assert np.abs(uvw[..., 0] - u).max() < 1e-4 and np.abs(uvw[..., 1] - v).max() < 1e-4
     assert np.abs(uvw[..., 2] - wt).max() < 1e-3

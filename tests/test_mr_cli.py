@@ -132,6 +132,14 @@ def test_render_errors_are_one_line(tmp_path, capsys):
     missing.write_text('[[objects]]\nmesh = "vase.obj"\n')
     _one_line_error(capsys, 2, ["render", str(missing), "--out", str(tmp_path / "x")],
                     "vase.obj: no such mesh file")
+    _one_line_error(capsys, 2, ["render", "museum-case", "--out", str(tmp_path / "x"),
+                                "--camera", "video:" + str(tmp_path / "room.mp4")], "room.mp4")
+    _one_line_error(capsys, 2, ["render", "museum-case", "--out", str(tmp_path / "x"),
+                                "--camera", "polaroid"], "polaroid", "synthetic")
+    cal = tmp_path / "cal.npz"
+    cal.write_bytes(b"not a zip file")
+    _one_line_error(capsys, 2, ["render", "plain", "--out", str(tmp_path / "x"),
+                                "--calibration", str(cal)], str(cal))
     assert not (tmp_path / "x").exists()  # nothing written for bad input
 
 

@@ -291,6 +291,7 @@ def _gl_lookup(ctx, faces, dirs):
     dtex.use(1)
     vao.render(moderngl.TRIANGLE_STRIP)
     img = np.frombuffer(fbo.read(components=4, dtype="f4"), dtype="f4").reshape(h, w, 4)
+    ctx.detect_framebuffer(0).use()  # moderngl re-binds the current one after making one
     for obj in (vao, quad, prog, fbo, out, dtex, cube):
         obj.release()
     return img[..., :3].astype(np.float64)  # row y is dirs' row y: both bottom-up alike
@@ -339,4 +340,6 @@ def test_gl_cube_lookup_matches_sample_cube():
         gl = _gl_lookup(ctx, faces, dirs)  # non-seamless: the same at the edges too
         assert np.abs(gl - ref).max() < 1e-3
     finally:
+        err = ctx.error
         ctx.release()
+    assert err == "GL_NO_ERROR"

@@ -47,18 +47,14 @@ def test_the_middle_module_sees_a_sphere_at_the_screen_centre():
 
 
 @pytest.mark.parametrize("module", [0, 7, 15])
-def test_gl_matches_the_reference(module):
+def test_gl_matches_the_reference(module, gl):
+    # One context for all three modules (the gl fixture checks GL errors after each).
     d = get_display("small")
-    ctx = create_context()
-    try:
-        assert "llvmpipe" in ctx.info["GL_RENDERER"].lower() or ctx.info["GL_RENDERER"]
-        gl = trace_gl(d, module, SCENE, ctx=ctx)
-    finally:
-        ctx.release()
+    img = trace_gl(d, module, SCENE, ctx=gl)
     o, dirs = module_rays(d, module)
     ref = trace_reference(o, dirs, SCENE)
-    assert gl.shape == ref.shape == (240, 320, 3)
-    err = np.abs(gl - ref)
+    assert img.shape == ref.shape == (240, 320, 3)
+    err = np.abs(img - ref)
     psnr = 10 * np.log10(1.0 / np.mean(err**2))
     assert psnr > 45, psnr
     # float32 against float64 flips only a few pixels on the silhouettes

@@ -261,6 +261,7 @@ def trace_gl(display: HPODisplay, module: int, scene: Scene, *, ctx=None) -> np.
         t_d.use(1)
         vao.render(ctx.TRIANGLE_STRIP)
         img = np.frombuffer(fbo.read(components=4, dtype="f4"), dtype="f4").reshape(h, w, 4)
+        ctx.detect_framebuffer(0).use()  # moderngl would re-bind the released one later
         for obj in (vao, quad, prog, fbo, out, t_ox, t_d):
             obj.release()
         return img[::-1, :, :3].copy()
