@@ -801,7 +801,6 @@ class Renderer:
             self.stats.shadow_cache_hits += 1
             return
         ctx = self.ctx
-        j = 0
         for i, lt in enumerate(self.scene.lights):
             first = self.shadow_first[i]
             if first < 0:
@@ -818,7 +817,6 @@ class Renderer:
                     if o.obj.cast_shadows:
                         o.shadow_vao.render()
                 self.stats.shadow_passes += 1
-                j += 1
         self._shadows_valid = True
 
     def _upload_camera(self, t_s: float) -> None:
