@@ -111,6 +111,9 @@ def test_video_camera_plays_at_the_file_rate_and_loops(colour_video):
             assert _colour_of(f) == k, (t, k)
             assert np.abs(f.astype(int) - COLOURS[k]).max() <= 12
         assert cam.n_frames == 6
+        # Eight hours in, the loop still lands on the right frame.
+        assert _colour_of(cam.frame(8 * 3600 + 0.05)) == 0
+        assert _colour_of(cam.frame(8 * 3600 + 0.45)) == 4
     with pytest.raises(RuntimeError, match="closed"):
         cam.frame(0.0)
 
