@@ -12,6 +12,7 @@ import argparse
 import math
 import os
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -142,6 +143,7 @@ def _cmd(args: argparse.Namespace) -> int:
         observer_view,
         quilt_name,
         save_lightfield,
+        write_atomic,
         write_module_images,
     )
     from renderer_sim.mixed_reality.outputs import (
@@ -200,7 +202,7 @@ def _cmd(args: argparse.Namespace) -> int:
     if views:
         for x in views:
             img = observer_view(display, images, x)
-            _write(os.path.join(args.out, f"view_{x:+.4f}.png"), encode_png(img))
+            write_atomic(Path(args.out) / f"view_{x:+.4f}.png", encode_png(img))
         written.append(f"{len(views)} observer view{'s' if len(views) != 1 else ''}")
     if lf is not None:
         data, geom = lf
@@ -208,23 +210,17 @@ def _cmd(args: argparse.Namespace) -> int:
         written.append(f"a {geom.n_views}-view light field")
         if quilt:
             q = make_quilt(data, *quilt)
-            _write(os.path.join(args.out, quilt_name("quilt", quilt[0], quilt[1],
-                                                     lf_w / lf_h)), encode_png(q))
+            write_atomic(Path(args.out) / quilt_name("quilt", quilt[0], quilt[1], lf_w / lf_h),
+                         encode_png(q))
             written.append("a quilt")
     if psnrs is not None:
         width = len(str(display.n_modules - 1))
         for k, img in zip(modules, refs, strict=True):
-            _write(os.path.join(args.out, f"reference_{k:0{max(3, width)}d}.png"),
-                   encode_png(img))
+            write_atomic(Path(args.out) / f"reference_{k:0{max(3, width)}d}.png",
+                         encode_png(img))
         written.append(f"references (PSNR {min(psnrs):.1f} dB at worst, median "
                        f"{float(np.median(psnrs)):.1f} dB)")
     print(f"render: {scene.name} on the {display.name} display: {', '.join(written)} "
           f"({stats['modules_skipped']} modules saw nothing) in {seconds:.2f} s -> {args.out}")
     return 0
 
-
-def _write(path: str, data: bytes) -> None:
-    tmp = path + ".tmp"
-    with open(tmp, "wb") as f:
-        f.write(data)
-    os.replace(tmp, path)

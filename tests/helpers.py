@@ -123,3 +123,18 @@ def find_window(title: str, timeout: float = 20) -> str:
                 pass
         time.sleep(0.05)
     raise AssertionError(f"xdotool found no window named {title!r}")
+
+
+def one_line_error(capsys, code, args, *needles):
+    """Run the CLI's ``main(args)``: it must exit with ``code`` and print exactly one line on
+    stderr, no traceback, holding every one of ``needles``. Returns that line."""
+    from latency_lab.cli import main
+
+    assert main(args) == code
+    err = capsys.readouterr().err
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1, err
+    assert "Traceback" not in err
+    for n in needles:
+        assert n in lines[0], lines[0]
+    return lines[0]

@@ -7,6 +7,7 @@ import subprocess
 import sys
 
 import pytest
+from helpers import one_line_error
 
 from latency_lab import __version__
 from latency_lab.cli import main
@@ -35,26 +36,15 @@ def test_every_subcommand_has_help(args, capsys):
     assert "usage:" in capsys.readouterr().out
 
 
-def _one_line_error(capsys, code, args, *needles):
-    assert main(args) == code
-    err = capsys.readouterr().err
-    lines = [ln for ln in err.splitlines() if ln.strip()]
-    assert len(lines) == 1, err
-    assert "Traceback" not in err
-    for n in needles:
-        assert n in lines[0], lines[0]
-    return lines[0]
-
-
 def test_usage_errors_are_one_line_exit_2(capsys):
-    _one_line_error(capsys, 2, ["tracker", "emulate", "--protocol", "hci"], "--pty", "--url")
-    _one_line_error(capsys, 2, ["frobnicate"], "invalid choice")
-    _one_line_error(capsys, 2, ["tracker", "record", "--source", SYNTH, "--duration", "x",
+    one_line_error(capsys, 2, ["tracker", "emulate", "--protocol", "hci"], "--pty", "--url")
+    one_line_error(capsys, 2, ["frobnicate"], "invalid choice")
+    one_line_error(capsys, 2, ["tracker", "record", "--source", SYNTH, "--duration", "x",
                                 "--out", "a"], "--duration")
 
 
 def test_unknown_scheme_lists_valid_ones(capsys, tmp_path):
-    line = _one_line_error(capsys, 2, ["tracker", "record", "--source", "ftp://x",
+    line = one_line_error(capsys, 2, ["tracker", "record", "--source", "ftp://x",
                                        "--duration", "1", "--out", str(tmp_path / "t.csv")],
                            "unknown source scheme", "synthetic://", "replay://", "serial://",
                            "loop://")
@@ -63,7 +53,7 @@ def test_unknown_scheme_lists_valid_ones(capsys, tmp_path):
 
 
 def test_missing_port_exit_2(capsys, tmp_path):
-    _one_line_error(capsys, 2, ["tracker", "record", "--source",
+    one_line_error(capsys, 2, ["tracker", "record", "--source",
                                 "serial:///dev/ttyNOPE9?protocol=hci", "--duration", "1",
                                 "--out", str(tmp_path / "t.csv")], "/dev/ttyNOPE9",
                     "no such serial port")
@@ -90,7 +80,7 @@ def test_record_then_inspect(trace_file, capsys):
 
 def test_record_refuses_to_overwrite(trace_file, capsys):
     before = trace_file.read_bytes()
-    _one_line_error(capsys, 2, ["tracker", "record", "--source", SYNTH, "--duration", "0.1",
+    one_line_error(capsys, 2, ["tracker", "record", "--source", SYNTH, "--duration", "0.1",
                                 "--out", str(trace_file)], str(trace_file))
     assert trace_file.read_bytes() == before
 
@@ -108,14 +98,14 @@ def test_inspect_bad_traces_exit_2_naming_line_and_field(trace_file, tmp_path, c
     mutate(lines)
     bad = tmp_path / "bad.csv"
     bad.write_text("\n".join(lines))
-    _one_line_error(capsys, 2, ["tracker", "inspect", str(bad)], f"{bad}{needle}")
+    one_line_error(capsys, 2, ["tracker", "inspect", str(bad)], f"{bad}{needle}")
 
 
 def test_inspect_truncated_trace(trace_file, tmp_path, capsys):
     text = trace_file.read_text()
     cut = tmp_path / "cut.csv"
     cut.write_text(text[: text.rindex("#end") - 5])
-    _one_line_error(capsys, 2, ["tracker", "inspect", str(cut)], "truncated last line")
+    one_line_error(capsys, 2, ["tracker", "inspect", str(cut)], "truncated last line")
     assert main(["tracker", "inspect", str(cut), "--allow-truncated"]) == 0
     assert "cut short" in capsys.readouterr().out
 
@@ -168,7 +158,7 @@ def test_demo_runs_the_study_and_writes_data_and_report(capsys, tmp_path):
     other = tmp_path / "mine"
     other.mkdir()
     (other / "keep.txt").write_text("precious")
-    _one_line_error(capsys, 2, ["demo", "--out", str(other)], "not written by a demo",
+    one_line_error(capsys, 2, ["demo", "--out", str(other)], "not written by a demo",
                     "--force")
     assert (other / "keep.txt").read_text() == "precious"
 
@@ -181,7 +171,7 @@ def test_bench_quick_parser_json(capsys):
     assert len(rows) == 1 and rows[0]["name"] == "tracker.stream_parse"
     assert rows[0]["recovered_frames_exact"]
     assert rows[0]["damaged_counted"] == rows[0]["damaged_frames"]
-    _one_line_error(capsys, 2, ["bench", "--only", "nope"], "unknown benchmark")
+    one_line_error(capsys, 2, ["bench", "--only", "nope"], "unknown benchmark")
 
 
 @pytest.mark.slow
@@ -248,7 +238,7 @@ def test_simulate_writes_a_study_and_reports_the_group(tmp_path, capsys):
     assert (tmp_path / "d" / "sub-S01" / "ses-1" / "trials.csv").exists()
     bad = tmp_path / "bad.toml"
     bad.write_text("[trial]\nisi = 1\n")
-    _one_line_error(capsys, 2, ["simulate", "--out", str(tmp_path / "e"), "--config", str(bad)],
+    one_line_error(capsys, 2, ["simulate", "--out", str(tmp_path / "e"), "--config", str(bad)],
                     "unknown key 'isi' in [trial]", str(bad))
 
 

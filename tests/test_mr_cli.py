@@ -6,20 +6,11 @@ import json
 
 import numpy as np
 import pytest
+from helpers import one_line_error
 
 from latency_lab.cli import main
 from latency_lab.render_cli import parse_modules
 from renderer_sim.display import read_png
-
-
-def _one_line_error(capsys, code, args, *needles):
-    assert main(args) == code
-    err = capsys.readouterr().err
-    lines = [ln for ln in err.splitlines() if ln.strip()]
-    assert len(lines) == 1, err
-    assert "Traceback" not in err
-    for n in needles:
-        assert n in lines[0], lines[0]
 
 
 def test_list_scenes_prints_one_name_per_line(capsys):
@@ -57,7 +48,7 @@ def test_render_with_the_reference(tmp_path, capsys):
 
     got = psnr(read_png(out / "module_012.png"), read_png(out / "reference_012.png"))
     assert got == pytest.approx(psnrs[1])
-    _one_line_error(capsys, 2, ["render", "plain", "--out", str(tmp_path / "x"), "--reference",
+    one_line_error(capsys, 2, ["render", "plain", "--out", str(tmp_path / "x"), "--reference",
                                 "--calibration", "synthetic"], "leave out --calibration")
 
 
@@ -113,32 +104,41 @@ def test_light_field_export_loads_into_the_jit_simulator(tmp_path, capsys):
 
 
 def test_render_errors_are_one_line(tmp_path, capsys):
-    _one_line_error(capsys, 2, ["render", "nope", "--out", str(tmp_path / "x")],
+    one_line_error(capsys, 2, ["render", "nope", "--out", str(tmp_path / "x")],
                     "nope: no such scene file", "museum-case")
-    _one_line_error(capsys, 2, ["render", "plain"], "--out")
-    _one_line_error(capsys, 2, ["render", "plain", "--out", str(tmp_path / "x"),
+    one_line_error(capsys, 2, ["render", "plain"], "--out")
+    one_line_error(capsys, 2, ["render", "plain", "--out", str(tmp_path / "x"),
                                 "--display", "huge"], "unknown display preset 'huge'")
-    _one_line_error(capsys, 2, ["render", "plain", "--out", str(tmp_path / "x"),
+    one_line_error(capsys, 2, ["render", "plain", "--out", str(tmp_path / "x"),
                                 "--modules", "3-99"], "module 16 is outside 0-15")
-    _one_line_error(capsys, 2, ["render", "plain", "--out", str(tmp_path / "x"),
+    one_line_error(capsys, 2, ["render", "plain", "--out", str(tmp_path / "x"),
                                 "--modules", "0", "--views", "0"], "--views needs every module")
-    _one_line_error(capsys, 2, ["render", "plain", "--out", str(tmp_path / "x"),
+    one_line_error(capsys, 2, ["render", "plain", "--out", str(tmp_path / "x"),
                                 "--quilt", "2x2"], "--quilt goes with --lightfield")
+    one_line_error(capsys, 2, ["render", "plain", "--out", str(tmp_path / "x"),
+                               "--views", "0,left"], "--views: not a list of numbers")
+    one_line_error(capsys, 2, ["render", "plain", "--out", str(tmp_path / "x"),
+                               "--lightfield", "1"], "--lightfield needs at least 2 views")
+    one_line_error(capsys, 2, ["render", "plain", "--out", str(tmp_path / "x"),
+                               "--lightfield", "4", "--lightfield-size", "64by48"],
+                   "--lightfield-size: expected AxB")
+    one_line_error(capsys, 2, ["render", "plain", "--out", str(tmp_path / "x"),
+                               "--lightfield", "9", "--quilt", "2x2"], "holds fewer than 9")
     bad = tmp_path / "bad.toml"
     bad.write_text('[[objects]]\nmesh = "sphere"\ncolor = [1, 0, 0]\n')
-    _one_line_error(capsys, 2, ["render", str(bad), "--out", str(tmp_path / "x")],
+    one_line_error(capsys, 2, ["render", str(bad), "--out", str(tmp_path / "x")],
                     str(bad), "objects[0]: unknown key 'color'")
     missing = tmp_path / "missing.toml"
     missing.write_text('[[objects]]\nmesh = "vase.obj"\n')
-    _one_line_error(capsys, 2, ["render", str(missing), "--out", str(tmp_path / "x")],
+    one_line_error(capsys, 2, ["render", str(missing), "--out", str(tmp_path / "x")],
                     "vase.obj: no such mesh file")
-    _one_line_error(capsys, 2, ["render", "museum-case", "--out", str(tmp_path / "x"),
+    one_line_error(capsys, 2, ["render", "museum-case", "--out", str(tmp_path / "x"),
                                 "--camera", "video:" + str(tmp_path / "room.mp4")], "room.mp4")
-    _one_line_error(capsys, 2, ["render", "museum-case", "--out", str(tmp_path / "x"),
+    one_line_error(capsys, 2, ["render", "museum-case", "--out", str(tmp_path / "x"),
                                 "--camera", "polaroid"], "polaroid", "synthetic")
     cal = tmp_path / "cal.npz"
     cal.write_bytes(b"not a zip file")
-    _one_line_error(capsys, 2, ["render", "plain", "--out", str(tmp_path / "x"),
+    one_line_error(capsys, 2, ["render", "plain", "--out", str(tmp_path / "x"),
                                 "--calibration", str(cal)], str(cal))
     assert not (tmp_path / "x").exists()  # nothing written for bad input
 
@@ -150,7 +150,7 @@ def test_missing_opengl_is_a_one_line_hint(tmp_path, capsys, monkeypatch):
         raise RuntimeError("eglGetDisplay failed")
 
     monkeypatch.setattr(moderngl, "create_standalone_context", no_egl)
-    _one_line_error(capsys, 1, ["render", "plain", "--out", str(tmp_path / "x")],
+    one_line_error(capsys, 1, ["render", "plain", "--out", str(tmp_path / "x")],
                     "no headless OpenGL 3.3 context", "libegl1, libegl-mesa0 and libgl1-mesa-dri")
 
 

@@ -202,7 +202,7 @@ def test_a_failed_write_leaves_the_old_file_and_no_temp_file(tmp_path, monkeypat
         raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        outputs._atomic_write(tmp_path / "module_000.png", half)
+        outputs.write_atomic(tmp_path / "module_000.png", half)
     assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
 
 

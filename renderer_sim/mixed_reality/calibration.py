@@ -58,7 +58,7 @@ from typing import Any
 import numpy as np
 
 from renderer_sim.mixed_reality.hpo import HPODisplay
-from renderer_sim.mixed_reality.outputs import _atomic_write
+from renderer_sim.mixed_reality.outputs import write_atomic
 
 __all__ = ["CALIBRATION_FORMAT", "CALIBRATION_VERSION", "Calibration", "GLWarp", "warp_numpy"]
 
@@ -249,7 +249,7 @@ class Calibration:
         The file is written exactly at ``path`` (no suffix is added). Returns the path.
         """
         p = Path(path)
-        _atomic_write(p, lambda f: np.savez(
+        write_atomic(p, lambda f: np.savez(
             f, dx=self.dx, dy=self.dy, format=np.array(CALIBRATION_FORMAT),
             version=np.array(CALIBRATION_VERSION, dtype=np.int64)))
         return p

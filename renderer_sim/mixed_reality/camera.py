@@ -51,6 +51,8 @@ from typing import Any
 
 import numpy as np
 
+from renderer_sim.mixed_reality._sampling import bilinear
+
 __all__ = ["CAMERA_GLSL", "CameraFeed", "SyntheticCamera", "VideoCamera", "WebcamCamera",
            "camera_uv", "open_camera", "sample_image_bilinear"]
 
@@ -520,17 +522,5 @@ def sample_image_bilinear(img: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.n
     with np.errstate(over="ignore", invalid="ignore"):
         x = np.clip(uu * w - 0.5, -1.0, float(w))
         y = np.clip(vv * h - 0.5, -1.0, float(h))
-    x0 = np.floor(x)
-    y0 = np.floor(y)
-    fx = (x - x0)[..., None]
-    fy = (y - y0)[..., None]
-    x0 = x0.astype(np.int64)
-    y0 = y0.astype(np.int64)
-    x1 = np.clip(x0 + 1, 0, w - 1)
-    y1 = np.clip(y0 + 1, 0, h - 1)
-    x0 = np.clip(x0, 0, w - 1)
-    y0 = np.clip(y0, 0, h - 1)
     f = im.astype(np.float64) / 255.0
-    top = f[y0, x0] * (1.0 - fx) + f[y0, x1] * fx
-    bottom = f[y1, x0] * (1.0 - fx) + f[y1, x1] * fx
-    return top * (1.0 - fy) + bottom * fy
+    return bilinear(lambda r, c: f[r, c], x, y, w, h)

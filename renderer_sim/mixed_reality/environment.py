@@ -62,6 +62,8 @@ from pathlib import Path
 
 import numpy as np
 
+from renderer_sim.mixed_reality._sampling import bilinear
+
 __all__ = ["PROBES", "direction_to_face", "equirect_to_cube", "face_directions",
            "face_to_direction", "get_probe", "load_probe",
            "probe_radiance", "procedural_probe", "sample_cube", "save_probe"]
@@ -169,26 +171,8 @@ def sample_cube(faces: np.ndarray, dirs: np.ndarray) -> np.ndarray:
         raise ValueError(f"faces must have shape (6, N, N, C), got {cube.shape}")
     n = cube.shape[1]
     f, s, t = direction_to_face(dirs)
-    u = s * n - 0.5
-    v = t * n - 0.5
-    i0 = np.floor(u)
-    j0 = np.floor(v)
-    fu = (u - i0)[..., None]
-    fv = (v - j0)[..., None]
-    i0 = i0.astype(np.int64)
-    j0 = j0.astype(np.int64)
-    i1 = np.clip(i0 + 1, 0, n - 1)
-    j1 = np.clip(j0 + 1, 0, n - 1)
-    i0 = np.clip(i0, 0, n - 1)
-    j0 = np.clip(j0, 0, n - 1)
-
-    def at(j: np.ndarray, i: np.ndarray) -> np.ndarray:
-        return cube[f, j, i].astype(np.float64)
-
-    with np.errstate(under="ignore"):
-        top = at(j0, i0) * (1.0 - fu) + at(j0, i1) * fu
-        bottom = at(j1, i0) * (1.0 - fu) + at(j1, i1) * fu
-        return top * (1.0 - fv) + bottom * fv
+    return bilinear(lambda j, i: cube[f, j, i].astype(np.float64), s * n - 0.5, t * n - 0.5,
+                    n, n)
 
 
 def _smoothstep(e0: float, e1: float, x: np.ndarray) -> np.ndarray:

@@ -41,6 +41,7 @@ __all__ = [
     "quilt",
     "quilt_name",
     "save_lightfield",
+    "write_atomic",
     "write_module_images",
 ]
 
@@ -69,7 +70,7 @@ def _new_file_mode(path: Path) -> int:
     return 0o666 & ~_UMASK
 
 
-def _atomic_write(path: Path, data: bytes | Callable[[BinaryIO], object]) -> Path:
+def write_atomic(path: Path, data: bytes | Callable[[BinaryIO], object]) -> Path:
     """Write ``path`` whole: a temp file in the same directory, fsync, then os.replace.
 
     ``data`` is the bytes, or a function that writes the contents to the open binary file.
@@ -323,9 +324,9 @@ def write_module_images(out_dir: str | os.PathLike[str], images: Any, *,
     }
     manifest_bytes = _json_bytes(manifest, "the manifest (display or extra)")  # before any file
     out.mkdir(parents=True, exist_ok=True)
-    paths = [_atomic_write(out / name, encode_png(f)) for name, f in zip(names, frames,
+    paths = [write_atomic(out / name, encode_png(f)) for name, f in zip(names, frames,
                                                                           strict=True)]
-    _atomic_write(out / "manifest.json", manifest_bytes)
+    write_atomic(out / "manifest.json", manifest_bytes)
     return paths
 
 
@@ -364,9 +365,9 @@ def save_lightfield(out_dir: str | os.PathLike[str], data: np.ndarray,
         fields[f.name] = None if v is None else (int(v) if f.name in _INT_FIELDS else float(v))
     sidecar = _json_bytes(fields, "the light-field geometry")
     out = Path(out_dir)
-    npy = _atomic_write(out / "lightfield.npy",
+    npy = write_atomic(out / "lightfield.npy",
                         lambda f: np.save(f, lf.data, allow_pickle=False))
-    _atomic_write(out / "lightfield.json", sidecar)
+    write_atomic(out / "lightfield.json", sidecar)
     return npy
 
 

@@ -541,14 +541,7 @@ class Renderer:
         self.tessellation_m = (self.scene.tessellation_m if tessellation_m is None
                                else float(tessellation_m))
         self.stats = RenderStats()
-        lo, hi = self.scene.bounds()
-        self.lo, self.hi = lo, hi
-        pz = -display.module_z_m
-        if not (lo[2] > pz and hi[2] < display.observer_d_m):
-            raise ValueError(
-                f"scene {self.scene.name!r} spans z = {lo[2]:.4g} .. {hi[2]:.4g} m; on the "
-                f"{display.name} display it must lie between the modules (z = {pz:.4g}) and "
-                f"the observer line (z = {display.observer_d_m:.4g})")
+        self._set_bounds(*self.scene.bounds())
         self._own_ctx = ctx is None
         self.ctx = ctx or create_context()
         self._feed = camera
@@ -584,28 +577,28 @@ class Renderer:
             self._own_feed = True
         elif not self.use_camera:
             self._feed = None
-        # Shadow maps: which lights, where their maps start.
-        self.shadow_lights = [lt for lt in sc.lights if lt.shadows or (all_on and
-                                                                       self.use_shadows)]
+        # Shadow maps: where each light's maps start (-1: none); without the variants every
+        # light gets them.
         self.shadow_first: list[int] = []
-        mats: list[tuple[np.ndarray, float, bool]] = []
+        n_maps = 0
         for lt in sc.lights:
-            if lt in self.shadow_lights and self.use_shadows:
-                self.shadow_first.append(len(mats))
-                mats.extend(light_matrices(lt, self.lo, self.hi))
+            if self.use_shadows and (lt.shadows or all_on):
+                self.shadow_first.append(n_maps)
+                n_maps += 6 if lt.type == "point" else 1
             else:
                 self.shadow_first.append(-1)
-        self.shadow_mats = mats
+        self._fit_shadows()
         self.shadow_tex = []
         self.shadow_fbos = []
-        for _ in mats:
+        for _ in self.shadow_mats:
             t = ctx.depth_texture((SHADOW_SIZE, SHADOW_SIZE))
             t.compare_func = "<="
             t.filter = (ctx.LINEAR, ctx.LINEAR)
             t.repeat_x = t.repeat_y = False
             self.shadow_tex.append(t)
             self.shadow_fbos.append(ctx.framebuffer(depth_attachment=t))
-        self._shadows_valid = False
+        self._light_arrays = self._light_uniforms()
+        self._module_pos = d.module_positions()
         # The LUT: o_x of every module column, one row per module.
         ox = d.origin_x().astype("f4")
         self.ox_tex = ctx.texture((d.module_w, d.n_modules), 1, ox.tobytes(), dtype="f4")
@@ -616,7 +609,6 @@ class Renderer:
             from renderer_sim.mixed_reality.environment import get_probe
 
             faces = np.ascontiguousarray(get_probe(sc.environment.probe), dtype="f4")
-            self.env_faces = faces
             self.env_tex = ctx.texture_cube(faces.shape[1:3][::-1], 3, faces.tobytes(),
                                             dtype="f4")
             self.env_tex.filter = (ctx.LINEAR, ctx.LINEAR)
@@ -673,10 +665,9 @@ class Renderer:
             self._normal_texture(obj.material)
         return o
 
-    def _fit_depth(self) -> None:
-        """Scene bounds, the depth range they allow, and the shadow maps fitted to them."""
-        lo = np.min([o.obj.mesh.bounds()[0] for o in self.objects], axis=0)
-        hi = np.max([o.obj.mesh.bounds()[1] for o in self.objects], axis=0)
+    def _set_bounds(self, lo: np.ndarray, hi: np.ndarray) -> None:
+        """Take ``lo``-``hi`` as the scene's bounds, which fix its depth range; they must lie
+        between the module line and the observer line."""
         pz, d = -self.display.module_z_m, self.display.observer_d_m
         if not (lo[2] > pz and hi[2] < d):
             raise ValueError(
@@ -684,12 +675,22 @@ class Renderer:
                 f"{self.display.name} display it must lie between the modules (z = {pz:.4g}) "
                 f"and the observer line (z = {d:.4g})")
         self.lo, self.hi = lo, hi
-        mats = []
-        for i, lt in enumerate(self.scene.lights):
-            if self.shadow_first[i] >= 0:
-                mats.extend(light_matrices(lt, lo, hi))
-        self.shadow_mats = mats
+
+    def _fit_shadows(self) -> None:
+        """The shadow maps' matrices, fitted to the scene's bounds; re-render them."""
+        self.shadow_mats = [m for i, lt in enumerate(self.scene.lights)
+                            if self.shadow_first[i] >= 0
+                            for m in light_matrices(lt, self.lo, self.hi)]
+        self._shadow_arrays = {} if not self.shadow_mats else {
+            "shadow_mats": np.stack([m.T for m, _, _ in self.shadow_mats]).astype("f4"),
+            "shadow_texel": np.array([t for _, t, _ in self.shadow_mats], "f4")}
         self._shadows_valid = False
+
+    def _fit_depth(self) -> None:
+        """Bounds and shadow maps for the objects as they are now."""
+        self._set_bounds(np.min([o.obj.mesh.bounds()[0] for o in self.objects], axis=0),
+                         np.max([o.obj.mesh.bounds()[1] for o in self.objects], axis=0))
+        self._fit_shadows()
 
     def transform_object(self, name: str, position=(0.0, 0.0, 0.0),
                          rotation_deg=(0.0, 0.0, 0.0)) -> None:
@@ -805,7 +806,7 @@ class Renderer:
             first = self.shadow_first[i]
             if first < 0:
                 continue
-            for m in range(lt.n_shadow_maps or (6 if lt.type == "point" else 1)):
+            for m in range(6 if lt.type == "point" else 1):
                 fbo = self.shadow_fbos[first + m]
                 fbo.use()
                 fbo.viewport = (0, 0, SHADOW_SIZE, SHADOW_SIZE)
@@ -833,9 +834,6 @@ class Renderer:
         self.camera_tex.write(img.tobytes())
         self._camera_t = t_s
         self.stats.camera_uploads += 1
-
-    def _visible(self, lo: np.ndarray, hi: np.ndarray, centre: np.ndarray) -> np.ndarray:
-        return frustum_visible(self.display, centre, lo, hi)
 
     def _set_common(self, prog, centre, pinhole: bool, screen_lo, screen_size, viewport,
                     depth_ab, row: int) -> None:
@@ -880,17 +878,18 @@ class Renderer:
             for j, t in enumerate(self.shadow_tex):
                 t.use(unit + 1 + j)
             arrays = {"shadow_maps": np.arange(unit + 1, unit + 1 + n, dtype="i4"),
-                      "shadow_mats": np.stack([m.T for m, _, _ in self.shadow_mats]).astype(
-                          "f4"),
-                      "shadow_texel": np.array([t for _, t, _ in self.shadow_mats], "f4")}
+                      **self._shadow_arrays}
             for name, arr in arrays.items():
                 if name in self._names(prog):
                     prog[name].write(arr[:prog[name].array_length].tobytes())
 
     def _set_lights(self, prog) -> None:
-        n = len(self.scene.lights)
-        if n == 0:
-            return
+        for name, arr in self._light_arrays.items():
+            if name in self._names(prog):  # the compiler may shorten an array to the part in use
+                prog[name].write(arr[:prog[name].array_length].tobytes())
+
+    def _light_uniforms(self) -> dict[str, np.ndarray]:
+        """The lights' uniform arrays (they change only with the scene)."""
         pos = np.zeros((4, 4), "f4")
         dirs = np.zeros((4, 3), "f4")
         col = np.zeros((4, 3), "f4")
@@ -902,10 +901,7 @@ class Renderer:
             col[i] = np.asarray(lt.colour) * lt.intensity
             cone[i] = (math.cos(math.radians(lt.outer_deg)), math.cos(math.radians(lt.inner_deg)))
             cast[i] = 1.0 if lt.shadows else 0.0
-        for name, arr in (("l_pos", pos), ("l_dir", dirs), ("l_col", col), ("l_cone", cone),
-                          ("l_cast", cast)):
-            if name in self._names(prog):  # the compiler may shorten an array to the part in use
-                prog[name].write(arr[:prog[name].array_length].tobytes())
+        return {"l_pos": pos, "l_dir": dirs, "l_col": col, "l_cone": cone, "l_cast": cast}
 
     def _set_material(self, prog, mat, unit: int) -> None:
         vals = {"albedo": tuple(float(v) for v in mat.albedo), "ks": float(mat.specular),
@@ -942,8 +938,8 @@ class Renderer:
             runs = o.runs.get(key)
             if runs is None:  # the geometry is still: once per module, then cached
                 runs = []
-                if self._visible(o.lo, o.hi, centre)[0]:
-                    runs = _runs(self._visible(o.chunk_lo, o.chunk_hi, centre),
+                if frustum_visible(self.display, centre, o.lo, o.hi)[0]:
+                    runs = _runs(frustum_visible(self.display, centre, o.chunk_lo, o.chunk_hi),
                                  o.chunk_first, o.chunk_count)
                 o.runs[key] = runs
             self.stats.triangles_culled += o.n_faces - sum(n for _, n in runs)
@@ -988,7 +984,7 @@ class Renderer:
             self._shadows_valid = False
         self._render_shadows()
         self._upload_camera(t_s)
-        centre = d.module_positions()[int(module)]
+        centre = self._module_pos[int(module)]
         pz = centre[2]
         depth_ab = self._depth_ab(self.lo[2] - pz, self.hi[2] - pz, front_is_far=True)
         size = (d.module_w, d.module_h)

@@ -19,6 +19,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from renderer_sim.mixed_reality._sampling import bilinear
 from renderer_sim.mixed_reality.colour import reinhard, srgb_decode, to_srgb8
 from renderer_sim.mixed_reality.hpo import HPODisplay
 from renderer_sim.mixed_reality.raytrace import module_rays
@@ -120,21 +121,8 @@ def intersect(origins: np.ndarray, dirs: np.ndarray, triangles: np.ndarray,
 def _bilinear_repeat(img: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """GL LINEAR + REPEAT sampling of an (H, W, C) uint8 image: values / 255."""
     h, w = img.shape[:2]
-    x = u * w - 0.5
-    y = v * h - 0.5
-    x0 = np.floor(x)
-    y0 = np.floor(y)
-    fx = (x - x0)[..., None]
-    fy = (y - y0)[..., None]
-    x0 = x0.astype(np.int64)
-    y0 = y0.astype(np.int64)
     im = img.astype(np.float64) / 255.0
-
-    def at(yy, xx):
-        return im[np.mod(yy, h), np.mod(xx, w)]
-
-    return ((1 - fy) * ((1 - fx) * at(y0, x0) + fx * at(y0, x0 + 1))
-            + fy * ((1 - fx) * at(y0 + 1, x0) + fx * at(y0 + 1, x0 + 1)))
+    return bilinear(lambda r, c: im[r, c], u * w - 0.5, v * h - 0.5, w, h, repeat=True)
 
 
 class ReferenceTracer:
