@@ -323,22 +323,9 @@ def equirect_to_cube(img: np.ndarray, size: int = 64) -> np.ndarray:
     d = face_directions(n)
     u = 0.5 + np.arctan2(d[..., 0], -d[..., 2]) / (2.0 * np.pi)
     v = np.arccos(np.clip(d[..., 1], -1.0, 1.0)) / np.pi
-    x = u * w - 0.5
-    y = v * h - 0.5
-    x0 = np.floor(x)
-    y0 = np.floor(y)
-    fx = (x - x0)[..., None]
-    fy = (y - y0)[..., None]
-    x0 = x0.astype(np.int64)
-    y0 = y0.astype(np.int64)
-    x1 = (x0 + 1) % w
-    x0 = x0 % w
-    y1 = np.clip(y0 + 1, 0, h - 1)
-    y0 = np.clip(y0, 0, h - 1)
-    with np.errstate(under="ignore"):
-        top = e[y0, x0] * (1.0 - fx) + e[y0, x1] * fx
-        bottom = e[y1, x0] * (1.0 - fx) + e[y1, x1] * fx
-        return (top * (1.0 - fy) + bottom * fy).astype(np.float32)
+    # u wraps around the panorama; v clamps at the poles.
+    return bilinear(lambda r, c: e[r, c], u * w - 0.5, v * h - 0.5, w, h,
+                    repeat=(True, False)).astype(np.float32)
 
 
 def load_probe(path: str | os.PathLike[str], size: int = 64) -> np.ndarray:
