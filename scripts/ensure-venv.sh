@@ -1,9 +1,35 @@
 # shellcheck shell=bash
 # Creates or updates the project's virtual environment in .venv, then returns.
-# Sourced by ./latency-lab and ./run-tests; usage: ensure_venv EXTRAS (e.g. "" or "dev").
+# Sourced by ./latency-lab and ./run-tests; usage: ensure_venv EXTRAS ("app" or "dev").
 #
-# The environment is rebuilt only when pyproject.toml or the requested extras change: a stamp
-# file in .venv records the hash of both, so a second run starts at once.
+# One environment serves both commands. The extras form a chain: "" < app < dev (dev holds
+# app's extras and the test tools). The stamp .venv/.latency-lab-stamp records the hash of
+# pyproject.toml and the package list, and the extras installed. A request is satisfied when
+# the hash matches and the installed extras include the requested ones, so alternating
+# ./run-tests and ./latency-lab installs nothing. When the hash changes, the environment is
+# updated with the larger of the installed and the requested extras.
+
+_extras_rank() {
+    case "$1" in
+        "") echo 0 ;;
+        app) echo 1 ;;
+        dev) echo 2 ;;
+        *) echo 3 ;;  # an unknown extra: always install it
+    esac
+}
+
+# Echoes pip's "Collecting" and "Successfully installed" lines to stderr, numbered, as they come.
+_pip_progress() {
+    local line n=0
+    while IFS= read -r line; do
+        case "$line" in
+            Collecting*) n=$((n + 1)); printf '  pip [%d] %.140s\n' "$n" "$line" >&2 ;;
+            "Installing collected packages"*) printf '  pip: %.150s\n' "$line" >&2 ;;
+            "Successfully installed"*) printf '  pip: done\n' >&2 ;;
+        esac
+    done
+    return 0
+}
 
 ensure_venv() {
     local extras="$1"
@@ -34,30 +60,47 @@ ensure_venv() {
         fi
     fi
 
-    # The stamp covers pyproject.toml, the extras and the set of top-level packages (an
-    # editable install maps packages by name, so a new package needs a reinstall).
-    _stamp() {
-        (cat "$root/pyproject.toml"; echo "extras=$1"; cd "$root" && ls -d ./*/__init__.py) |
-            sha256sum | cut -d' ' -f1
-    }
-    local want have=""
-    want="$(_stamp "$extras")"
-    [ -f "$venv/.latency-lab-stamp" ] && have="$(cat "$venv/.latency-lab-stamp")"
-    if [ "$want" != "$have" ]; then
-        # A stamp for a superset of extras also satisfies a request for fewer.
-        if [ -z "$extras" ] && [ -f "$venv/.latency-lab-stamp-dev" ] &&
-            [ "$(cat "$venv/.latency-lab-stamp-dev")" = "$(_stamp dev)" ]; then
-            return 0
-        fi
-        echo "latency-lab: installing the project into $venv${extras:+ (extras: $extras)}" >&2
-        local spec="$root"
-        [ -n "$extras" ] && spec="$root[$extras]"
-        if ! "$venv/bin/python" -m pip install --quiet --disable-pip-version-check -e "$spec"; then
-            echo "latency-lab: error: installing the project into $venv failed (see pip's output above)" >&2
-            return 1
-        fi
-        echo "$want" >"$venv/.latency-lab-stamp"
-        [ "$extras" = "dev" ] && echo "$want" >"$venv/.latency-lab-stamp-dev"
+    # The hash covers pyproject.toml and the set of top-level packages (an editable install
+    # maps packages by name, so a new package needs a reinstall).
+    local want have="" have_extras=""
+    want="$( (cat "$root/pyproject.toml"; cd "$root" && ls -d ./*/__init__.py) |
+        sha256sum | cut -d' ' -f1)"
+    if [ -f "$venv/.latency-lab-stamp" ]; then
+        have="$(sed -n 1p "$venv/.latency-lab-stamp")"
+        have_extras="$(sed -n 2p "$venv/.latency-lab-stamp")"
+        have_extras="${have_extras#extras=}"
     fi
+    local want_rank have_rank
+    want_rank="$(_extras_rank "$extras")"
+    have_rank="$(_extras_rank "$have_extras")"
+    if [ "$want" = "$have" ] && [ "$have_rank" -ge "$want_rank" ] && [ "$want_rank" -lt 3 ]; then
+        return 0
+    fi
+    # Install the larger of what is there and what is asked for (one environment for both).
+    local install="$extras"
+    if [ -n "$have" ] && [ "$have_rank" -gt "$want_rank" ] && [ "$have_rank" -lt 3 ]; then
+        install="$have_extras"
+    fi
+    local spec="$root"
+    [ -n "$install" ] && spec="$root[$install]"
+    if [ -z "$have" ]; then
+        echo "latency-lab: first run: installing the project and its dependencies into $venv" \
+            "${install:+(extras: $install) }(a few minutes; later runs start at once)" >&2
+    else
+        echo "latency-lab: updating $venv${install:+ (extras: $install)}: pyproject.toml or the packages changed" >&2
+    fi
+    # pip's own lines show progress as they come: one per package collected, then the
+    # install; its whole output is shown only when it fails.
+    local log
+    log="$(mktemp)"
+    if ! "$venv/bin/python" -m pip install --disable-pip-version-check --progress-bar off \
+        -e "$spec" 2>&1 </dev/null | tee "$log" | _pip_progress; then
+        grep -v '^WARNING: Location' "$log" >&2 || true
+        rm -f "$log"
+        echo "latency-lab: error: installing the project into $venv failed (see pip's output above)" >&2
+        return 1
+    fi
+    rm -f "$log"
+    printf '%s\nextras=%s\n' "$want" "$install" >"$venv/.latency-lab-stamp"
     return 0
 }

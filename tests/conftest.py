@@ -1,8 +1,16 @@
 """Shared test configuration.
 
-Hypothesis runs under a derandomized profile by default (``ci``), so that every run, in CI
-and locally, tries the same examples; ``HYPOTHESIS_PROFILE=dev`` explores with fresh random
-examples. Warnings are errors (pyproject.toml), and numpy floating-point faults raise.
+Hypothesis profiles (``HYPOTHESIS_PROFILE``, default ``ci``):
+
+* ``ci``: derandomized, so that every run, in CI and locally, tries the same examples; each
+  test runs the number of examples it names (or 100);
+* ``nightly``: fresh random examples, ten times as many (tests scale their own counts with
+  :func:`hyp.examples`);
+* ``dev``: fresh random examples at the ``ci`` counts, for exploring while editing.
+
+Warnings are errors (pyproject.toml), and numpy floating-point faults raise. OpenGL is pinned to
+Mesa's software rasteriser (llvmpipe), as pygfx pins its golden images, so that the golden
+images and the bit-exactness tests mean the same on a machine with a GPU driver.
 """
 
 from __future__ import annotations
@@ -13,12 +21,25 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, settings
 
+from hyp import PROFILE, examples
+
 settings.register_profile(
     "ci", derandomize=True, deadline=None, database=None,
     suppress_health_check=[HealthCheck.too_slow],
 )
-settings.register_profile("dev", deadline=None, max_examples=500)
-settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
+settings.register_profile(
+    "nightly", deadline=None, max_examples=examples(100),
+    suppress_health_check=[HealthCheck.too_slow],
+)
+settings.register_profile("dev", deadline=None, suppress_health_check=[HealthCheck.too_slow])
+settings.load_profile(PROFILE)
+
+# Mesa's llvmpipe through EGL, whatever else the machine offers (set before any GL import, and
+# inherited by the CLI subprocesses the tests start).
+os.environ["__EGL_VENDOR_LIBRARY_FILENAMES"] = os.environ.get(
+    "LATENCY_LAB_TEST_EGL_VENDOR", "/usr/share/glvnd/egl_vendor.d/50_mesa.json")
+os.environ["LIBGL_ALWAYS_SOFTWARE"] = "1"
+os.environ["GALLIUM_DRIVER"] = "llvmpipe"
 
 
 @pytest.fixture(autouse=True)
@@ -99,6 +120,9 @@ def gl_ctx():
         ctx = create_context()
     except GLUnavailable as e:  # pragma: no cover - .ci/run installs Mesa's EGL
         pytest.skip(str(e))
+    renderer = ctx.info.get("GL_RENDERER", "")
+    assert "llvmpipe" in renderer, (
+        f"the GL tests are pinned to Mesa llvmpipe, but EGL gave {renderer!r}")
     yield ctx
     err = ctx.error
     ctx.release()
