@@ -19,9 +19,8 @@ import os
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, settings
-
 from hyp import PROFILE, examples
+from hypothesis import HealthCheck, settings
 
 settings.register_profile(
     "ci", derandomize=True, deadline=None, database=None,

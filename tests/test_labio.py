@@ -75,6 +75,6 @@ def test_a_path_under_a_regular_file_is_an_oserror_that_leaves_the_file(tmp_path
     fsync_dir(tmp_path)  # a directory: no error
     blocker = tmp_path / "data"
     blocker.write_bytes(b"participant data")
-    with pytest.raises(OSError):
+    with pytest.raises((FileExistsError, NotADirectoryError)):
         write_atomic(blocker / "report.md", b"x")
     assert blocker.read_bytes() == b"participant data"
