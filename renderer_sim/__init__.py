@@ -9,8 +9,18 @@ per-line log and metrics (latency, registration error, swim), or metrics only.
 
 ``renderer_sim`` imports no ``tracker``: its input is arrays of ``t_ns`` and eye positions.
 Frames go out through :mod:`renderer_sim.display` (PNG sequences, video, a real window).
+Errors raised on purpose derive from :class:`RendererError`: :class:`RendererInputError` (a
+``ValueError``) for bad input, :class:`SetupError` for what the machine lacks.
 """
 
+from renderer_sim._errors import (
+    MissingDependencyError,
+    RendererError,
+    RendererFileExistsError,
+    RendererFileNotFoundError,
+    RendererInputError,
+    SetupError,
+)
 from renderer_sim.geometry import FixedPoint, eye_coefficients, quantize_line
 from renderer_sim.lightfield import LightField, LightFieldGeometry, synthetic_lightfield
 from renderer_sim.live import LiveRenderer, PoseBuffer
@@ -30,10 +40,16 @@ __all__ = [
     "LightFieldGeometry",
     "LineLog",
     "LiveRenderer",
+    "MissingDependencyError",
     "Policy",
     "PoseBuffer",
     "PoseTimeline",
     "RenderConfig",
+    "RendererError",
+    "RendererFileExistsError",
+    "RendererFileNotFoundError",
+    "RendererInputError",
+    "SetupError",
     "VideoMode",
     "eye_coefficients",
     "get_mode",

@@ -33,6 +33,8 @@ from typing import Any
 
 import numpy as np
 
+from renderer_sim.images import read_png
+
 __all__ = [
     "LightField",
     "LightFieldGeometry",
@@ -218,7 +220,7 @@ class LightField:
                     geometry: LightFieldGeometry | None = None) -> LightField:
         """Views from image files in ``folder`` (sorted by name), one per view.
 
-        PNG files written by :mod:`renderer_sim.display` are read without extra packages;
+        PNG files written by :mod:`renderer_sim.images` are read without extra packages;
         other formats need imageio (``pip install 'latency-lab[video]'``).
         """
         files = sorted(glob.glob(os.path.join(str(folder), pattern)))
@@ -236,14 +238,13 @@ class LightField:
 
 def _read_image(path: str) -> np.ndarray:
     try:
-        from renderer_sim.display import read_png
-
         if path.lower().endswith(".png"):
             img = read_png(path)
         else:
             raise ImportError
     except (ImportError, ValueError):
         try:
+            # Optional and heavy: only for formats read_png does not read.
             import imageio.v3 as iio
         except ImportError:
             raise ImportError(f"{path}: reading this image needs imageio "

@@ -29,8 +29,14 @@ import pytest
 from helpers import display_in_use, xdotool
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from PIL import Image
 
-from renderer_sim import display
+from renderer_sim import (
+    RendererFileExistsError,
+    RendererFileNotFoundError,
+    RendererInputError,
+    display,
+)
 from renderer_sim.display import (
     HeadlessSink,
     PngSequenceWriter,
@@ -187,12 +193,13 @@ def test_png_round_trip_random_content(h, w, rgb, data):
 
 
 def test_png_filters_follow_the_image(tmp_path):
-    """Smooth images pick Sub (horizontal ramps) and Up (vertical ramps) and shrink."""
+    """Smooth images are filtered along their ramps (Sub or Paeth across, Up down) and shrink."""
     # Rows are ramps with random offsets: Sub leaves 1s, Up leaves the large row-to-row jumps.
+    # (Paeth predicts the left neighbour here, as Sub does, and Pillow may pick either.)
     offsets = np.random.default_rng(2).integers(0, 256, (50, 1))
     x = ((np.arange(200)[None, :] + offsets) % 256).astype(np.uint8)
     horizontal = encode_png(x, compress_level=9)
-    assert set(png_filter_types(horizontal)[1:]) == {1}
+    assert set(png_filter_types(horizontal)[1:]) <= {1, 4}
     vertical = encode_png(np.ascontiguousarray(x.T), compress_level=9)
     assert set(png_filter_types(vertical)[1:]) == {2}
     # Both filtered files are less than half the size of the unfiltered zlib stream.
@@ -256,26 +263,72 @@ def test_read_png_reads_every_filter_type(tmp_path, rgb):
     assert np.array_equal(read_png(path), frame)
 
 
+def _chunk(kind: bytes, data: bytes) -> bytes:
+    return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+
+
 def test_read_png_rejects_what_it_does_not_read(tmp_path):
     import imageio.v3 as iio
 
     good = encode_png(grey_ramp(4, 4))
+    idat = good.index(b"IDAT")
+    bad_pixels = bytearray(good)
+    bad_pixels[idat + 6] ^= 0xFF  # a byte of the zlib stream: the IDAT CRC no longer matches
+    ihdr = good[8:33]
     cases = {
         "text.png": (b"hello", "not a PNG file"),
-        "crc.png": (good[:-5] + bytes([good[-5] ^ 1]) + good[-4:], "bad CRC"),
-        "short.png": (good[:40], "truncated PNG"),
+        "crc.png": (good[:-5] + bytes([good[-5] ^ 1]) + good[-4:], "corrupt or truncated PNG"),
+        "idat_crc.png": (bytes(bad_pixels), r"corrupt or truncated PNG .*IDAT"),
+        "short.png": (good[:40], "corrupt or truncated PNG"),
+        "header.png": (good[:20], "truncated PNG"),
+        "no_end.png": (good[:-12], "corrupt or truncated PNG"),
+        "zlib.png": (good[:33] + _chunk(b"IDAT", b"not zlib") + _chunk(b"IEND", b""),
+                     "corrupt or truncated PNG"),
+        "no_idat.png": (good[:33] + _chunk(b"IEND", b""), r"corrupt PNG \(no image data\)"),
+        "not_ihdr.png": (good[:8] + _chunk(b"gAMA", b"\0\0\0\1") + ihdr + good[33:],
+                         "corrupt PNG .*not a 13-byte IHDR"),
+        "interlaced.png": (good[:8] + _chunk(b"IHDR", ihdr[8:20] + b"\1") + good[33:],
+                           r"unsupported PNG \(interlaced\)"),
     }
     for name, (data, message) in cases.items():
         (tmp_path / name).write_bytes(data)
-        with pytest.raises(ValueError, match=message) as info:
+        with pytest.raises(RendererInputError, match=message) as info:
             read_png(tmp_path / name)
-        assert name in str(info.value)
+        assert isinstance(info.value, ValueError)
+        assert name in str(info.value) and "\n" not in str(info.value)
     iio.imwrite(tmp_path / "rgba.png", np.zeros((3, 3, 4), dtype=np.uint8))
     with pytest.raises(ValueError, match=r"rgba\.png: unsupported PNG \(colour type 6"):
         read_png(tmp_path / "rgba.png")
+    palette = Image.new("P", (16, 16))
+    palette.putdata(list(range(256)))
+    palette.putpalette(list(range(256)) * 3)
+    palette.save(tmp_path / "palette.png")  # 256 colours: an 8-bit palette
+    with pytest.raises(ValueError, match=r"palette\.png: unsupported PNG \(colour type 3"):
+        read_png(tmp_path / "palette.png")
     iio.imwrite(tmp_path / "deep.png", np.zeros((3, 3), dtype=np.uint16) + 1000)
     with pytest.raises(ValueError, match=r"deep\.png: unsupported PNG \(bit depth 16"):
         read_png(tmp_path / "deep.png")
+    with pytest.raises(RendererFileNotFoundError, match=r"missing\.png: no such PNG file"):
+        read_png(tmp_path / "missing.png")
+
+
+def test_read_png_returns_a_new_writable_array(tmp_path):
+    frame = rgb_pattern(5, 6)
+    (tmp_path / "f.png").write_bytes(encode_png(frame))
+    back = read_png(tmp_path / "f.png")
+    assert back.flags.writeable and back.flags.c_contiguous and back.dtype == np.uint8
+    back[:] = 0
+    assert np.array_equal(read_png(tmp_path / "f.png"), frame)
+
+
+@pytest.mark.parametrize("level", [0, 1, 9])
+def test_encode_png_levels_and_bad_levels(tmp_path, level):
+    frame = grey_ramp(30, 40)
+    (tmp_path / "f.png").write_bytes(encode_png(frame, compress_level=level))
+    assert np.array_equal(read_png(tmp_path / "f.png"), frame)
+    for bad in (-1, 10, 2.5, "6"):
+        with pytest.raises(RendererInputError, match="compress_level must be an integer"):
+            encode_png(frame, compress_level=bad)
 
 
 def test_png_sequence_numbering_and_folder_creation(tmp_path):
@@ -297,7 +350,7 @@ def test_png_sequence_refuses_to_overwrite(tmp_path):
         w.write(grey_ramp(4, 4))
     before = (tmp_path / "frame_000000.png").read_bytes()
     with PngSequenceWriter(tmp_path) as w, pytest.raises(
-            FileExistsError, match=r"frame_000000\.png exists; pass overwrite=True"):
+            RendererFileExistsError, match=r"frame_000000\.png exists; pass overwrite=True"):
         w.write(rgb_pattern(4, 4))
     assert (tmp_path / "frame_000000.png").read_bytes() == before
     assert w.count == 0
@@ -311,7 +364,7 @@ def test_png_sequence_bad_arguments(tmp_path):
         PngSequenceWriter(tmp_path, prefix="a/b")
     with pytest.raises(ValueError, match="start must be"):
         PngSequenceWriter(tmp_path, start=-1)
-    with pytest.raises(ValueError, match="compress_level must be"):
+    with pytest.raises(RendererInputError, match="compress_level must be"):
         PngSequenceWriter(tmp_path, compress_level=10)
     with PngSequenceWriter(tmp_path) as w, pytest.raises(ValueError, match="must be uint8"):
         w.write(np.zeros((4, 4), dtype=np.float32))
