@@ -32,9 +32,11 @@ from hypothesis import strategies as st
 from PIL import Image
 
 from renderer_sim import (
+    MissingDependencyError,
     RendererFileExistsError,
     RendererFileNotFoundError,
     RendererInputError,
+    SetupError,
     display,
 )
 from renderer_sim.display import (
@@ -475,13 +477,17 @@ def test_read_video_frames_stops_early_and_reports_bad_files(tmp_path):
 
 def test_missing_optional_packages_say_how_to_install(monkeypatch, tmp_path):
     monkeypatch.setitem(sys.modules, "imageio_ffmpeg", None)
-    with pytest.raises(ImportError,
+    with pytest.raises(MissingDependencyError,
                        match=r"needs imageio-ffmpeg.*pip install 'latency-lab\[video\]'"):
         VideoWriter(tmp_path / "v.mp4", fps=30)
+    with pytest.raises(ImportError, match=r"read_video_frames needs imageio-ffmpeg"):
+        next(read_video_frames(tmp_path / "v.mp4"))
     monkeypatch.setitem(sys.modules, "moderngl", None)
     monkeypatch.setitem(sys.modules, "pyglet", None)
-    with pytest.raises(ImportError, match=r"needs pyglet.*pip install 'latency-lab\[window\]'"):
+    with pytest.raises(ImportError, match=r"needs pyglet.*pip install 'latency-lab\[window\]'"
+                       ) as info:
         Window(64, 48)
+    assert isinstance(info.value, SetupError)  # a set-up error, not a bug
 
 
 def test_import_needs_no_optional_package():
@@ -725,7 +731,8 @@ def test_no_display_raises_display_unavailable(display_env):
         try:
             Window(64, 48)
         except DisplayUnavailable as exc:
-            assert isinstance(exc, RuntimeError)
+            from renderer_sim import SetupError
+            assert isinstance(exc, SetupError) and isinstance(exc, RuntimeError)
             print(exc, file=sys.stderr)
             sys.exit(3)
     """)
@@ -734,7 +741,8 @@ def test_no_display_raises_display_unavailable(display_env):
     assert r.returncode == 3, r.stderr
     message = r.stderr.strip()
     assert "\n" not in message
-    assert "run under Xvfb (apt-get install xvfb)" in message
+    assert message.endswith("; set DISPLAY to an X server, or run under xvfb-run "
+                            "(apt-get install xvfb)")
     if display_env == "missing":
         assert f"cannot open display '{env['DISPLAY']}'" in message
     else:

@@ -1,0 +1,526 @@
+"""The window sink: frames presented on a real display, timed, with key presses.
+
+:class:`Window` opens a window with pyglet (window, events) and draws each frame in it with
+moderngl (GL), scaled with :func:`~renderer_sim.frames.fit_rect`; every present returns host
+and GPU timestamps (:class:`~renderer_sim.sinks.PresentInfo`), and key presses reach callbacks
+on the same clock, by :func:`key_name`. pyglet and moderngl are optional
+(``pip install 'latency-lab[window]'``) and imported only when a window is made; a machine
+with no display raises :class:`DisplayUnavailable`, whose message says what to set or install.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import sys
+import time
+from collections.abc import Callable
+from types import ModuleType
+from typing import Any
+
+import numpy as np
+
+from renderer_sim._errors import RendererInputError, SetupError
+from renderer_sim._optional import WINDOW_HINT, require
+from renderer_sim.frames import check_frame, fit_rect
+from renderer_sim.sinks import Clock, PresentInfo
+
+__all__ = ["DisplayUnavailable", "Window", "key_name"]
+
+_DISPLAY_HINT = "set DISPLAY to an X server, or run under xvfb-run (apt-get install xvfb)"
+
+
+class DisplayUnavailable(SetupError):
+    """No display to open a window on (no X server, DISPLAY unset or wrong).
+
+    A :class:`~renderer_sim.SetupError` (and so a ``RuntimeError``); the message says what to
+    set or install, e.g. ``no X display: DISPLAY is not set; set DISPLAY to an X server, or
+    run under xvfb-run (apt-get install xvfb)``.
+    """
+
+
+def _import_pyglet() -> ModuleType:
+    """Import pyglet (and pyglet.window) without its shadow window.
+
+    pyglet makes a hidden "shadow" window with its own GL context when ``pyglet.window`` is
+    first imported, so that later contexts can share objects with it. This module needs no
+    sharing (moderngl draws in each window's own context), and the shadow window would make
+    the import itself fail without a display -- as a bare NoSuchDisplayException instead of
+    :class:`DisplayUnavailable` -- and cost one more X window. So the option is turned off
+    before the first import; where pyglet.window is already imported, it stays as it is.
+    """
+    pyglet = require("pyglet", "pyglet", WINDOW_HINT, "Window")
+    if "pyglet.window" not in sys.modules:
+        pyglet.options["shadow_window"] = False
+    # Optional and heavy, and the option above must be set first: imported here, not at the top.
+    import pyglet.window
+    import pyglet.window.key
+
+    return pyglet
+
+
+def key_name(symbol: int) -> str:
+    """A stable name for a pyglet key symbol.
+
+    Parameters
+    ----------
+    symbol : int
+        A ``pyglet.window.key`` constant, as ``on_key_press`` receives it.
+
+    Returns
+    -------
+    str
+        pyglet's name for the key in lower case, with the underscore of the digit keys
+        dropped: ``key._1`` -> ``"1"``, ``key.LEFT`` -> ``"left"``, ``key.RIGHT`` ->
+        ``"right"``, ``key.ESCAPE`` -> ``"escape"``, ``key.SPACE`` -> ``"space"``,
+        ``key.A`` -> ``"a"``, ``key.NUM_1`` -> ``"num_1"``, ``key.ENTER`` (Return) ->
+        ``"enter"``. A symbol pyglet has no name for becomes its hex code, e.g.
+        ``"0x1008ff13"``.
+    """
+    pyglet = _import_pyglet()
+    name = pyglet.window.key.symbol_string(int(symbol))
+    if name.startswith("_") and name[1:].isdigit():
+        return name[1:]
+    if name.isdigit():  # pyglet's fallback for unknown symbols: the decimal number
+        return f"0x{int(symbol):x}"
+    return name.lower()
+
+
+_VERTEX_SHADER = """
+#version 330 core
+in vec2 in_pos;
+out vec2 uv;
+void main() {
+    // Frame row 0 (the top) is texture row 0: v runs from 0 at the top to 1 at the bottom.
+    uv = vec2((in_pos.x + 1.0) * 0.5, (1.0 - in_pos.y) * 0.5);
+    gl_Position = vec4(in_pos, 0.0, 1.0);
+}
+"""
+
+_FRAGMENT_SHADER = """
+#version 330 core
+uniform sampler2D tex;
+in vec2 uv;
+out vec4 colour;
+void main() {
+    colour = vec4(texture(tex, uv).rgb, 1.0);
+}
+"""
+
+
+class Window:
+    """A real window that presents frames, via pyglet (window, events) and moderngl (GL).
+
+    Parameters
+    ----------
+    width, height : int, optional
+        Window size, pixels. Required for a windowed window. With ``fullscreen=True`` they
+        may be omitted (the screen keeps its mode and the window covers it); given, pyglet
+        switches the screen to the closest mode.
+    title : str, optional
+        Window title (what ``xdotool search --name`` finds); default ``"latency-lab"``.
+    vsync : bool, optional
+        Synchronise buffer swaps to the vertical blank; default True.
+    fullscreen : bool, optional
+        Cover the whole screen; default False.
+    screen : int, optional
+        Index of the screen among pyglet's screens; default the default screen.
+    finish : bool, optional
+        After the swap, wait for the GL pipeline to drain (``glFinish``), so that
+        ``t_flip_done_ns`` is when the swap actually happened rather than when the driver
+        queued it; default True. Most drivers return from the swap at once and block only
+        a frame or two later, so without this the timestamps say little.
+    clock : callable, optional
+        Monotonic clock in ns for every timestamp; default :func:`time.monotonic_ns`.
+
+    Raises
+    ------
+    RendererInputError
+        If an argument is invalid (a size, the title, a screen that does not exist).
+    DisplayUnavailable
+        If no display can be opened (no X server, DISPLAY unset or wrong).
+    MissingDependencyError
+        If pyglet or moderngl is missing (an ``ImportError`` too).
+
+    Notes
+    -----
+    :meth:`present` uploads the frame as a texture (grey frames as one channel shown as
+    R = G = B, RGB as RGB; unpack alignment 1, so any width works) and draws it on a
+    full-window quad with nearest-neighbour sampling, scaled to fit with its aspect ratio
+    kept and black bars around (:func:`fit_rect`). Then it swaps buffers, and with vsync the
+    swap waits for the monitor's refresh. Window events are dispatched after each present
+    (and by :meth:`dispatch_events`), so key callbacks run inside ``present`` and their
+    timestamps are when the event was dispatched -- up to one present after the key went
+    down, not the moment it did.
+
+    Pressing Escape or closing the window sets :attr:`has_exit` (pyglet's default
+    handlers); the window stays open until :meth:`close`.
+
+    GPU timing uses two GL timestamp queries (``glQueryCounter``, ARB_timer_query, core in
+    GL 3.3) around the upload and draw, read as 64-bit results after the swap;
+    :attr:`timer_queries` says whether they are available. moderngl's own
+    ``ctx.query(time=True)`` is not used: its ``elapsed`` is read as a 32-bit value, and on
+    llvmpipe the first query reads 0xFFFFFFFF.
+
+    Use one thread: pyglet and GL contexts belong to the thread that made them.
+    """
+
+    def __init__(self, width: int | None = None, height: int | None = None, *,
+                 title: str = "latency-lab", vsync: bool = True, fullscreen: bool = False,
+                 screen: int | None = None, finish: bool = True,
+                 clock: Clock = time.monotonic_ns):
+        for name, v in (("width", width), ("height", height)):
+            if v is not None and (isinstance(v, bool) or not isinstance(v, int | np.integer)
+                                  or v < 1):
+                raise RendererInputError(f"{name} must be a positive integer, got {v!r}")
+        if not fullscreen and (width is None or height is None):
+            raise RendererInputError("width and height are required unless fullscreen=True")
+        if (width is None) != (height is None):
+            raise RendererInputError("width and height must be given together")
+        if not isinstance(title, str):
+            raise RendererInputError(f"title must be a str, got {title!r}")
+        self._clock = clock
+        self._finish = bool(finish)
+        self._key_callbacks: list[Callable[[str, int], object]] = []
+        self._closed = False
+        self._count = 0
+        self._win: Any = None
+        self._queries: Any = None
+        self._texture: Any = None
+        self._texture_key: tuple[int, int, int] | None = None
+
+        pyglet = _import_pyglet()
+        moderngl = require("moderngl", "moderngl", WINDOW_HINT, "Window")
+        self._gl = pyglet.gl
+        self._mgl = moderngl
+        self._key_name = key_name
+
+        where = os.environ.get("DISPLAY")
+        try:
+            display = pyglet.display.get_display()
+            screens = display.get_screens()
+            if screen is not None and not 0 <= screen < len(screens):
+                raise RendererInputError(f"screen must be in 0..{len(screens) - 1}, got "
+                                         f"{screen!r}")
+            scr = screens[screen] if screen is not None else display.get_default_screen()
+            self._win = pyglet.window.Window(
+                width=None if width is None else int(width),
+                height=None if height is None else int(height),
+                caption=title, vsync=bool(vsync), fullscreen=bool(fullscreen),
+                display=display, screen=scr, visible=True)
+        except Exception as exc:
+            # pyglet has one NoSuchDisplayException per backend (pyglet.display.xlib's is not
+            # pyglet.window's), so match it by name.
+            if type(exc).__name__ != "NoSuchDisplayException":
+                raise
+            if sys.platform.startswith("linux") and not where:
+                msg = "no X display: DISPLAY is not set"
+            else:
+                msg = f"cannot open display {where!r} ({exc})"
+            raise DisplayUnavailable(f"{msg}; {_DISPLAY_HINT}") from exc
+
+        try:
+            self._win.switch_to()
+            self._init_gl()
+        except BaseException:
+            self._release_gl()
+            self._win.close()
+            raise
+        self._handlers = {"on_key_press": self._on_key_press}
+        self._win.push_handlers(**self._handlers)
+
+    # ---- GL setup and teardown
+
+    def _init_gl(self) -> None:
+        mgl = self._mgl
+        ctx = mgl.create_context()
+        self._ctx = ctx
+        self._prog = ctx.program(vertex_shader=_VERTEX_SHADER,
+                                 fragment_shader=_FRAGMENT_SHADER)
+        quad = np.array([-1.0, -1.0, 1.0, -1.0, -1.0, 1.0, 1.0, 1.0], dtype="f4")
+        self._vbo = ctx.buffer(quad.tobytes())
+        self._vao = ctx.vertex_array(self._prog, [(self._vbo, "2f", "in_pos")])
+        self._max_texture = int(ctx.info["GL_MAX_TEXTURE_SIZE"])
+        self._renderer = str(ctx.info.get("GL_RENDERER", ""))
+        # Timer queries: GL 3.3 core or ARB_timer_query, with a counter of some bits.
+        gl = self._gl
+        self._timer = False
+        if ctx.version_code >= 330 or "GL_ARB_timer_query" in ctx.extensions:
+            bits = gl.GLint(0)
+            gl.glGetQueryiv(gl.GL_TIMESTAMP, gl.GL_QUERY_COUNTER_BITS, ctypes.byref(bits))
+            if bits.value > 0:
+                ids = (gl.GLuint * 2)()
+                gl.glGenQueries(2, ids)
+                self._queries = ids
+                self._timer = True
+
+    def _release_gl(self) -> None:
+        if self._texture is not None:
+            self._texture.release()
+            self._texture = None
+        for name in ("_vao", "_vbo", "_prog"):
+            obj = getattr(self, name, None)
+            if obj is not None:
+                obj.release()
+                setattr(self, name, None)
+        if self._queries is not None:
+            self._gl.glDeleteQueries(2, self._queries)
+            self._queries = None
+
+    # ---- properties
+
+    @property
+    def has_exit(self) -> bool:
+        """True once the user asked to close (Escape, the close button) or after close()."""
+        return self._closed or bool(self._win.has_exit)
+
+    @property
+    def size(self) -> tuple[int, int]:
+        """Framebuffer ``(width, height)``, pixels (what frames are fitted into)."""
+        w, h = self._win.get_framebuffer_size()
+        return int(w), int(h)
+
+    @property
+    def count(self) -> int:
+        """Number of frames presented so far."""
+        return self._count
+
+    @property
+    def refresh_hz(self) -> float | None:
+        """The screen's refresh rate as pyglet reports it (its mode's rate), Hz, or None.
+
+        None where pyglet reports no rate, as under Xvfb (rate 0).
+        """
+        try:
+            rate = self._win.screen.get_mode().rate
+        except Exception:  # pyglet backends raise various things where modes are unknown
+            return None
+        return float(rate) if rate else None
+
+    @property
+    def timer_queries(self) -> bool:
+        """Whether GL timestamp queries (ARB_timer_query / GL_TIMESTAMP) are available."""
+        return self._timer
+
+    @property
+    def gl_renderer(self) -> str:
+        """GL_RENDERER of the window's context, e.g. ``"llvmpipe (LLVM 15.0.6, 256 bits)"``."""
+        return self._renderer
+
+    # ---- events
+
+    def on_key(self, callback: Callable[[str, int], object]) -> Callable[[str, int], object]:
+        """Register ``callback(name, t_ns)`` for key presses; returns it (a decorator too).
+
+        ``name`` is :func:`key_name` of the key (``"1"``, ``"left"``, ``"escape"``, ...) and
+        ``t_ns`` the clock when the event was dispatched. Callbacks run in registration
+        order, inside :meth:`present` or :meth:`dispatch_events`.
+        """
+        if not callable(callback):
+            raise RendererInputError(f"callback must be callable, got {callback!r}")
+        self._key_callbacks.append(callback)
+        return callback
+
+    def _on_key_press(self, symbol: int, modifiers: int) -> None:
+        t_ns = self._clock()
+        name = self._key_name(symbol)
+        for cb in list(self._key_callbacks):
+            cb(name, t_ns)
+        # Returning None lets pyglet's default handler run too (Escape sets has_exit).
+
+    def dispatch_events(self) -> None:
+        """Process pending window events (keys, close requests) now."""
+        if not self._closed:
+            self._win.dispatch_events()
+
+    # ---- presenting
+
+    def _upload(self, frame: np.ndarray) -> Any:
+        h, w = frame.shape[:2]
+        comps = 1 if frame.ndim == 2 else 3
+        if max(w, h) > self._max_texture:
+            raise RendererInputError(f"frame is larger than the GL texture limit "
+                             f"{self._max_texture}, got {frame.shape}")
+        key = (w, h, comps)
+        if self._texture_key != key:
+            if self._texture is not None:
+                self._texture.release()
+            tex = self._ctx.texture((w, h), comps, alignment=1)
+            tex.filter = (self._mgl.NEAREST, self._mgl.NEAREST)
+            tex.repeat_x = False
+            tex.repeat_y = False
+            if comps == 1:
+                tex.swizzle = "RRR1"
+            self._texture = tex
+            self._texture_key = key
+        self._texture.write(frame, alignment=1)
+        return self._texture
+
+    def present(self, frame: np.ndarray) -> PresentInfo:
+        """Draw a frame, swap buffers, dispatch events.
+
+        Parameters
+        ----------
+        frame : (H, W) or (H, W, 3) uint8 ndarray
+            The frame, rows top to bottom.
+
+        Returns
+        -------
+        PresentInfo
+            Host timestamps of the submit and of the swap (and the pipeline drain, with
+            ``finish``), and the GPU's draw time and completion time where timer queries
+            are available.
+
+        Raises
+        ------
+        RendererInputError
+            If ``frame`` is not a valid frame or exceeds the GL texture size limit.
+        RuntimeError
+            If the window is closed.
+        """
+        t_submit = self._clock()
+        if self._closed:
+            raise RuntimeError("Window is closed")
+        frame = check_frame(frame)
+        gl, ctx = self._gl, self._ctx
+        self._win.switch_to()
+        if self._timer:
+            gl.glQueryCounter(self._queries[0], gl.GL_TIMESTAMP)
+        tex = self._upload(frame)
+        fb_w, fb_h = self.size
+        h, w = frame.shape[:2]
+        x, y, dw, dh = fit_rect(w, h, fb_w, fb_h)
+        screen = ctx.screen
+        screen.use()
+        ctx.disable(self._mgl.BLEND | self._mgl.DEPTH_TEST | self._mgl.CULL_FACE)
+        screen.viewport = (0, 0, fb_w, fb_h)
+        screen.clear(0.0, 0.0, 0.0, 1.0)
+        screen.viewport = (x, fb_h - y - dh, dw, dh)  # GL's origin is the bottom left
+        tex.use(0)
+        self._vao.render(self._mgl.TRIANGLE_STRIP)
+        if self._timer:
+            gl.glQueryCounter(self._queries[1], gl.GL_TIMESTAMP)
+        self._win.flip()
+        if self._finish:
+            ctx.finish()
+        t_done = self._clock()
+        gpu_elapsed = t_gpu_done = None
+        if self._timer:
+            gpu_elapsed, t_gpu_done = self._read_timer()
+        info = PresentInfo(self._count, t_submit, t_done, gpu_elapsed, t_gpu_done)
+        self._count += 1
+        self._win.dispatch_events()
+        return info
+
+    def _read_timer(self) -> tuple[int | None, int | None]:
+        gl = self._gl
+        result = gl.GLuint64(0)
+        gl.glGetQueryObjectui64v(self._queries[0], gl.GL_QUERY_RESULT, ctypes.byref(result))
+        begin = result.value
+        gl.glGetQueryObjectui64v(self._queries[1], gl.GL_QUERY_RESULT, ctypes.byref(result))
+        end = result.value
+        now = gl.GLint64(0)
+        gl.glGetInteger64v(gl.GL_TIMESTAMP, ctypes.byref(now))
+        t_now = self._clock()
+        if end < begin or begin == 0:
+            return None, None
+        return int(end - begin), int(end - now.value + t_now)
+
+    def read_pixels(self) -> np.ndarray:
+        """Read back what the window shows.
+
+        Returns
+        -------
+        (H, W, 3) uint8 ndarray
+            The window's pixels, rows top to bottom, of size :attr:`size`.
+
+        Notes
+        -----
+        Meant for tests and diagnostics. Under X11 the pixels come from the X server
+        (``XGetImage`` of the GL drawable, after ``glFinish`` and ``XSync``): what the swap
+        actually put in the window, on screen. The window must be unobscured and inside the
+        screen. Elsewhere they come from GL's front buffer. GL's front buffer is not used
+        under X11 because Mesa's software rasteriser (llvmpipe under Xvfb) reads it as black.
+        """
+        if self._closed:
+            raise RuntimeError("Window is closed")
+        self._win.switch_to()
+        self._ctx.finish()
+        canvas = getattr(self._win, "canvas", None)
+        if canvas is not None and hasattr(canvas, "x_window"):
+            return self._read_x11(canvas)
+        return self._read_gl_front()
+
+    def _read_x11(self, canvas: Any) -> np.ndarray:
+        # pyglet's Xlib bindings: optional (pyglet) and only where X11 is the backend.
+        from pyglet.libs.x11 import xlib
+
+        w, h = self.size
+        xdisplay = canvas.display._display  # the X connection, a Display*
+        xlib.XSync(xdisplay, False)
+        all_planes = ctypes.c_ulong(-1).value
+        image = xlib.XGetImage(xdisplay, canvas.x_window, 0, 0, w, h, all_planes,
+                               xlib.ZPixmap)
+        if not image:
+            raise RuntimeError("XGetImage failed: the window must be mapped, unobscured and "
+                               "inside the screen to be read back")
+        try:
+            im = image.contents
+            # XImage.data is declared c_char_p (bytes up to the first NUL): take the pointer.
+            data_ptr = ctypes.c_void_p.from_address(
+                ctypes.addressof(im) + type(im).data.offset).value
+            if data_ptr is None:
+                raise RuntimeError("XGetImage returned an image without pixel data")
+            bpp, stride = im.bits_per_pixel, im.bytes_per_line
+            masks = (im.red_mask, im.green_mask, im.blue_mask)
+            if bpp not in (24, 32) or sorted(masks) != [0xFF, 0xFF00, 0xFF0000]:
+                raise RuntimeError(f"cannot read back an X visual of {bpp} bits per pixel "
+                                   f"with masks {[hex(m) for m in masks]}")
+            raw = np.frombuffer(ctypes.string_at(data_ptr, stride * h), dtype=np.uint8)
+            nbytes = bpp // 8
+            pixels = raw.reshape(h, stride)[:, :w * nbytes].reshape(h, w, nbytes)
+            # Byte k of a pixel holds bits 8k..8k+7 (LSBFirst) or the reverse (MSBFirst).
+            lsb_first = im.byte_order == xlib.LSBFirst
+            out = np.empty((h, w, 3), dtype=np.uint8)
+            for c, mask in enumerate(masks):
+                k = (mask.bit_length() - 1) // 8
+                out[:, :, c] = pixels[:, :, k if lsb_first else nbytes - 1 - k]
+            return out
+        finally:
+            xlib.XFree(data_ptr)
+            xlib.XFree(image)
+
+    def _read_gl_front(self) -> np.ndarray:
+        gl = self._gl
+        fb_w, fb_h = self.size
+        out = np.empty((fb_h, fb_w, 3), dtype=np.uint8)
+        old_align = gl.GLint(4)
+        gl.glGetIntegerv(gl.GL_PACK_ALIGNMENT, ctypes.byref(old_align))
+        gl.glBindFramebuffer(gl.GL_READ_FRAMEBUFFER, 0)
+        gl.glReadBuffer(gl.GL_FRONT)
+        gl.glPixelStorei(gl.GL_PACK_ALIGNMENT, 1)
+        try:
+            gl.glReadPixels(0, 0, fb_w, fb_h, gl.GL_RGB, gl.GL_UNSIGNED_BYTE,
+                            out.ctypes.data_as(ctypes.POINTER(gl.GLubyte)))
+        finally:
+            gl.glPixelStorei(gl.GL_PACK_ALIGNMENT, old_align.value)
+            gl.glReadBuffer(gl.GL_BACK)
+        return np.ascontiguousarray(out[::-1])
+
+    def close(self) -> None:
+        """Release the GL objects and close the window; safe to call twice."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._win.remove_handlers(**getattr(self, "_handlers", {}))
+            self._win.switch_to()
+            self._release_gl()
+        finally:
+            self._win.close()
+
+    def __enter__(self) -> Window:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
