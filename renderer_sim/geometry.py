@@ -49,6 +49,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from renderer_sim._errors import RendererInputError
 from renderer_sim.lightfield import LightFieldGeometry
 
 __all__ = [
@@ -91,11 +92,11 @@ def eye_coefficients(
     """
     e = np.asarray(eye, dtype=np.float64)
     if e.shape[-1:] != (3,):
-        raise ValueError(f"eye must have shape (..., 3), got {e.shape}")
+        raise RendererInputError(f"eye must have shape (..., 3), got {e.shape}")
     if not np.isfinite(e).all():
-        raise ValueError("eye positions must be finite")
+        raise RendererInputError("eye positions must be finite")
     if not min_eye_z_m > 0:
-        raise ValueError(f"min_eye_z_m must be > 0, got {min_eye_z_m}")
+        raise RendererInputError(f"min_eye_z_m must be > 0, got {min_eye_z_m}")
     with np.errstate(under="ignore"):  # subnormal inputs are harmless
         return _eye_coefficients(e, geometry, min_eye_z_m)
 
@@ -152,16 +153,18 @@ class FixedPoint:
         for name in ("s_int_bits", "frac_bits", "ds_int_bits", "weight_bits"):
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < 0:
-                raise ValueError(f"FixedPoint.{name} must be a non-negative integer, got {v!r}")
+                raise RendererInputError(f"FixedPoint.{name} must be a non-negative integer, got "
+                                         f"{v!r}")
         if not 1 <= self.weight_bits <= self.frac_bits:
-            raise ValueError(f"FixedPoint.weight_bits must be in [1, frac_bits={self.frac_bits}],"
-                             f" got {self.weight_bits}")
+            raise RendererInputError(f"FixedPoint.weight_bits must be in [1, frac_bits="
+                                     f"{self.frac_bits}], got {self.weight_bits}")
         if self.weight_bits > 15:
-            raise ValueError("FixedPoint.weight_bits must be <= 15 (the blend uses 32-bit sums)")
+            raise RendererInputError("FixedPoint.weight_bits must be <= 15 (the blend uses 32-bit "
+                                     "sums)")
         if self.s_int_bits + self.frac_bits > 40:
-            raise ValueError("FixedPoint: s_int_bits + frac_bits must be <= 40")
+            raise RendererInputError("FixedPoint: s_int_bits + frac_bits must be <= 40")
         if self.ds_int_bits > self.s_int_bits:
-            raise ValueError("FixedPoint.ds_int_bits must not exceed s_int_bits")
+            raise RendererInputError("FixedPoint.ds_int_bits must not exceed s_int_bits")
 
     @property
     def one(self) -> int:

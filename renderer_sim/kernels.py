@@ -23,6 +23,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from renderer_sim._errors import MissingDependencyError, RendererInputError
+
 __all__ = [
     "HAVE_NUMBA",
     "render_lines_fixed",
@@ -31,7 +33,7 @@ __all__ = [
 ]
 
 try:  # numba is a dependency, but the simulator must still work where it cannot be installed
-    from numba import njit, prange
+    from numba import njit, prange, uint64
 
     HAVE_NUMBA = True
 except ImportError:  # pragma: no cover - exercised only on platforms without numba
@@ -102,8 +104,6 @@ def render_lines_float(lf, out, lines_y, rows, s, chan, x_off, xa, xb, nearest=F
 
 # --------------------------------------------------------------------------- numba kernels
 if HAVE_NUMBA:
-    from numba import uint64
-
     # Flat buffers and unsigned indices: numba adds a negative-index fix-up to every signed
     # index, which costs more than the blend itself (2.3x measured on 2 cores).
 
@@ -197,9 +197,13 @@ if HAVE_NUMBA:
         return clamped
 
 
-def _flat_args(lf: np.ndarray, out: np.ndarray) -> tuple:
+def _flat_args(lf: np.ndarray, out: np.ndarray
+               ) -> tuple[np.ndarray, np.int64, np.int64, np.int64, np.ndarray, np.int64, np.int64]:
+    """The numba kernels' first arguments: ``lf`` flat, its view count, view size and width,
+    ``out`` flat, its row stride and channel count."""
     if not (lf.flags.c_contiguous and out.flags.c_contiguous):
-        raise ValueError("the numba kernel needs C-contiguous light-field and output arrays")
+        raise RendererInputError("the numba kernel needs C-contiguous light-field and output "
+                                 "arrays")
     n, h, w = lf.shape
     _, wr, nch = out.shape
     return (lf.reshape(-1), np.int64(n), np.int64(h * w), np.int64(w), out.reshape(-1),
@@ -208,9 +212,9 @@ def _flat_args(lf: np.ndarray, out: np.ndarray) -> tuple:
 
 def _check_kernel(kernel: str) -> None:
     if kernel not in ("numpy", "numba"):
-        raise ValueError(f"kernel must be 'numpy' or 'numba', got {kernel!r}")
+        raise RendererInputError(f"kernel must be 'numpy' or 'numba', got {kernel!r}")
     if kernel == "numba" and not HAVE_NUMBA:
-        raise ImportError("the numba kernel needs numba (pip install numba)")
+        raise MissingDependencyError("the numba kernel needs numba (pip install numba)")
 
 
 def render_lines_fixed(lf, out, lines_y, rows, s0, ds, chan, x_off, xa, xb, frac_bits,

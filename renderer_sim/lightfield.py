@@ -24,6 +24,7 @@ ways; raster pixels outside it are black, view pixels outside the raster are not
 
 from __future__ import annotations
 
+import contextlib
 import glob
 import math
 import os
@@ -32,7 +33,13 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
+from renderer_sim._errors import (
+    MissingDependencyError,
+    RendererFileNotFoundError,
+    RendererInputError,
+)
 from renderer_sim.images import read_png
 
 __all__ = [
@@ -77,18 +84,20 @@ class LightFieldGeometry:
         for name in ("n_views", "width_px", "height_px"):
             v = getattr(self, name)
             if not isinstance(v, int | np.integer) or v < 1:
-                raise ValueError(f"LightFieldGeometry.{name} must be a positive integer, got {v!r}")
+                raise RendererInputError(f"LightFieldGeometry.{name} must be a positive integer, "
+                                         f"got {v!r}")
         if self.n_views < 2:
-            raise ValueError(f"LightFieldGeometry.n_views must be >= 2, got {self.n_views}")
+            raise RendererInputError(f"LightFieldGeometry.n_views must be >= 2, got {self.n_views}")
         for name in ("pixel_pitch_m", "capture_z_m", "camera_spacing_m"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
-                raise ValueError(f"LightFieldGeometry.{name} must be finite and > 0, got {v!r}")
+                raise RendererInputError(f"LightFieldGeometry.{name} must be finite and > 0, got "
+                                         f"{v!r}")
         for name in ("screen_x_m", "screen_y_m"):
             if not math.isfinite(getattr(self, name)):
-                raise ValueError(f"LightFieldGeometry.{name} must be finite")
+                raise RendererInputError(f"LightFieldGeometry.{name} must be finite")
         if self.capture_x0_m is not None and not math.isfinite(self.capture_x0_m):
-            raise ValueError("LightFieldGeometry.capture_x0_m must be finite")
+            raise RendererInputError("LightFieldGeometry.capture_x0_m must be finite")
 
     @property
     def x0_m(self) -> float:
@@ -105,15 +114,15 @@ class LightFieldGeometry:
     def top_m(self) -> float:
         return self.screen_y_m + 0.5 * self.height_px * self.pixel_pitch_m
 
-    def pixel_x_m(self, x: np.ndarray) -> np.ndarray:
+    def pixel_x_m(self, x: npt.ArrayLike) -> np.ndarray:
         """Screen x of view columns ``x`` (pixel centres)."""
         return self.left_m + (np.asarray(x, dtype=np.float64) + 0.5) * self.pixel_pitch_m
 
-    def pixel_y_m(self, y: np.ndarray) -> np.ndarray:
+    def pixel_y_m(self, y: npt.ArrayLike) -> np.ndarray:
         """Screen y of view rows ``y`` (pixel centres, row 0 at the top)."""
         return self.top_m - (np.asarray(y, dtype=np.float64) + 0.5) * self.pixel_pitch_m
 
-    def camera_x_m(self, s: np.ndarray) -> np.ndarray:
+    def camera_x_m(self, s: npt.ArrayLike) -> np.ndarray:
         """Capture-line x of the continuous camera coordinate ``s``."""
         return self.x0_m + np.asarray(s, dtype=np.float64) * self.camera_spacing_m
 
@@ -141,16 +150,17 @@ class LightField:
     def __init__(self, data: np.ndarray, geometry: LightFieldGeometry | None = None, *,
                  scene: Callable[..., np.ndarray] | None = None, name: str = ""):
         if not isinstance(data, np.ndarray):
-            raise ValueError(f"light field data must be a numpy array, got {type(data).__name__}")
+            raise RendererInputError("light field data must be a numpy array, got "
+                                     f"{type(data).__name__}")
         if data.dtype != np.uint8:
-            raise ValueError(f"light field data must be uint8, got {data.dtype}")
+            raise RendererInputError(f"light field data must be uint8, got {data.dtype}")
         if data.ndim not in (3, 4) or (data.ndim == 4 and data.shape[3] != 3):
-            raise ValueError(
+            raise RendererInputError(
                 f"light field data must be (N, H, W) grey or (N, H, W, 3) colour, got shape "
                 f"{data.shape}")
         if data.shape[0] < 2 or min(data.shape[1:3]) < 1:
-            raise ValueError(f"light field needs at least 2 views of >= 1x1 pixels, got shape "
-                             f"{data.shape}")
+            raise RendererInputError("light field needs at least 2 views of >= 1x1 pixels, got "
+                                     f"shape {data.shape}")
         if not data.flags.c_contiguous:
             data = np.ascontiguousarray(data)
         n, h, w = data.shape[:3]
@@ -158,7 +168,7 @@ class LightField:
             geometry = LightFieldGeometry(n_views=n, width_px=w, height_px=h,
                                           pixel_pitch_m=0.3 / max(w, 1))
         elif (geometry.n_views, geometry.height_px, geometry.width_px) != (n, h, w):
-            raise ValueError(
+            raise RendererInputError(
                 f"light field shape {data.shape[:3]} does not match its geometry "
                 f"(n_views={geometry.n_views}, height_px={geometry.height_px}, "
                 f"width_px={geometry.width_px})")
@@ -204,13 +214,13 @@ class LightField:
         try:
             data = np.load(p, mmap_mode="r" if mmap else None, allow_pickle=False)
         except FileNotFoundError as e:
-            raise FileNotFoundError(f"{p}: no such light-field file") from e
+            raise RendererFileNotFoundError(f"{p}: no such light-field file") from e
         except ValueError as e:
-            raise ValueError(f"{p}: not a valid .npy light field ({e})") from None
+            raise RendererInputError(f"{p}: not a valid .npy light field ({e})") from None
         try:
             return cls(data, geometry, name=os.path.basename(p))
         except ValueError as e:
-            raise ValueError(f"{p}: {e}") from None
+            raise RendererInputError(f"{p}: {e}") from None
 
     def save_npy(self, path: str | os.PathLike[str]) -> None:
         np.save(str(path), np.asarray(self.data), allow_pickle=False)
@@ -225,33 +235,33 @@ class LightField:
         """
         files = sorted(glob.glob(os.path.join(str(folder), pattern)))
         if not files:
-            raise FileNotFoundError(f"{folder}: no files match {pattern!r}")
+            raise RendererFileNotFoundError(f"{folder}: no files match {pattern!r}")
         views = [_read_image(f) for f in files]
         shapes = {v.shape for v in views}
         if len(shapes) != 1:
             first = views[0].shape
             bad = next(f for f, v in zip(files, views, strict=True) if v.shape != first)
-            raise ValueError(f"{bad}: view shape differs from the first view's {first}")
+            raise RendererInputError(f"{bad}: view shape differs from the first view's {first}")
         data = np.stack(views)
         return cls(data, geometry, name=os.path.basename(os.path.abspath(str(folder))))
 
 
 def _read_image(path: str) -> np.ndarray:
-    try:
-        if path.lower().endswith(".png"):
+    """One view: 8-bit PNG through :func:`read_png`, anything else through imageio."""
+    img = None
+    if path.lower().endswith(".png"):
+        with contextlib.suppress(RendererInputError):  # 16-bit, alpha, ...: imageio may read it
             img = read_png(path)
-        else:
-            raise ImportError
-    except (ImportError, ValueError):
+    if img is None:
         try:
-            # Optional and heavy: only for formats read_png does not read.
+            # Optional and heavy: only for the files that read_png does not read.
             import imageio.v3 as iio
         except ImportError:
-            raise ImportError(f"{path}: reading this image needs imageio "
-                              "(pip install 'latency-lab[video]')") from None
+            raise MissingDependencyError(f"{path}: reading this image needs imageio "
+                                         "(pip install 'latency-lab[video]')") from None
         img = np.asarray(iio.imread(path))
     if img.dtype != np.uint8:
-        raise ValueError(f"{path}: images must be 8-bit, got {img.dtype}")
+        raise RendererInputError(f"{path}: images must be 8-bit, got {img.dtype}")
     if img.ndim == 3 and img.shape[2] == 4:
         img = img[..., :3]
     if img.ndim == 3 and img.shape[2] == 1:
@@ -287,7 +297,7 @@ class PlanesScene:
         for name in ("far_z_m", "near_z_m"):
             z = getattr(self, name)
             if not z < self.geometry.capture_z_m:
-                raise ValueError(f"PlanesScene.{name} must lie in front of the cameras")
+                raise RendererInputError(f"PlanesScene.{name} must lie in front of the cameras")
 
     @staticmethod
     def _far_texture(x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -299,7 +309,7 @@ class PlanesScene:
     def _near_texture(x: np.ndarray, y: np.ndarray) -> np.ndarray:
         return 0.55 + 0.35 * np.cos(2 * np.pi * 30.0 * y) * np.cos(2 * np.pi * 17.0 * x)
 
-    def __call__(self, s: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    def __call__(self, s: npt.ArrayLike, x: npt.ArrayLike, y: npt.ArrayLike) -> np.ndarray:
         """Exact light-field value (0..255 float) at camera coordinate ``s`` and view pixel
         ``(x, y)``, broadcasting."""
         g = self.geometry
@@ -345,7 +355,7 @@ def synthetic_lightfield(
         Default: :class:`LightFieldGeometry` for this shape with a 0.3 m wide view.
     """
     if scene != "planes":
-        raise ValueError(f"unknown synthetic scene {scene!r}; built in: planes")
+        raise RendererInputError(f"unknown synthetic scene {scene!r}; built in: planes")
     if geometry is None:
         geometry = LightFieldGeometry(n_views=n_views, width_px=width, height_px=height,
                                       pixel_pitch_m=0.3 / width)

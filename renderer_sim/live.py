@@ -12,12 +12,12 @@ which a session measures and records as its baseline.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
-from typing import Any
 
 import numpy as np
 
+from renderer_sim._errors import RendererInputError
 from renderer_sim.simulator import FrameResult, JITRenderer
+from renderer_sim.sinks import Clock, PresentInfo, Sink
 from renderer_sim.timeline import PoseTimeline
 
 __all__ = ["LiveRenderer", "PoseBuffer"]
@@ -35,7 +35,7 @@ class PoseBuffer:
 
     def __init__(self, keep_ns: int = 2_000_000_000):
         if keep_ns <= 0:
-            raise ValueError(f"keep_ns must be positive, got {keep_ns}")
+            raise RendererInputError(f"keep_ns must be positive, got {keep_ns}")
         self.keep_ns = int(keep_ns)
         self._t = np.zeros(0, dtype=np.int64)
         self._s = np.zeros(0, dtype=np.int64)
@@ -52,7 +52,7 @@ class PoseBuffer:
         right = np.asarray(right_m, dtype=np.float64).reshape(t.size, 3)
         s = t if sample_t_ns is None else np.atleast_1d(np.asarray(sample_t_ns, np.int64))
         if self._t.size and t[0] <= self._t[-1]:
-            raise ValueError(f"pose times must increase: {t[0]} after {self._t[-1]}")
+            raise RendererInputError(f"pose times must increase: {t[0]} after {self._t[-1]}")
         # Validate through PoseTimeline (monotonic, finite, sample <= t) before keeping.
         PoseTimeline(t, left, right, sample_t_ns=s)
         self._t = np.concatenate([self._t, t])
@@ -74,7 +74,7 @@ class PoseBuffer:
     def timeline(self) -> PoseTimeline:
         """The poses held, as a timeline."""
         if not self._t.size:
-            raise ValueError("the pose buffer is empty")
+            raise RendererInputError("the pose buffer is empty")
         return PoseTimeline(self._t, self._l, self._r, sample_t_ns=self._s)
 
 
@@ -85,16 +85,16 @@ class LiveRenderer:
     ----------
     renderer : JITRenderer
         Its ``t0_ns`` anchors the simulated raster on the host clock.
-    sink : renderer_sim.display.Sink
-        A window, a PNG or video writer, or a headless sink.
+    sink : renderer_sim.sinks.Sink, optional
+        A window, a PNG or video writer, or a headless sink; None presents nothing.
     clock : callable
         Host monotonic clock in ns.
     metrics_only : bool
         Skip the pixels (and the sink): the log and metrics only.
     """
 
-    def __init__(self, renderer: JITRenderer, sink: Any = None, *,
-                 clock: Callable[[], int] = time.monotonic_ns, metrics_only: bool = False):
+    def __init__(self, renderer: JITRenderer, sink: Sink | None = None, *,
+                 clock: Clock = time.monotonic_ns, metrics_only: bool = False):
         self.renderer = renderer
         self.sink = sink
         self.clock = clock
@@ -110,7 +110,7 @@ class LiveRenderer:
         return ticks // self._frame_ticks - 1
 
     def step(self, buffer: PoseBuffer, *, now_ns: int | None = None
-             ) -> tuple[FrameResult, Any] | None:
+             ) -> tuple[FrameResult, PresentInfo | None] | None:
         """Render and present the newest complete frame not yet shown.
 
         Returns ``(FrameResult, PresentInfo or None)``, or None when no new frame is complete

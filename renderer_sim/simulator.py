@@ -38,6 +38,7 @@ import numpy as np
 
 from renderer_sim import _linetable as _lt
 from renderer_sim import kernels
+from renderer_sim._errors import RendererInputError
 from renderer_sim.geometry import FixedPoint, eye_coefficients
 from renderer_sim.lightfield import LightField, raster_offsets
 from renderer_sim.timeline import HostLoop, Policy, PoseTimeline, parse_policy
@@ -96,21 +97,21 @@ class RenderConfig:
     def __post_init__(self) -> None:
         object.__setattr__(self, "policy", parse_policy(self.policy))
         if self.stereo not in (None, "line", "field"):
-            raise ValueError(f"stereo must be None, 'line' or 'field', got {self.stereo!r}")
+            raise RendererInputError(f"stereo must be None, 'line' or 'field', got {self.stereo!r}")
         if self.blend not in ("linear", "nearest"):
-            raise ValueError(f"blend must be 'linear' or 'nearest', got {self.blend!r}")
+            raise RendererInputError(f"blend must be 'linear' or 'nearest', got {self.blend!r}")
         if self.kernel not in ("numba", "numpy"):
-            raise ValueError(f"kernel must be 'numba' or 'numpy', got {self.kernel!r}")
+            raise RendererInputError(f"kernel must be 'numba' or 'numpy', got {self.kernel!r}")
         if self.kernel == "numba" and not kernels.HAVE_NUMBA:
-            raise ValueError("kernel='numba' needs numba, which is not installed")
+            raise RendererInputError("kernel='numba' needs numba, which is not installed")
         if self.fixed is None and self.kernel == "numba":
             object.__setattr__(self, "kernel", "numpy")  # the float reference is numpy only
         if not isinstance(self.mode, VideoMode):
-            raise ValueError(f"mode must be a VideoMode, got {type(self.mode).__name__}")
+            raise RendererInputError(f"mode must be a VideoMode, got {type(self.mode).__name__}")
         if not self.min_eye_z_m > 0:
-            raise ValueError(f"min_eye_z_m must be > 0, got {self.min_eye_z_m}")
+            raise RendererInputError(f"min_eye_z_m must be > 0, got {self.min_eye_z_m}")
         if not np.isfinite(self.swim_depth_m) or self.swim_depth_m >= 0.9 * self.min_eye_z_m:
-            raise ValueError("swim_depth_m must be finite and behind the nearest eye")
+            raise RendererInputError("swim_depth_m must be finite and behind the nearest eye")
 
 
 @dataclass
@@ -192,7 +193,8 @@ class JITRenderer:
     def __init__(self, lightfield: LightField, config: RenderConfig | None = None, *,
                  t0_ns: int = 0):
         if not isinstance(lightfield, LightField):
-            raise ValueError(f"lightfield must be a LightField, got {type(lightfield).__name__}")
+            raise RendererInputError("lightfield must be a LightField, got "
+                                     f"{type(lightfield).__name__}")
         self.lf = lightfield
         self.config = config or RenderConfig()
         self.t0_ns = int(t0_ns)
@@ -217,7 +219,8 @@ class JITRenderer:
         self._prev: tuple[np.ndarray, ...] | None = None
         self._x = np.arange(self.xa, self.xb, dtype=np.float64)
         self._truth_cache: tuple | None = None
-        pol = cfg.policy
+        # The config's policy, as the Policy that RenderConfig made of it (str or Policy).
+        self._policy = pol = parse_policy(cfg.policy)
         fx = cfg.fixed
         self._spec = None if pol.kind == "pixel" else _lt.TableSpec(
             lines=self.lines, stereo=_lt._STEREO[cfg.stereo], policy=_lt._POLICY[pol.kind],
@@ -238,15 +241,16 @@ class JITRenderer:
         if self._truth_cache is not None and self._truth_cache[:2] == tag:
             return self._truth_cache[2]
         if truth is not None:
-            arrs = (truth.t_ns, truth.left_m, truth.right_m)
+            key, left, right = truth.t_ns, truth.left_m, truth.right_m
         else:
-            key = timeline.sample_t_ns
+            sample = timeline.sample_t_ns
+            assert sample is not None  # PoseTimeline puts t_ns where no sample times were given
+            key, left, right = sample, timeline.left_m, timeline.right_m
             if np.any(np.diff(key) <= 0):
                 key, first = np.unique(key, return_index=True)
-                arrs = (key, timeline.left_m[first], timeline.right_m[first])
-            else:
-                arrs = (key, timeline.left_m, timeline.right_m)
-        arrs = tuple(np.ascontiguousarray(v) for v in arrs)
+                left, right = left[first], right[first]
+        arrs = (np.ascontiguousarray(key), np.ascontiguousarray(left),
+                np.ascontiguousarray(right))
         # Keep the timelines alive with the cache so that their ids cannot be reused.
         self._truth_cache = (*tag, arrs, timeline, truth)
         return arrs
@@ -256,13 +260,15 @@ class JITRenderer:
         """Per-line latch, pose, coefficients and metrics for a batch of frames (latched
         policies), each array (F, L); numba or numpy as ``config.kernel`` says."""
         if self._spec is None:
-            raise ValueError("the pixel policy has no latched line table")
+            raise RendererInputError("the pixel policy has no latched line table")
         key, tl, tr = self._truth_arrays(timeline, truth)
         fr = np.atleast_1d(np.asarray(frames, dtype=np.int64))
         args = (self._spec, fr, timeline.t_ns, timeline.sample_t_ns, timeline.left_m,
                 timeline.right_m, key, tl, tr)
         if self.config.kernel == "numba":
-            return _lt.line_table_numba(*args)[0]
+            table, _ = _lt.line_table_numba(*args)
+            assert table is not None  # made with lines=True
+            return table
         return _lt.line_table_numpy(*args)
 
     def metrics(self, timeline: PoseTimeline, frames: range | np.ndarray, *,
@@ -275,9 +281,10 @@ class JITRenderer:
         ``flagged_lines``). Latched policies only.
         """
         if not isinstance(timeline, PoseTimeline):
-            raise ValueError(f"timeline must be a PoseTimeline, got {type(timeline).__name__}")
+            raise RendererInputError("timeline must be a PoseTimeline, got "
+                                     f"{type(timeline).__name__}")
         if self._spec is None:
-            raise ValueError("metrics-only mode needs a latched policy (not pixel)")
+            raise RendererInputError("metrics-only mode needs a latched policy (not pixel)")
         fr = np.asarray(list(frames) if isinstance(frames, range) else frames, dtype=np.int64)
         key, tl, tr = self._truth_arrays(timeline, truth)
         parts = []
@@ -311,7 +318,7 @@ class JITRenderer:
     def latch_ns(self, frame: int) -> np.ndarray:
         """Host time at which each drawn line latches its coefficients (latched policies)."""
         m = self.config.mode
-        pol = self.config.policy
+        pol = self._policy
         if pol.kind == "lines":
             lines = self.lines - self.lines % pol.n
             ticks = m.hsync_tick(frame, lines)
@@ -349,11 +356,11 @@ class JITRenderer:
             coefficients did not change since the previous frame are not redrawn.
         """
         if not isinstance(timeline, PoseTimeline):
-            raise ValueError(f"timeline must be a PoseTimeline, got {type(timeline).__name__}")
-        cfg = self.config
+            raise RendererInputError("timeline must be a PoseTimeline, got "
+                                     f"{type(timeline).__name__}")
         eye = self.line_eyes(frame)
         s_px_draw = None  # per-pixel s for the pixel policy (fixed-point ints or floats)
-        if cfg.policy.kind == "pixel":
+        if self._policy.kind == "pixel":
             d = self._pixel_policy(timeline, frame, eye, truth)
             s_px_draw = d.pop("s_px_draw")
         else:
@@ -422,13 +429,13 @@ class JITRenderer:
               out: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         cfg = self.config
         own = out is None
-        if own:
+        if out is None:
             if self._buf is None:
                 self._buf = np.zeros(self.shape, dtype=np.uint8)
             out = self._buf
         elif out.shape != self.shape or out.dtype != np.uint8:
-            raise ValueError(f"out must be uint8 of shape {self.shape}, got {out.dtype} "
-                             f"{out.shape}")
+            raise RendererInputError(f"out must be uint8 of shape {self.shape}, got {out.dtype} "
+                                     f"{out.shape}")
         buf3 = out.reshape(out.shape[0], out.shape[1], -1)
         chan = np.where(eye == EYE_RIGHT, 1, 0).astype(np.int64) if cfg.stereo else \
             np.zeros(eye.size, dtype=np.int64)
@@ -454,7 +461,8 @@ class JITRenderer:
         nearest = cfg.blend == "nearest"
         for plane_i, lf in enumerate(self._planes):
             ch = chan[idx] if len(self._planes) == 1 else np.full(idx.size, plane_i, np.int64)
-            if cfg.policy.kind == "pixel":
+            if self._policy.kind == "pixel":
+                assert s_px is not None  # the pixel policy draws from per-pixel s
                 if cfg.fixed is not None:
                     c = kernels.render_pixels_fixed(
                         lf, buf3, self.lines[idx], self.rows[idx], s_px[idx], ch, self.x_off,
@@ -494,7 +502,7 @@ class JITRenderer:
         """
         x = np.arange(self.xa, self.xb, dtype=np.int64)
         ph = self.photon_ns(log.frame, x)
-        if self.config.policy.kind != "pixel":
+        if self._policy.kind != "pixel":
             return ph - log.sample_t_ns[:, None]
         first = log.photon_t_ns - log.latency_first_ns  # sample time of the first pixel
         span = ph[:, -1] - ph[:, 0]

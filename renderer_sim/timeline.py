@@ -36,6 +36,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from renderer_sim._errors import RendererInputError
+
 __all__ = ["HostLoop", "Policy", "PoseTimeline", "parse_policy"]
 
 
@@ -61,25 +63,27 @@ class PoseTimeline:
     def __post_init__(self) -> None:
         t = np.asarray(self.t_ns)
         if t.ndim != 1 or t.size == 0:
-            raise ValueError(
+            raise RendererInputError(
                 f"PoseTimeline.t_ns must be a non-empty 1-D array, got shape {t.shape}")
         if t.dtype.kind not in "iu":
-            raise ValueError(f"PoseTimeline.t_ns must be integer nanoseconds, got {t.dtype}")
+            raise RendererInputError("PoseTimeline.t_ns must be integer nanoseconds, got "
+                                     f"{t.dtype}")
         t = t.astype(np.int64)
         bad = np.flatnonzero(np.diff(t) <= 0)
         if bad.size:
             i = int(bad[0]) + 1
-            raise ValueError(f"PoseTimeline.t_ns must strictly increase: entry {i} is {t[i]} "
-                             f"after {t[i - 1]}")
+            raise RendererInputError(f"PoseTimeline.t_ns must strictly increase: entry {i} is "
+                                     f"{t[i]} after {t[i - 1]}")
         object.__setattr__(self, "t_ns", t)
         for name in ("left_m", "right_m"):
             a = np.asarray(getattr(self, name), dtype=np.float64)
             if a.shape != (t.size, 3):
-                raise ValueError(f"PoseTimeline.{name} must be ({t.size}, 3), got {a.shape}")
+                raise RendererInputError(f"PoseTimeline.{name} must be ({t.size}, 3), got "
+                                         f"{a.shape}")
             nf = np.flatnonzero(~np.isfinite(a).all(axis=1))
             if nf.size:
-                raise ValueError(f"PoseTimeline.{name} holds a non-finite value at entry "
-                                 f"{int(nf[0])}")
+                raise RendererInputError(f"PoseTimeline.{name} holds a non-finite value at entry "
+                                         f"{int(nf[0])}")
             object.__setattr__(self, name, a)
         st = self.sample_t_ns
         if st is None:
@@ -87,12 +91,13 @@ class PoseTimeline:
         else:
             st = np.asarray(st)
             if st.shape != t.shape or st.dtype.kind not in "iu":
-                raise ValueError(f"PoseTimeline.sample_t_ns must be ({t.size},) integer ns")
+                raise RendererInputError(f"PoseTimeline.sample_t_ns must be ({t.size},) integer ns")
             st = st.astype(np.int64)
             late = np.flatnonzero(st > t)
             if late.size:
-                raise ValueError(f"PoseTimeline.sample_t_ns is after t_ns at entry "
-                                 f"{int(late[0])}: a pose cannot be used before it was true")
+                raise RendererInputError(f"PoseTimeline.sample_t_ns is after t_ns at entry "
+                                         f"{int(late[0])}: a pose cannot be used before it "
+                                         "was true")
         object.__setattr__(self, "sample_t_ns", st)
 
     def __len__(self) -> int:
@@ -125,12 +130,14 @@ class PoseTimeline:
             The interpolated sample time (``t_ns`` itself inside the timeline's span).
         """
         q = np.asarray(t_ns, dtype=np.int64)
-        key = self.sample_t_ns if by_sample_time else self.t_ns
+        sample = self.sample_t_ns
+        assert sample is not None  # __post_init__ put t_ns where none was given
+        key = sample if by_sample_time else self.t_ns
         if by_sample_time and np.any(np.diff(key) <= 0):
             key, first = np.unique(key, return_index=True)
             left, right, samp = self.left_m[first], self.right_m[first], key
         else:
-            left, right, samp = self.left_m, self.right_m, self.sample_t_ns
+            left, right, samp = self.left_m, self.right_m, sample
         i = np.clip(np.searchsorted(key, q, side="right") - 1, 0, key.size - 1)
         j = np.minimum(i + 1, key.size - 1)
         span = key[j] - key[i]
@@ -164,11 +171,12 @@ class HostLoop:
         for name in ("period_ns", "delay_ns", "phase_ns"):
             v = getattr(self, name)
             if not isinstance(v, int | np.integer) or isinstance(v, bool):
-                raise ValueError(f"HostLoop.{name} must be an integer number of ns, got {v!r}")
+                raise RendererInputError(f"HostLoop.{name} must be an integer number of ns, got "
+                                         f"{v!r}")
         if self.period_ns < 1:
-            raise ValueError(f"HostLoop.period_ns must be >= 1, got {self.period_ns}")
+            raise RendererInputError(f"HostLoop.period_ns must be >= 1, got {self.period_ns}")
         if self.delay_ns < 0:
-            raise ValueError(f"HostLoop.delay_ns must be >= 0, got {self.delay_ns}")
+            raise RendererInputError(f"HostLoop.delay_ns must be >= 0, got {self.delay_ns}")
 
     def update_time(self, latch_ns: np.ndarray) -> np.ndarray:
         """Host time of the newest update usable at ``latch_ns``."""
@@ -187,12 +195,12 @@ class Policy:
 
     def __post_init__(self) -> None:
         if self.kind not in ("pixel", "scanline", "lines", "frame"):
-            raise ValueError(f"policy kind must be pixel, scanline, lines or frame, got "
-                             f"{self.kind!r}")
+            raise RendererInputError(f"policy kind must be pixel, scanline, lines or frame, got "
+                                     f"{self.kind!r}")
         if self.kind == "lines" and self.n < 1:
-            raise ValueError(f"lines:N needs N >= 1, got {self.n}")
+            raise RendererInputError(f"lines:N needs N >= 1, got {self.n}")
         if self.kind == "frame" and self.n < 0:
-            raise ValueError(f"frame:K needs K >= 0, got {self.n}")
+            raise RendererInputError(f"frame:K needs K >= 0, got {self.n}")
 
     def __str__(self) -> str:
         if self.kind in ("lines", "frame"):
@@ -206,8 +214,8 @@ def parse_policy(text: str | Policy) -> Policy:
         return text
     m = re.fullmatch(r"(pixel|scanline)|(lines|frame):(\d+)", str(text).strip())
     if not m:
-        raise ValueError(f"unknown update policy {text!r}; use pixel, scanline, lines:N or "
-                         "frame:K")
+        raise RendererInputError(f"unknown update policy {text!r}; use pixel, scanline, lines:N or "
+                                 "frame:K")
     if m.group(1):
         return Policy(m.group(1))
     return Policy(m.group(2), int(m.group(3)))

@@ -23,6 +23,8 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from renderer_sim._errors import RendererInputError
+
 __all__ = ["MODES", "VGA_60", "VGA_60_PAPER", "VideoMode", "get_mode"]
 
 _NS = 1_000_000_000
@@ -60,17 +62,19 @@ class VideoMode:
                 continue
             v = getattr(self, f.name)
             if not isinstance(v, int | np.integer) or isinstance(v, bool):
-                raise ValueError(f"VideoMode.{f.name} must be an integer, got {v!r}")
+                raise RendererInputError(f"VideoMode.{f.name} must be an integer, got {v!r}")
         for name in ("pixel_clock_hz", "h_active", "v_active", "h_sync", "v_sync"):
             if getattr(self, name) < 1:
-                raise ValueError(f"VideoMode.{name} must be >= 1, got {getattr(self, name)}")
+                raise RendererInputError(f"VideoMode.{name} must be >= 1, got "
+                                         f"{getattr(self, name)}")
         for name in ("h_front", "h_back", "v_front", "v_back"):
             if getattr(self, name) < 0:
-                raise ValueError(f"VideoMode.{name} must be >= 0, got {getattr(self, name)}")
+                raise RendererInputError(f"VideoMode.{name} must be >= 0, got "
+                                         f"{getattr(self, name)}")
         if self.h_total > 1 << 16 or self.v_total > 1 << 16:
-            raise ValueError(f"VideoMode totals {self.h_total}x{self.v_total} exceed 65536")
+            raise RendererInputError(f"VideoMode totals {self.h_total}x{self.v_total} exceed 65536")
         if not 1.0 <= self.refresh_hz <= 2000.0:
-            raise ValueError(
+            raise RendererInputError(
                 f"VideoMode {self.name!r}: pixel_clock_hz {self.pixel_clock_hz} with "
                 f"{self.h_total}x{self.v_total} total gives {self.refresh_hz:.3f} Hz; "
                 "the refresh must be in [1, 2000] Hz")
@@ -168,4 +172,5 @@ def get_mode(name: str) -> VideoMode:
     try:
         return MODES[name]
     except KeyError:
-        raise ValueError(f"unknown video mode {name!r}; presets: {', '.join(MODES)}") from None
+        raise RendererInputError(f"unknown video mode {name!r}; presets: "
+                                 f"{', '.join(MODES)}") from None
