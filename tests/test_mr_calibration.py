@@ -14,7 +14,7 @@ from renderer_sim.mixed_reality.calibration import (
     GLWarp,
     warp_numpy,
 )
-from renderer_sim.mixed_reality.raytrace import GLUnavailable, create_context
+from renderer_sim.mixed_reality.gl import GLUnavailable, create_context
 
 TINY = HPODisplay("tiny", 3, 12, 8, screen_w_m=0.2, screen_h_m=0.15, module_z_m=0.3,
                   module_span_m=0.2, observer_d_m=1.0)

@@ -8,6 +8,7 @@ import sys
 import numpy as np
 import pytest
 
+from renderer_sim.display import VideoWriter
 from renderer_sim.mixed_reality.camera import (
     CAMERA_GLSL,
     CameraFeed,
@@ -18,7 +19,7 @@ from renderer_sim.mixed_reality.camera import (
     open_camera,
     sample_image_bilinear,
 )
-from renderer_sim.mixed_reality.raytrace import GLUnavailable, create_context
+from renderer_sim.mixed_reality.gl import GLUnavailable, create_context
 
 HAVE_FFMPEG = importlib.util.find_spec("imageio_ffmpeg") is not None
 needs_ffmpeg = pytest.mark.skipif(not HAVE_FFMPEG, reason="imageio-ffmpeg is not installed")
@@ -85,8 +86,6 @@ COLOURS = [(255, 0, 0), (0, 255, 0), (0, 0, 255), (255, 255, 0), (255, 255, 255)
 @pytest.fixture(scope="module")
 def colour_video(tmp_path_factory):
     """Six frames of flat colours at 10 fps, H.264 (lossy: compare with a tolerance)."""
-    from renderer_sim.display import VideoWriter
-
     path = tmp_path_factory.mktemp("video") / "colours.mp4"
     with VideoWriter(path, fps=10) as w:
         for c in COLOURS:
@@ -134,8 +133,6 @@ def test_video_camera_clamps_without_loop(colour_video):
 
 @needs_ffmpeg
 def test_grey_video_comes_out_as_rgb(tmp_path):
-    from renderer_sim.display import VideoWriter
-
     path = tmp_path / "grey.mkv"
     with VideoWriter(path, fps=5, codec="libx264rgb", pix_fmt_out="rgb24",
                      output_params=("-qp", "0")) as w:

@@ -23,7 +23,7 @@ from renderer_sim.mixed_reality.environment import (
     sample_cube,
     save_probe,
 )
-from renderer_sim.mixed_reality.raytrace import GLUnavailable, create_context
+from renderer_sim.mixed_reality.gl import GLUnavailable, create_context
 
 coord = st.floats(-1, 1, allow_nan=False, allow_infinity=False)
 # exact axis ties (face edges and corners) and directions a hair away from them

@@ -8,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from renderer_sim.mixed_reality import get_display
+from renderer_sim.mixed_reality.culling import frustum_visible
 from renderer_sim.mixed_reality.projection import clip_coords, edge_error_px, project_exact
 from renderer_sim.mixed_reality.raytrace import module_rays
 
@@ -70,8 +71,6 @@ def test_points_outside_the_volume_are_refused():
        st.lists(st.integers(1, 200), min_size=3, max_size=3))
 def test_frustum_culling_never_drops_a_visible_box(module, corner, size):
     # Any box that a point inside projects onto the screen from must be kept.
-    from renderer_sim.mixed_reality.raster import frustum_visible
-
     d = get_display("small")
     lo = np.array(corner, dtype=float) / 1000 * [1, 1, 0.5] + [0, 0, -0.1]
     hi = lo + np.array(size, dtype=float) / 1000 * [1, 1, 0.5]

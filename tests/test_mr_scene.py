@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 
+from renderer_sim.display import encode_png
 from renderer_sim.mixed_reality.hpo import get_display
 from renderer_sim.mixed_reality.scene import (
     BUILTIN_SCENES,
@@ -160,8 +161,6 @@ def test_normal_maps_are_unit_tangent_space_normals(tmp_path):
         np.testing.assert_allclose(np.linalg.norm(n, axis=-1), 1.0, atol=0.02)
         assert n[..., 2].min() > 0.3  # tilted, never flipped
         assert n[..., 0].std() > 0.05  # not flat
-    from renderer_sim.display import encode_png
-
     p = tmp_path / "flat.png"
     p.write_bytes(encode_png(np.full((4, 4, 3), [128, 128, 255], np.uint8)))
     np.testing.assert_array_equal(normal_map_image("flat.png", str(tmp_path))[0, 0],

@@ -6,7 +6,9 @@
 - :mod:`.scene`: scene files (TOML/JSON) and the built-in scenes;
 - :mod:`.raster`: the moderngl renderer (headless EGL): per-vertex HPO transforms, per-pixel
   Blinn-Phong, normal maps, shadow maps, Schlick reflections of the light probe and the
-  camera, shader variants and the other skips;
+  camera, shader variants and the other skips; its GLSL and shader variants are in
+  :mod:`.shaders`, its shadow maps in :mod:`.shadows`, its frustum culling in
+  :mod:`.culling`, and the GL context (:func:`.gl.create_context`) in :mod:`.gl`;
 - :mod:`.reference`: the ray-traced reference along the exact LUT rays, with the same shading;
   :mod:`.raytrace`: ray casting of analytic spheres, numpy and GL;
 - :mod:`.environment` (HDR light probes), :mod:`.camera` (camera feeds), :mod:`.colour`

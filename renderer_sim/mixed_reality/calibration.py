@@ -53,12 +53,17 @@ import os
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from labio import write_atomic
+from renderer_sim._errors import RendererFileNotFoundError, RendererInputError
+from renderer_sim.mixed_reality.gl import QUAD_VS, quad_buffer
 from renderer_sim.mixed_reality.hpo import HPODisplay
-from renderer_sim.mixed_reality.outputs import write_atomic
+
+if TYPE_CHECKING:
+    import moderngl
 
 __all__ = ["CALIBRATION_FORMAT", "CALIBRATION_VERSION", "Calibration", "GLWarp", "warp_numpy"]
 
@@ -81,24 +86,26 @@ def _as_map(name: str, a: Any, *, copy: bool = True) -> np.ndarray:
     try:
         arr = np.asarray(a)
     except (TypeError, ValueError) as e:
-        raise ValueError(f"Calibration.{name} is not an array ({e})") from None
+        raise RendererInputError(f"Calibration.{name} is not an array ({e})") from None
     if arr.dtype.kind not in "fiu" or arr.dtype == np.bool_:
-        raise ValueError(f"Calibration.{name} must hold real numbers, got dtype {arr.dtype}")
+        raise RendererInputError(
+            f"Calibration.{name} must hold real numbers, got dtype {arr.dtype}")
     if arr.ndim != 3:
-        raise ValueError(f"Calibration.{name} must be 3-D (modules, rows, columns), got shape "
-                         f"{arr.shape}")
+        raise RendererInputError(
+            f"Calibration.{name} must be 3-D (modules, rows, columns), got shape "
+            f"{arr.shape}")
     if min(arr.shape) < 1:
-        raise ValueError(f"Calibration.{name} must not be empty, got shape {arr.shape}")
+        raise RendererInputError(f"Calibration.{name} must not be empty, got shape {arr.shape}")
     if arr.dtype.kind == "f" and not np.isfinite(arr).all():
         idx = _first_bad(arr)
-        raise ValueError(f"Calibration.{name} is not finite at index {idx}: "
-                         f"{arr[idx].item()!r}")
+        raise RendererInputError(f"Calibration.{name} is not finite at index {idx}: "
+                                 f"{arr[idx].item()!r}")
     big = (np.abs(arr) > np.finfo(np.float32).max
            if arr.dtype.kind == "f" and arr.dtype.itemsize > 4 else None)
     if big is not None and big.any():
         idx = tuple(int(i) for i in np.argwhere(big)[0])
-        raise ValueError(f"Calibration.{name} does not fit float32 at index {idx}: "
-                         f"{arr[idx].item()!r}")
+        raise RendererInputError(f"Calibration.{name} does not fit float32 at index {idx}: "
+                                 f"{arr[idx].item()!r}")
     out = np.array(arr, dtype=np.float32, order="C", copy=True if copy else None)
     out.setflags(write=False)
     return out
@@ -141,8 +148,9 @@ class Calibration:
         dx = _as_map("dx", self.dx, copy=copy)
         dy = _as_map("dy", self.dy, copy=copy)
         if dx.shape != dy.shape:
-            raise ValueError(f"Calibration.dx and .dy must have the same shape, got {dx.shape} "
-                             f"and {dy.shape}")
+            raise RendererInputError(
+                f"Calibration.dx and .dy must have the same shape, got {dx.shape} "
+                f"and {dy.shape}")
         object.__setattr__(self, "dx", dx)
         object.__setattr__(self, "dy", dy)
 
@@ -175,8 +183,9 @@ class Calibration:
         """Raise ValueError unless the maps are (n_modules, module_h, module_w) of ``display``."""
         want = self._display_shape(display)
         if self.shape != want:
-            raise ValueError(f"calibration shape {self.shape} (modules, rows, columns) does not "
-                             f"match display {display.name!r} {want}")
+            raise RendererInputError(
+                f"calibration shape {self.shape} (modules, rows, columns) does not "
+                f"match display {display.name!r} {want}")
 
     def max_displacement_px(self) -> float:
         """The largest displacement length ``hypot(dx, dy)`` over all modules, pixels."""
@@ -219,7 +228,7 @@ class Calibration:
         """
         if not (isinstance(amplitude_px, int | float) and math.isfinite(amplitude_px)
                 and amplitude_px >= 0):
-            raise ValueError(f"amplitude_px must be finite and >= 0, got {amplitude_px!r}")
+            raise RendererInputError(f"amplitude_px must be finite and >= 0, got {amplitude_px!r}")
         rng = np.random.default_rng(seed)
         n, h, w = cls._display_shape(display)
         u = (np.arange(w, dtype=np.float64) - (w - 1) / 2)[None, :]
@@ -272,44 +281,47 @@ class Calibration:
             with open(p, "rb") as f:
                 magic = f.read(4)
         except FileNotFoundError:
-            raise FileNotFoundError(f"{p}: no such calibration file") from None
+            raise RendererFileNotFoundError(f"{p}: no such calibration file") from None
         except IsADirectoryError:
-            raise ValueError(f"{p}: is a directory, not a calibration file") from None
+            raise RendererInputError(f"{p}: is a directory, not a calibration file") from None
         if magic != b"PK\x03\x04":
-            raise ValueError(f"{p}: not a calibration file (not an .npz archive)")
+            raise RendererInputError(f"{p}: not a calibration file (not an .npz archive)")
         try:
             with open(p, "rb") as f, np.load(f, allow_pickle=False) as z:
                 names = set(z.files)
                 for key in ("dx", "dy"):
                     if key not in names:
-                        raise ValueError(f"{p}: no {key!r} array in the calibration file "
-                                         f"(it has: {', '.join(sorted(names)) or 'nothing'})")
+                        raise RendererInputError(
+                            f"{p}: no {key!r} array in the calibration file "
+                            f"(it has: {', '.join(sorted(names)) or 'nothing'})")
                 if "format" in names:
                     fmt = z["format"]
                     if fmt.shape != () or fmt.dtype.kind != "U" or str(fmt) != CALIBRATION_FORMAT:
-                        raise ValueError(f"{p}: format marker is {fmt!r}, expected "
-                                         f"{CALIBRATION_FORMAT!r}")
+                        raise RendererInputError(f"{p}: format marker is {fmt!r}, expected "
+                                                 f"{CALIBRATION_FORMAT!r}")
                 if "version" in names:
                     ver = z["version"]
                     if (ver.shape != () or ver.dtype.kind not in "iu"
                             or not 1 <= int(ver) <= CALIBRATION_VERSION):
-                        raise ValueError(f"{p}: unsupported calibration file version {ver!r} "
-                                         f"(this reader reads 1..{CALIBRATION_VERSION})")
+                        raise RendererInputError(
+                            f"{p}: unsupported calibration file version {ver!r} "
+                            f"(this reader reads 1..{CALIBRATION_VERSION})")
                 dx, dy = z["dx"], z["dy"]
         except ValueError as e:
             msg = str(e)
-            raise ValueError(msg if msg.startswith(f"{p}:") else
-                             f"{p}: not a valid calibration file ({msg})") from None
+            raise RendererInputError(msg if msg.startswith(f"{p}:") else
+                                     f"{p}: not a valid calibration file ({msg})") from None
         except (OSError, EOFError, zipfile.BadZipFile, KeyError) as e:
-            raise ValueError(f"{p}: corrupt calibration file ({e})") from None
+            raise RendererInputError(f"{p}: corrupt calibration file ({e})") from None
         for key, a in (("dx", dx), ("dy", dy)):
             if a.dtype.kind != "f":
-                raise ValueError(f"{p}: calibration array {key!r} must be floating point, got "
-                                 f"dtype {a.dtype}")
+                raise RendererInputError(
+                    f"{p}: calibration array {key!r} must be floating point, got "
+                    f"dtype {a.dtype}")
         try:
             return cls._owned(dx, dy)  # freshly read: no need to copy them again
         except ValueError as e:
-            raise ValueError(f"{p}: {e}") from None
+            raise RendererInputError(f"{p}: {e}") from None
 
 
 # ------------------------------------------------------------------------------ numpy warp
@@ -333,21 +345,21 @@ def warp_numpy(image: np.ndarray, dx: np.ndarray, dy: np.ndarray) -> np.ndarray:
     """
     img = np.asarray(image)
     if img.ndim not in (2, 3) or min(img.shape) < 1:
-        raise ValueError(f"image must be (H, W) or (H, W, C) and not empty, got shape "
-                         f"{img.shape}")
+        raise RendererInputError(f"image must be (H, W) or (H, W, C) and not empty, got shape "
+                                 f"{img.shape}")
     if img.dtype != np.uint8 and img.dtype.kind != "f":
-        raise ValueError(f"image must be uint8 or floating point, got {img.dtype}")
+        raise RendererInputError(f"image must be uint8 or floating point, got {img.dtype}")
     h, w = img.shape[:2]
     maps = []
     for name, a in (("dx", dx), ("dy", dy)):
         m = np.asarray(a)
         if m.shape != (h, w):
-            raise ValueError(f"{name} must have the image's shape {(h, w)}, got {m.shape}")
+            raise RendererInputError(f"{name} must have the image's shape {(h, w)}, got {m.shape}")
         if m.dtype.kind not in "fiu" or m.dtype == np.bool_:
-            raise ValueError(f"{name} must hold real numbers, got dtype {m.dtype}")
+            raise RendererInputError(f"{name} must hold real numbers, got dtype {m.dtype}")
         m = m.astype(np.float32, copy=False)
         if not np.isfinite(m).all():
-            raise ValueError(f"{name} is not finite at index {_first_bad(m)}")
+            raise RendererInputError(f"{name} is not finite at index {_first_bad(m)}")
         maps.append(m)
     # Sampling positions: the float32 sums the shader makes, so both decide "inside" alike.
     x32 = np.arange(w, dtype=np.float32)[None, :] + maps[0]
@@ -379,12 +391,6 @@ def warp_numpy(image: np.ndarray, dx: np.ndarray, dy: np.ndarray) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------------- GL warp
-_VS = """
-#version 330
-in vec2 pos;
-void main() { gl_Position = vec4(pos, 0.0, 1.0); }
-"""
-
 _FS = """
 #version 330
 uniform sampler2D src;     // the rendered module image, GL row order (row 0 = image bottom)
@@ -434,7 +440,7 @@ class GLWarp:
     Parameters
     ----------
     ctx : moderngl.Context
-        An OpenGL 3.3 context, e.g. from :func:`renderer_sim.mixed_reality.raytrace.create_context`.
+        An OpenGL 3.3 context, e.g. from :func:`renderer_sim.mixed_reality.gl.create_context`.
     calibration : Calibration
     exact : bool, optional
         False (default): sample the source with the texture unit's bilinear filter
@@ -460,22 +466,20 @@ class GLWarp:
     channel is 0, alpha included.
     """
 
-    def __init__(self, ctx: Any, calibration: Calibration, *, exact: bool = False):
+    def __init__(self, ctx: moderngl.Context, calibration: Calibration, *,
+                 exact: bool = False):
         if not isinstance(calibration, Calibration):
             raise TypeError(f"calibration must be a Calibration, got "
                             f"{type(calibration).__name__}")
-        import moderngl
-
         self.ctx = ctx
         self.calibration = calibration
         self.exact = bool(exact)
-        self._moderngl = moderngl
-        self._maps: dict[int, Any] = {}
-        self._prog = ctx.program(vertex_shader=_VS, fragment_shader=_FS)
-        self._quad = ctx.buffer(np.array([-1, -1, 1, -1, -1, 1, 1, 1], dtype="f4").tobytes())
+        self._maps: dict[int, moderngl.Texture] = {}
+        self._prog = ctx.program(vertex_shader=QUAD_VS, fragment_shader=_FS)
+        self._quad = quad_buffer(ctx)
         self._vao = ctx.vertex_array(self._prog, [(self._quad, "2f", "pos")])
-        self._sampler = ctx.sampler(filter=(moderngl.LINEAR, moderngl.LINEAR),
-                                    repeat_x=False, repeat_y=False)
+        self._sampler = ctx.sampler(filter=(ctx.LINEAR, ctx.LINEAR), repeat_x=False,
+                                    repeat_y=False)
         self._prog["src"] = 0
         self._prog["disp"] = 1
         self._prog["size"] = (float(calibration.width), float(calibration.height))
@@ -487,7 +491,7 @@ class GLWarp:
         """``(W, H)``: the size that sources and destinations must have."""
         return (self.calibration.width, self.calibration.height)
 
-    def map_texture(self, module: int) -> Any:
+    def map_texture(self, module: int) -> moderngl.Texture:
         """The module's ``RG32F`` displacement texture (uploaded on first use, then cached).
 
         Texel ``(c, y')`` holds ``(dx, dy)[module, H - 1 - y', c]``: GL row order, values in
@@ -502,12 +506,12 @@ class GLWarp:
             rg[..., 0] = cal.dx[k, ::-1]
             rg[..., 1] = cal.dy[k, ::-1]
             tex = self.ctx.texture(self.size, 2, rg.tobytes(), dtype="f4")
-            tex.filter = (self._moderngl.NEAREST, self._moderngl.NEAREST)
+            tex.filter = (self.ctx.NEAREST, self.ctx.NEAREST)
             tex.repeat_x = tex.repeat_y = False
             self._maps[k] = tex
         return tex
 
-    def apply(self, src: Any, module: int, dst_fbo: Any) -> None:
+    def apply(self, src: moderngl.Texture, module: int, dst_fbo: moderngl.Framebuffer) -> None:
         """Draw the warped image of ``module`` into ``dst_fbo``.
 
         Parameters
@@ -530,19 +534,20 @@ class GLWarp:
         self._check_open()
         k = self._check_module(module)
         if tuple(src.size) != self.size:
-            raise ValueError(f"source texture is {tuple(src.size)} (W, H); the calibration "
-                             f"needs {self.size}")
+            raise RendererInputError(f"source texture is {tuple(src.size)} (W, H); the calibration "
+                                     f"needs {self.size}")
         if tuple(dst_fbo.size) != self.size:
-            raise ValueError(f"destination framebuffer is {tuple(dst_fbo.size)} (W, H); the "
-                             f"calibration needs {self.size}")
+            raise RendererInputError(
+                f"destination framebuffer is {tuple(dst_fbo.size)} (W, H); the "
+                f"calibration needs {self.size}")
         maps = self.map_texture(k)
         dst_fbo.viewport = (0, 0, *self.size)
-        with self.ctx.scope(dst_fbo, enable_only=self._moderngl.NOTHING):
+        with self.ctx.scope(dst_fbo, enable_only=self.ctx.NOTHING):
             src.use(0)
             self._sampler.use(0)
             maps.use(1)
             try:
-                self._vao.render(self._moderngl.TRIANGLE_STRIP)
+                self._vao.render(self.ctx.TRIANGLE_STRIP)
             finally:
                 self._sampler.clear(0)
 
@@ -570,6 +575,7 @@ class GLWarp:
     def _check_module(self, module: int) -> int:
         if isinstance(module, bool) or int(module) != module \
                 or not 0 <= int(module) < self.calibration.n_modules:
-            raise ValueError(f"module must be an integer in [0, {self.calibration.n_modules}), "
+            raise RendererInputError(
+                f"module must be an integer in [0, {self.calibration.n_modules}), "
                              f"got {module!r}")
         return int(module)

@@ -47,16 +47,19 @@ import subprocess
 from abc import ABC, abstractmethod
 from collections.abc import Iterator
 from pathlib import Path
+from types import ModuleType
 from typing import Any
 
 import numpy as np
 
+from renderer_sim._errors import RendererFileNotFoundError, RendererInputError, SetupError
+from renderer_sim._optional import VIDEO_HINT
+from renderer_sim.display import read_video_frames
 from renderer_sim.mixed_reality._sampling import bilinear
 
 __all__ = ["CAMERA_GLSL", "CameraFeed", "SyntheticCamera", "VideoCamera", "WebcamCamera",
            "camera_uv", "open_camera", "sample_image_bilinear"]
 
-_VIDEO_HINT = "pip install 'latency-lab[video]'"
 _CV2_HINT = "pip install 'latency-lab[webcam]' (opencv-python-headless)"
 _SPECS = "'synthetic', 'synthetic:WxH', 'video:PATH', 'webcam', 'webcam:N'"
 
@@ -68,7 +71,8 @@ def _to_rgb8(frame: Any) -> np.ndarray:
     if a.ndim == 2:
         a = a[..., None]
     if a.ndim != 3 or a.shape[2] not in (1, 2, 3, 4) or a.shape[0] == 0 or a.shape[1] == 0:
-        raise ValueError(f"a camera frame must be (H, W), (H, W, 1|2|3|4), got {np.shape(frame)}")
+        raise RendererInputError(
+            f"a camera frame must be (H, W), (H, W, 1|2|3|4), got {np.shape(frame)}")
     # grey (or grey + alpha) is repeated; alpha is dropped
     a = np.repeat(a[..., :1], 3, axis=2) if a.shape[2] <= 2 else a[..., :3]
     if a.dtype != np.uint8:
@@ -137,7 +141,7 @@ class SyntheticCamera(CameraFeed):
     def __init__(self, width: int = 320, height: int = 240):
         for n, v in (("width", width), ("height", height)):
             if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < 8:
-                raise ValueError(f"{n} must be an integer >= 8, got {v!r}")
+                raise RendererInputError(f"{n} must be an integer >= 8, got {v!r}")
         self.width = int(width)
         self.height = int(height)
         self.name = f"synthetic:{self.width}x{self.height}"
@@ -155,7 +159,8 @@ class SyntheticCamera(CameraFeed):
         floor = np.array([92.0, 78.0, 66.0]) * (0.8 + 0.4 * (y - 0.7))[:, None, None]
         img[:] = np.where((y >= 0.7)[:, None, None], floor, wall)
 
-        def block(x0: float, x1: float, y0: float, y1: float, colour: Any) -> None:
+        def block(x0: float, x1: float, y0: float, y1: float,
+                  colour: tuple[int, int, int]) -> None:
             cols = (x >= x0) & (x < x1)
             rows = (y >= y0) & (y < y1)
             img[np.ix_(rows, cols)] = colour
@@ -183,7 +188,7 @@ class SyntheticCamera(CameraFeed):
 
     def frame(self, t_s: float) -> np.ndarray:
         if not math.isfinite(float(t_s)):
-            raise ValueError(f"t_s must be finite, got {t_s!r}")
+            raise RendererInputError(f"t_s must be finite, got {t_s!r}")
         cx, cy, r = self.person_x(t_s), 0.55 * self.height, 0.12 * self.height
         dist = np.hypot(self._x - cx, self._y - cy)
         cover = np.clip(r - dist + 0.5, 0.0, 1.0)[..., None]
@@ -192,12 +197,12 @@ class SyntheticCamera(CameraFeed):
         return np.clip(np.rint(img), 0, 255).astype(np.uint8)
 
 
-def _require_ffmpeg(what: str) -> Any:
+def _require_ffmpeg(what: str) -> ModuleType:
     try:
         return importlib.import_module("imageio_ffmpeg")
     except ImportError:
-        raise ValueError(f"{what} needs imageio-ffmpeg, which is not installed: "
-                         f"{_VIDEO_HINT}") from None
+        raise RendererInputError(f"{what} needs imageio-ffmpeg, which is not installed: "
+                                 f"{VIDEO_HINT}") from None
 
 
 _FPS_RE = re.compile(r"Stream #.*?Video:.*?(\d+(?:\.\d+)?)\s*(?:fps|tbr)")
@@ -233,7 +238,7 @@ class VideoCamera(CameraFeed):
         self._ffmpeg = _require_ffmpeg("VideoCamera")
         self.path = Path(path)
         if not self.path.is_file():
-            raise FileNotFoundError(f"{self.path}: no such video file")
+            raise RendererFileNotFoundError(f"{self.path}: no such video file")
         self.loop = bool(loop)
         self.name = f"video:{self.path}"
         self.fps = self._probe_fps()
@@ -245,7 +250,7 @@ class VideoCamera(CameraFeed):
         self._restart()
         first = self._advance()
         if first is None:
-            raise ValueError(f"{self.path}: the video holds no frames")
+            raise RendererInputError(f"{self.path}: the video holds no frames")
         self.height, self.width = first.shape[:2]
 
     @property
@@ -259,18 +264,16 @@ class VideoCamera(CameraFeed):
             res = subprocess.run(cmd, stdin=subprocess.DEVNULL, capture_output=True,
                                  timeout=60, check=False)
         except (OSError, subprocess.TimeoutExpired) as e:
-            raise ValueError(f"{self.path}: could not run ffmpeg on it ({e})") from None
+            raise RendererInputError(f"{self.path}: could not run ffmpeg on it ({e})") from None
         text = res.stderr.decode(errors="replace")
         m = _FPS_RE.search(text)
         if m is None or not float(m.group(1)) > 0:
             lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
             why = lines[-1] if lines else "no video stream"
-            raise ValueError(f"{self.path}: not a readable video ({why})")
+            raise RendererInputError(f"{self.path}: not a readable video ({why})")
         return float(m.group(1))
 
     def _restart(self) -> None:
-        from renderer_sim.display import read_video_frames
-
         self._stop()
         self._gen = read_video_frames(self.path)
         self._index = -1
@@ -292,7 +295,7 @@ class VideoCamera(CameraFeed):
             return None
         except OSError as e:
             self._gen = None
-            raise ValueError(f"{self.path}: could not decode the video ({e})") from None
+            raise RendererInputError(f"{self.path}: could not decode the video ({e})") from None
         self._index += 1
         self._frame = _to_rgb8(frame)
         return self._frame
@@ -310,7 +313,7 @@ class VideoCamera(CameraFeed):
         if self._closed:
             raise RuntimeError(f"{self.name} is closed")
         if not math.isfinite(float(t_s)):
-            raise ValueError(f"t_s must be finite, got {t_s!r}")
+            raise RendererInputError(f"t_s must be finite, got {t_s!r}")
         k = self.frame_index(t_s)
         if k < self._index or (self._gen is None and k != self._index):
             self._restart()
@@ -340,16 +343,18 @@ class WebcamCamera(CameraFeed):
     ------
     ValueError
         If OpenCV is not installed (``pip install opencv-python-headless``).
-    RuntimeError
-        If the device cannot be opened or gives no frame (the message names it).
+    SetupError
+        A RuntimeError: if the device cannot be opened or gives no frame (the message names
+        it).
     """
 
     def __init__(self, device: int = 0):
         try:
+            # OpenCV (the optional webcam extra) is heavy: imported only for a webcam.
             import cv2
         except ImportError:
-            raise ValueError(f"WebcamCamera needs OpenCV, which is not installed: "
-                             f"{_CV2_HINT}") from None
+            raise RendererInputError(f"WebcamCamera needs OpenCV, which is not installed: "
+                                     f"{_CV2_HINT}") from None
         self.device = device
         self.name = f"webcam:{device}"
         self._first: np.ndarray | None = None
@@ -357,7 +362,7 @@ class WebcamCamera(CameraFeed):
         if not self._cap.isOpened():
             self._cap.release()
             self._cap = None
-            raise RuntimeError(f"cannot open webcam device {device!r}")
+            raise SetupError(f"cannot open webcam device {device!r}")
         try:
             first = self._read()
         except RuntimeError:
@@ -371,7 +376,7 @@ class WebcamCamera(CameraFeed):
             raise RuntimeError(f"webcam device {self.device!r} is closed")
         ok, img = self._cap.read()
         if not ok or img is None:
-            raise RuntimeError(f"cannot read a frame from webcam device {self.device!r}")
+            raise SetupError(f"cannot read a frame from webcam device {self.device!r}")
         img = np.asarray(img)
         if img.ndim == 3 and img.shape[2] >= 3:
             img = img[..., [2, 1, 0]]  # BGR(A) -> RGB
@@ -400,15 +405,15 @@ def open_camera(spec: str) -> CameraFeed:
         If ``spec`` is none of those (the message lists them), or the feed's own errors.
     """
     if not isinstance(spec, str):
-        raise ValueError(f"bad camera spec {spec!r}: expected one of {_SPECS}")
+        raise RendererInputError(f"bad camera spec {spec!r}: expected one of {_SPECS}")
     kind, sep, arg = spec.partition(":")
     if kind == "synthetic" and not sep:
         return SyntheticCamera()
     if kind == "synthetic":
         m = re.fullmatch(r"(\d+)x(\d+)", arg)
         if m is None or int(m.group(1)) < 8 or int(m.group(2)) < 8:
-            raise ValueError(f"bad camera spec {spec!r}: the size must be WxH, both >= 8; "
-                             f"expected one of {_SPECS}")
+            raise RendererInputError(f"bad camera spec {spec!r}: the size must be WxH, both >= 8; "
+                                     f"expected one of {_SPECS}")
         return SyntheticCamera(int(m.group(1)), int(m.group(2)))
     if kind == "video" and arg:
         return VideoCamera(arg)
@@ -416,7 +421,7 @@ def open_camera(spec: str) -> CameraFeed:
         return WebcamCamera(0)
     if kind == "webcam" and re.fullmatch(r"\d+", arg):
         return WebcamCamera(int(arg))
-    raise ValueError(f"bad camera spec {spec!r}: expected one of {_SPECS}")
+    raise RendererInputError(f"bad camera spec {spec!r}: expected one of {_SPECS}")
 
 
 def _smoothstep(e0: float, e1: float, x: np.ndarray) -> np.ndarray:
@@ -448,12 +453,12 @@ def camera_uv(dirs: np.ndarray, fov_deg: float,
     fov = float(fov_deg)
     a = float(aspect)
     if not 0.0 < fov < 180.0:
-        raise ValueError(f"fov_deg must be in (0, 180), got {fov_deg!r}")
+        raise RendererInputError(f"fov_deg must be in (0, 180), got {fov_deg!r}")
     if not (math.isfinite(a) and a > 0.0):
-        raise ValueError(f"aspect must be a positive finite number, got {aspect!r}")
+        raise RendererInputError(f"aspect must be a positive finite number, got {aspect!r}")
     r = np.asarray(dirs, dtype=np.float64)
     if r.shape[-1:] != (3,):
-        raise ValueError(f"dirs must have shape (..., 3), got {r.shape}")
+        raise RendererInputError(f"dirs must have shape (..., 3), got {r.shape}")
     tx = math.tan(math.radians(fov) / 2.0)
     ty = tx / a
     x, y, z = r[..., 0], r[..., 1], r[..., 2]
@@ -511,11 +516,11 @@ def sample_image_bilinear(img: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.n
     """
     im = np.asarray(img)
     if im.dtype != np.uint8 or im.ndim != 3 or im.shape[2] != 3 or 0 in im.shape:
-        raise ValueError(f"img must be (H, W, 3) uint8, got {im.shape} {im.dtype}")
+        raise RendererInputError(f"img must be (H, W, 3) uint8, got {im.shape} {im.dtype}")
     uu, vv = np.broadcast_arrays(np.asarray(u, dtype=np.float64),
                                  np.asarray(v, dtype=np.float64))
     if np.isnan(uu).any() or np.isnan(vv).any():
-        raise ValueError("u and v must not hold NaN")
+        raise RendererInputError("u and v must not hold NaN")
     h, w = im.shape[:2]
     # clamp-to-edge: anything left of x = -0.5 (right of W - 0.5) is the edge texel, so
     # clipping to [-1, W] first changes nothing and keeps infinities out of the arithmetic

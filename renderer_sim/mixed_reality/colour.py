@@ -20,6 +20,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from renderer_sim._errors import RendererInputError
+
 __all__ = ["SRGB_GLSL", "psnr", "reinhard", "srgb_decode", "srgb_encode", "to_srgb8"]
 
 
@@ -55,7 +57,7 @@ def psnr(a: np.ndarray, b: np.ndarray, peak: float = 255.0) -> float:
     a = np.asarray(a, dtype=np.float64)
     b = np.asarray(b, dtype=np.float64)
     if a.shape != b.shape:
-        raise ValueError(f"images differ in shape: {a.shape} and {b.shape}")
+        raise RendererInputError(f"images differ in shape: {a.shape} and {b.shape}")
     mse = float(np.mean((a - b) ** 2))
     if mse == 0.0:
         return float("inf")

@@ -62,6 +62,8 @@ from pathlib import Path
 
 import numpy as np
 
+from renderer_sim._errors import RendererFileNotFoundError, RendererInputError
+from renderer_sim._optional import VIDEO_HINT
 from renderer_sim.mixed_reality._sampling import bilinear
 
 __all__ = ["PROBES", "direction_to_face", "equirect_to_cube", "face_directions",
@@ -70,7 +72,6 @@ __all__ = ["PROBES", "direction_to_face", "equirect_to_cube", "face_directions",
 
 PROBES = ("studio", "sky")
 
-_VIDEO_HINT = "pip install 'latency-lab[video]'"
 _SUN = np.array([0.4, 0.7, 0.6]) / np.linalg.norm([0.4, 0.7, 0.6])
 
 
@@ -91,7 +92,7 @@ def direction_to_face(dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndar
     """
     d = np.asarray(dirs, dtype=np.float64)
     if d.shape[-1:] != (3,):
-        raise ValueError(f"dirs must have shape (..., 3), got {d.shape}")
+        raise RendererInputError(f"dirs must have shape (..., 3), got {d.shape}")
     x, y, z = d[..., 0], d[..., 1], d[..., 2]
     ax, ay, az = np.abs(x), np.abs(y), np.abs(z)
     use_x = (ax >= ay) & (ax >= az)
@@ -129,7 +130,7 @@ def face_to_direction(face: np.ndarray | int, s: np.ndarray | float,
     f, s, t = np.broadcast_arrays(np.asarray(face), np.asarray(s, dtype=np.float64),
                                   np.asarray(t, dtype=np.float64))
     if f.size and (not np.issubdtype(f.dtype, np.integer) or f.min() < 0 or f.max() > 5):
-        raise ValueError("face must be integers in 0..5")
+        raise RendererInputError("face must be integers in 0..5")
     sc = 2.0 * s - 1.0
     tc = 2.0 * t - 1.0
     one = np.ones_like(sc)
@@ -168,7 +169,7 @@ def sample_cube(faces: np.ndarray, dirs: np.ndarray) -> np.ndarray:
     """
     cube = np.asarray(faces)
     if cube.ndim != 4 or cube.shape[0] != 6 or cube.shape[1] != cube.shape[2]:
-        raise ValueError(f"faces must have shape (6, N, N, C), got {cube.shape}")
+        raise RendererInputError(f"faces must have shape (6, N, N, C), got {cube.shape}")
     n = cube.shape[1]
     f, s, t = direction_to_face(dirs)
     return bilinear(lambda j, i: cube[f, j, i].astype(np.float64), s * n - 0.5, t * n - 0.5,
@@ -201,10 +202,10 @@ def probe_radiance(name: str, dirs: np.ndarray) -> np.ndarray:
     """
     d = np.asarray(dirs, dtype=np.float64)
     if d.shape[-1:] != (3,):
-        raise ValueError(f"dirs must have shape (..., 3), got {d.shape}")
+        raise RendererInputError(f"dirs must have shape (..., 3), got {d.shape}")
     norm = np.linalg.norm(d, axis=-1, keepdims=True)
     if np.any(~(norm > 0)) or not np.all(np.isfinite(d)):
-        raise ValueError("dirs must be finite, non-zero vectors")
+        raise RendererInputError("dirs must be finite, non-zero vectors")
     d = d / norm
     x, y = d[..., 0], d[..., 1]
     if name == "studio":
@@ -225,12 +226,12 @@ def probe_radiance(name: str, dirs: np.ndarray) -> np.ndarray:
         cos_sun = d @ _SUN
         sun = 30.0 * _lobe(cos_sun, 4.0) + 1.5 * _lobe(cos_sun, 15.0)
         return base + sun[..., None] * np.array([1.0, 0.95, 0.85])
-    raise ValueError(f"unknown probe {name!r}: expected one of {', '.join(PROBES)}")
+    raise RendererInputError(f"unknown probe {name!r}: expected one of {', '.join(PROBES)}")
 
 
 def _check_size(size: int) -> int:
     if isinstance(size, bool) or not isinstance(size, int | np.integer) or size < 1:
-        raise ValueError(f"size must be a positive integer, got {size!r}")
+        raise RendererInputError(f"size must be a positive integer, got {size!r}")
     return int(size)
 
 
@@ -243,14 +244,16 @@ def procedural_probe(name: str, size: int = 64) -> np.ndarray:
 def _validate(faces: np.ndarray, where: str) -> np.ndarray:
     if faces.ndim != 4 or faces.shape[0] != 6 or faces.shape[1] != faces.shape[2] \
             or faces.shape[3] != 3 or faces.shape[1] == 0:
-        raise ValueError(f"{where}: cube faces must have shape (6, N, N, 3), got {faces.shape}")
+        raise RendererInputError(
+            f"{where}: cube faces must have shape (6, N, N, 3), got {faces.shape}")
     if faces.dtype not in (np.float32, np.float64):
-        raise ValueError(f"{where}: cube faces must be float32 or float64, got {faces.dtype}")
+        raise RendererInputError(
+            f"{where}: cube faces must be float32 or float64, got {faces.dtype}")
     if not np.all(np.isfinite(faces)):
-        raise ValueError(f"{where}: cube faces hold non-finite values (NaN or inf)")
+        raise RendererInputError(f"{where}: cube faces hold non-finite values (NaN or inf)")
     if np.any(faces < 0):
-        raise ValueError(f"{where}: cube faces hold negative radiance (min "
-                         f"{float(faces.min()):g})")
+        raise RendererInputError(f"{where}: cube faces hold negative radiance (min "
+                                 f"{float(faces.min()):g})")
     return faces.astype(np.float32)
 
 
@@ -278,14 +281,14 @@ def _read_pfm(path: Path) -> np.ndarray:
     try:
         kind, w, h, scale = fields[0], int(fields[1]), int(fields[2]), float(fields[3])
     except (IndexError, ValueError):
-        raise ValueError(f"{path}: not a PFM file (bad header)") from None
+        raise RendererInputError(f"{path}: not a PFM file (bad header)") from None
     if kind not in (b"PF", b"Pf") or w < 1 or h < 1 or scale == 0:
-        raise ValueError(f"{path}: not a PFM file (bad header {b' '.join(fields[:4])!r})")
+        raise RendererInputError(f"{path}: not a PFM file (bad header {b' '.join(fields[:4])!r})")
     c = 3 if kind == b"PF" else 1
     dt = np.dtype("<f4" if scale < 0 else ">f4")
     count = w * h * c
     if len(data) - pos < count * 4:
-        raise ValueError(f"{path}: PFM file is truncated ({w}x{h}x{c} floats expected)")
+        raise RendererInputError(f"{path}: PFM file is truncated ({w}x{h}x{c} floats expected)")
     img = np.frombuffer(data, dtype=dt, count=count, offset=pos).reshape(h, w, c)
     img = img[::-1].astype(np.float32)  # PFM rows run bottom to top
     return np.repeat(img, 3, axis=2) if c == 1 else img
@@ -293,16 +296,18 @@ def _read_pfm(path: Path) -> np.ndarray:
 
 def _read_image_imageio(path: Path) -> np.ndarray:
     try:
+        # imageio (the optional video extra) is imported only for .hdr and .exr files.
         import imageio.v3 as iio
     except ImportError:
-        raise ValueError(f"{path}: reading {path.suffix} images needs imageio, which is not "
-                         f"installed: {_VIDEO_HINT}") from None
+        raise RendererInputError(
+            f"{path}: reading {path.suffix} images needs imageio, which is not "
+            f"installed: {VIDEO_HINT}") from None
     try:
         return np.asarray(iio.imread(path))
     except Exception as e:
-        raise ValueError(f"{path}: imageio could not read it ({e}); .hdr and .exr need an "
-                         "imageio plugin that reads them, e.g. pip install "
-                         "opencv-python-headless") from None
+        raise RendererInputError(f"{path}: imageio could not read it ({e}); .hdr and .exr need an "
+                                 "imageio plugin that reads them, e.g. pip install "
+                                 "opencv-python-headless") from None
 
 
 def equirect_to_cube(img: np.ndarray, size: int = 64) -> np.ndarray:
@@ -316,8 +321,9 @@ def equirect_to_cube(img: np.ndarray, size: int = 64) -> np.ndarray:
     if e.ndim == 2:
         e = e[..., None]
     if e.ndim != 3 or e.shape[2] not in (1, 3, 4) or e.shape[0] < 1 or e.shape[1] < 1:
-        raise ValueError(f"an equirectangular image must be (H, W), (H, W, 3) or (H, W, 4), "
-                         f"got {np.shape(img)}")
+        raise RendererInputError(
+            f"an equirectangular image must be (H, W), (H, W, 3) or (H, W, 4), "
+            f"got {np.shape(img)}")
     e = np.repeat(e, 3, axis=2) if e.shape[2] == 1 else e[..., :3]
     h, w = e.shape[:2]
     d = face_directions(n)
@@ -351,34 +357,35 @@ def load_probe(path: str | os.PathLike[str], size: int = 64) -> np.ndarray:
     """
     p = Path(path)
     if not p.is_file():
-        raise FileNotFoundError(f"{p}: no such light-probe file")
+        raise RendererFileNotFoundError(f"{p}: no such light-probe file")
     ext = p.suffix.lower()
     if ext == ".npy":
         try:
             arr = np.load(p, allow_pickle=False)
         except Exception as e:
-            raise ValueError(f"{p}: not a readable .npy file ({e})") from None
+            raise RendererInputError(f"{p}: not a readable .npy file ({e})") from None
         if not isinstance(arr, np.ndarray):  # pragma: no cover - np.load of .npy is an array
-            raise ValueError(f"{p}: not a single array")
+            raise RendererInputError(f"{p}: not a single array")
         return _validate(arr, str(p))
     if ext in (".hdr", ".exr", ".pfm"):
         size = _check_size(size)
         img = _read_pfm(p) if ext == ".pfm" else _read_image_imageio(p)
         img = np.asarray(img)
         if not np.issubdtype(img.dtype, np.floating):
-            raise ValueError(f"{p}: an HDR probe image must hold floats, got {img.dtype}")
+            raise RendererInputError(f"{p}: an HDR probe image must hold floats, got {img.dtype}")
         if not np.all(np.isfinite(img)):
-            raise ValueError(f"{p}: the image holds non-finite values (NaN or inf)")
+            raise RendererInputError(f"{p}: the image holds non-finite values (NaN or inf)")
         if np.any(img < 0):
-            raise ValueError(f"{p}: the image holds negative radiance (min "
-                             f"{float(img.min()):g})")
+            raise RendererInputError(f"{p}: the image holds negative radiance (min "
+                                     f"{float(img.min()):g})")
         try:
             faces = equirect_to_cube(img, size)
         except ValueError as e:
-            raise ValueError(f"{p}: {e}") from None
+            raise RendererInputError(f"{p}: {e}") from None
         return _validate(faces, str(p))
-    raise ValueError(f"{p}: unknown light-probe format {ext or '(no extension)'!r}: expected "
-                     ".npy cube faces or an equirectangular .hdr, .exr or .pfm image")
+    raise RendererInputError(
+        f"{p}: unknown light-probe format {ext or '(no extension)'!r}: expected "
+        ".npy cube faces or an equirectangular .hdr, .exr or .pfm image")
 
 
 def get_probe(spec: str | os.PathLike[str], size: int = 64) -> np.ndarray:
@@ -395,6 +402,6 @@ def get_probe(spec: str | os.PathLike[str], size: int = 64) -> np.ndarray:
         return procedural_probe(spec, size)
     p = Path(spec)
     if not p.is_file():
-        raise FileNotFoundError(f"light probe {str(spec)!r} is neither a procedural probe "
-                                f"({', '.join(PROBES)}) nor an existing file")
+        raise RendererFileNotFoundError(f"light probe {str(spec)!r} is neither a procedural probe "
+                                        f"({', '.join(PROBES)}) nor an existing file")
     return load_probe(p, size)

@@ -50,6 +50,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from renderer_sim._errors import RendererInputError
+
 __all__ = ["PRESETS", "HPODisplay", "get_display"]
 
 
@@ -93,21 +95,22 @@ class HPODisplay:
         for f in ("n_modules", "module_w", "module_h"):
             v = getattr(self, f)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise ValueError(f"HPODisplay.{f} must be an integer >= 1, got {v!r}")
+                raise RendererInputError(f"HPODisplay.{f} must be an integer >= 1, got {v!r}")
         for f in ("screen_w_m", "screen_h_m", "module_z_m", "observer_d_m"):
             v = getattr(self, f)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
-                raise ValueError(f"HPODisplay.{f} must be finite and > 0, got {v!r}")
+                raise RendererInputError(f"HPODisplay.{f} must be finite and > 0, got {v!r}")
         if not (math.isfinite(self.module_span_m) and self.module_span_m >= 0):
-            raise ValueError(f"HPODisplay.module_span_m must be finite and >= 0, got "
-                             f"{self.module_span_m!r}")
+            raise RendererInputError(f"HPODisplay.module_span_m must be finite and >= 0, got "
+                                     f"{self.module_span_m!r}")
         if self.n_modules > 1 and self.module_span_m == 0:
-            raise ValueError("HPODisplay.module_span_m must be > 0 with more than one module")
+            raise RendererInputError(
+                "HPODisplay.module_span_m must be > 0 with more than one module")
         if not math.isfinite(self.observer_h_m):
-            raise ValueError("HPODisplay.observer_h_m must be finite")
+            raise RendererInputError("HPODisplay.observer_h_m must be finite")
         if not 0 < self.diffusion_deg < 90:
-            raise ValueError(f"HPODisplay.diffusion_deg must be in (0, 90), got "
-                             f"{self.diffusion_deg!r}")
+            raise RendererInputError(f"HPODisplay.diffusion_deg must be in (0, 90), got "
+                                     f"{self.diffusion_deg!r}")
 
     # -- geometry ---------------------------------------------------------------------------
     @property
@@ -152,7 +155,7 @@ class HPODisplay:
         time: the large preset's whole table would take about 0.9 GB.
         """
         if not 0 <= int(module) < self.n_modules:
-            raise ValueError(f"module must be in [0, {self.n_modules}), got {module!r}")
+            raise RendererInputError(f"module must be in [0, {self.n_modules}), got {module!r}")
         ox = self.origin_x(int(module))[0]  # (W,)
         sy = self.screen_y()
         d = np.empty((self.module_h, self.module_w, 3))
@@ -174,7 +177,7 @@ class HPODisplay:
         Returns ``(module (W,) int64, visible (W,) bool)``.
         """
         if not math.isfinite(eye_x):
-            raise ValueError(f"eye_x must be finite, got {eye_x!r}")
+            raise RendererInputError(f"eye_x must be finite, got {eye_x!r}")
         miss = np.abs(self.origin_x() - float(eye_x))  # (N, W)
         k = np.argmin(miss, axis=0)
         seen = miss[k, np.arange(self.module_w)] <= self.footprint_m()
@@ -215,5 +218,5 @@ def get_display(name: str) -> HPODisplay:
     try:
         return PRESETS[name]
     except KeyError:
-        raise ValueError(f"unknown display preset {name!r}; presets: "
-                         f"{', '.join(PRESETS)}") from None
+        raise RendererInputError(f"unknown display preset {name!r}; presets: "
+                                 f"{', '.join(PRESETS)}") from None

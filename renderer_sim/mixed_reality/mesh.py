@@ -19,9 +19,16 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
+
+from renderer_sim._errors import RendererFileNotFoundError, RendererInputError
+
+if TYPE_CHECKING:
+    import trimesh
 
 __all__ = ["PRIMITIVES", "Mesh", "box", "cylinder", "load_mesh_file", "make_primitive", "plane",
            "sphere", "tessellate", "torus"]
@@ -56,22 +63,22 @@ class Mesh:
         uv = np.asarray(self.uvs, dtype=np.float64)
         f = np.asarray(self.faces)
         if p.ndim != 2 or p.shape[1] != 3 or p.shape[0] < 3:
-            raise ValueError(f"mesh positions must be (V >= 3, 3), got {p.shape}")
+            raise RendererInputError(f"mesh positions must be (V >= 3, 3), got {p.shape}")
         if n.shape != p.shape:
-            raise ValueError(f"mesh normals must match positions {p.shape}, got {n.shape}")
+            raise RendererInputError(f"mesh normals must match positions {p.shape}, got {n.shape}")
         if uv.shape != (p.shape[0], 2):
-            raise ValueError(f"mesh uvs must be ({p.shape[0]}, 2), got {uv.shape}")
+            raise RendererInputError(f"mesh uvs must be ({p.shape[0]}, 2), got {uv.shape}")
         if f.ndim != 2 or f.shape[1] != 3 or f.shape[0] < 1:
-            raise ValueError(f"mesh faces must be (F >= 1, 3), got {f.shape}")
+            raise RendererInputError(f"mesh faces must be (F >= 1, 3), got {f.shape}")
         if not np.issubdtype(f.dtype, np.integer):
-            raise ValueError("mesh faces must be integer vertex indices")
+            raise RendererInputError("mesh faces must be integer vertex indices")
         if f.min() < 0 or f.max() >= p.shape[0]:
-            raise ValueError(f"mesh faces index vertices outside [0, {p.shape[0]})")
+            raise RendererInputError(f"mesh faces index vertices outside [0, {p.shape[0]})")
         for name, a in (("positions", p), ("normals", n), ("uvs", uv)):
             if not np.all(np.isfinite(a)):
-                raise ValueError(f"mesh {name} must be finite")
+                raise RendererInputError(f"mesh {name} must be finite")
         if np.any(np.linalg.norm(n, axis=1) == 0):
-            raise ValueError("mesh normals must be non-zero")
+            raise RendererInputError("mesh normals must be non-zero")
         object.__setattr__(self, "positions", p)
         object.__setattr__(self, "normals", n)
         object.__setattr__(self, "uvs", uv)
@@ -137,7 +144,7 @@ class Mesh:
         m = _rotation(rotation_deg) @ np.diag(np.broadcast_to(
             np.asarray(scale, dtype=np.float64), (3,)))
         if not abs(np.linalg.det(m)) > 1e-300:
-            raise ValueError("a mesh's scale must be non-zero")
+            raise RendererInputError("a mesh's scale must be non-zero")
         p = self.positions @ m.T + np.asarray(position, dtype=np.float64)
         n = self.normals @ np.linalg.inv(m)  # the inverse transpose, applied to rows
         n /= np.linalg.norm(n, axis=1, keepdims=True)
@@ -147,7 +154,7 @@ class Mesh:
     @staticmethod
     def concatenate(meshes: list[Mesh]) -> Mesh:
         if not meshes:
-            raise ValueError("nothing to concatenate")
+            raise RendererInputError("nothing to concatenate")
         offs = np.cumsum([0] + [m.n_vertices for m in meshes[:-1]])
         return Mesh(np.concatenate([m.positions for m in meshes]),
                     np.concatenate([m.normals for m in meshes]),
@@ -209,7 +216,7 @@ def _grid_faces(nu: int, nv: int) -> np.ndarray:
 def sphere(radius: float = 0.5, segments: int = 48, rings: int = 24) -> Mesh:
     """A UV sphere centred on the origin (poles on y)."""
     if segments < 3 or rings < 2:
-        raise ValueError("a sphere needs segments >= 3 and rings >= 2")
+        raise RendererInputError("a sphere needs segments >= 3 and rings >= 2")
     u = np.linspace(0.0, 1.0, segments + 1)
     v = np.linspace(0.0, 1.0, rings + 1)
     uu, vv = np.meshgrid(u, v)
@@ -227,7 +234,7 @@ def sphere(radius: float = 0.5, segments: int = 48, rings: int = 24) -> Mesh:
 def cylinder(radius: float = 0.5, height: float = 1.0, segments: int = 48) -> Mesh:
     """A capped cylinder along y, centred on the origin."""
     if segments < 3:
-        raise ValueError("a cylinder needs segments >= 3")
+        raise RendererInputError("a cylinder needs segments >= 3")
     a = np.linspace(0.0, 2 * np.pi, segments + 1)
     ring = np.column_stack([np.sin(a), np.zeros_like(a), np.cos(a)])
     side_p = np.concatenate([ring * radius + [0, -height / 2, 0], ring * radius +
@@ -256,7 +263,7 @@ def torus(major: float = 0.35, minor: float = 0.15, segments: int = 48,
           tubes: int = 24) -> Mesh:
     """A torus around the y axis."""
     if segments < 3 or tubes < 3:
-        raise ValueError("a torus needs segments >= 3 and tubes >= 3")
+        raise RendererInputError("a torus needs segments >= 3 and tubes >= 3")
     u = np.linspace(0.0, 1.0, segments + 1)
     v = np.linspace(0.0, 1.0, tubes + 1)
     uu, vv = np.meshgrid(u, v)
@@ -269,7 +276,7 @@ def torus(major: float = 0.35, minor: float = 0.15, segments: int = 48,
 
 
 #: Built-in primitive meshes by name, with their parameters' names.
-PRIMITIVES = {
+PRIMITIVES: dict[str, tuple[Callable[..., Mesh], tuple[str, ...]]] = {
     "plane": (plane, ("width", "depth", "uv_repeat")),
     "box": (box, ("size",)),
     "sphere": (sphere, ("radius", "segments", "rings")),
@@ -283,20 +290,20 @@ def make_primitive(name: str, **params) -> Mesh:
     try:
         fn, allowed = PRIMITIVES[name]
     except KeyError:
-        raise ValueError(f"unknown primitive {name!r}; primitives: "
-                         f"{', '.join(PRIMITIVES)}") from None
+        raise RendererInputError(f"unknown primitive {name!r}; primitives: "
+                                 f"{', '.join(PRIMITIVES)}") from None
     bad = sorted(set(params) - set(allowed))
     if bad:
-        raise ValueError(f"unknown parameter {bad[0]!r} for a {name}; it takes "
-                         f"{', '.join(allowed)}")
+        raise RendererInputError(f"unknown parameter {bad[0]!r} for a {name}; it takes "
+                                 f"{', '.join(allowed)}")
     for k, v in params.items():
         vals = v if isinstance(v, list | tuple) else [v]
         if k in ("segments", "rings", "tubes"):
             if not all(isinstance(x, int) and not isinstance(x, bool) for x in vals):
-                raise ValueError(f"a {name}'s {k} must be an integer, got {v!r}")
+                raise RendererInputError(f"a {name}'s {k} must be an integer, got {v!r}")
         elif not all(isinstance(x, int | float) and not isinstance(x, bool) and
                      math.isfinite(x) and x > 0 for x in vals):
-            raise ValueError(f"a {name}'s {k} must be finite and > 0, got {v!r}")
+            raise RendererInputError(f"a {name}'s {k} must be finite and > 0, got {v!r}")
     return fn(**params)
 
 
@@ -305,19 +312,21 @@ def load_mesh_file(path: str | os.PathLike[str]) -> Mesh:
     joined). Missing normals are computed; missing uvs are zero."""
     p = os.fspath(path)
     if not os.path.isfile(p):
-        raise FileNotFoundError(f"{p}: no such mesh file")
+        raise RendererFileNotFoundError(f"{p}: no such mesh file")
     try:
+        # trimesh (the optional render extra) is imported only to read a mesh file.
         import trimesh
     except ImportError:  # pragma: no cover - trimesh comes with the render extra
-        raise ValueError(f"{p}: reading mesh files needs trimesh: "
-                         f"pip install 'latency-lab[render]'") from None
+        raise RendererInputError(f"{p}: reading mesh files needs trimesh: "
+                                 f"pip install 'latency-lab[render]'") from None
     try:
-        tm = trimesh.load(p, force="mesh", process=False)
+        # force="mesh" joins a scene's parts into one Trimesh
+        tm = cast("trimesh.Trimesh", trimesh.load(p, force="mesh", process=False))
     except Exception as e:
-        raise ValueError(f"{p}: not a readable mesh ({type(e).__name__}: {e})") from None
+        raise RendererInputError(f"{p}: not a readable mesh ({type(e).__name__}: {e})") from None
     faces = np.asarray(getattr(tm, "faces", np.zeros((0, 3))))
     if faces.ndim != 2 or faces.shape[0] == 0:
-        raise ValueError(f"{p}: the mesh has no triangles")
+        raise RendererInputError(f"{p}: the mesh has no triangles")
     verts = np.asarray(tm.vertices, dtype=np.float64)
     try:
         normals = np.array(tm.vertex_normals, dtype=np.float64)
@@ -334,7 +343,7 @@ def load_mesh_file(path: str | os.PathLike[str]) -> Mesh:
     try:
         return Mesh(verts, normals, uv, faces)
     except ValueError as e:
-        raise ValueError(f"{p}: {e}") from None
+        raise RendererInputError(f"{p}: {e}") from None
 
 
 # -- tessellation ---------------------------------------------------------------------------
@@ -352,7 +361,7 @@ def tessellate(mesh: Mesh, max_edge: float | None, *, flat_tol: float | None = N
     if max_edge is None or math.isinf(max_edge):
         return mesh
     if not (math.isfinite(max_edge) and max_edge > 0):
-        raise ValueError(f"the maximum edge length must be > 0, got {max_edge!r}")
+        raise RendererInputError(f"the maximum edge length must be > 0, got {max_edge!r}")
     p, n, uv, f = mesh.positions, mesh.normals, mesh.uvs, mesh.faces
     for _ in range(200):
         corners = p[f]
@@ -380,8 +389,8 @@ def tessellate(mesh: Mesh, max_edge: float | None, *, flat_tol: float | None = N
         mid = new_id[inv].reshape(-1, 3)  # (F, 3): midpoint of edge k, or -1
         f = _split_faces(f, mid)
         if f.shape[0] > MAX_TRIANGLES:
-            raise ValueError(f"tessellating to {max_edge} m would make more than "
-                             f"{MAX_TRIANGLES} triangles; use a longer maximum edge")
+            raise RendererInputError(f"tessellating to {max_edge} m would make more than "
+                                     f"{MAX_TRIANGLES} triangles; use a longer maximum edge")
     return Mesh(p, n, uv, f)
 
 

@@ -8,26 +8,26 @@
   ``lightfield.json`` geometry sidecar.
 
 Images are numpy ``uint8`` arrays with row 0 at the top, as everywhere in ``renderer_sim``.
-Every file is written atomically: to a temporary file in the same directory, flushed to disk,
-then renamed over the target with :func:`os.replace`, so that a crash leaves the old file or
-the new one, never half of one (and at most a stray ``.*.tmp`` file, which the next write of
-the same file does not reuse).
+Every file is written atomically by :func:`labio.write_atomic`: to a temporary file in the
+same directory, flushed to disk, then renamed over the target with :func:`os.replace`, so that
+a crash leaves the old file or the new one, never half of one (and at most a stray ``.*.tmp``
+file, which the next write of the same file does not reuse). ``write_atomic`` is importable
+from here as before.
 """
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import json
 import math
 import os
-import tempfile
-from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, BinaryIO
+from typing import Any
 
 import numpy as np
 
+from labio import write_atomic
+from renderer_sim._errors import RendererFileNotFoundError, RendererInputError
 from renderer_sim.display import check_frame, encode_png
 from renderer_sim.lightfield import LightField, LightFieldGeometry
 from renderer_sim.mixed_reality.hpo import HPODisplay
@@ -53,48 +53,6 @@ LIGHTFIELD_VERSION = 1
 MANIFEST_FORMAT = "latency-lab.module-images"
 
 
-# ------------------------------------------------------------------------------ file helper
-_UMASK: int | None = None
-
-
-def _new_file_mode(path: Path) -> int:
-    """The mode a plain ``open(path, "w")`` would give (or the existing file's)."""
-    global _UMASK
-    try:
-        return os.stat(path).st_mode & 0o7777
-    except FileNotFoundError:
-        pass
-    if _UMASK is None:
-        _UMASK = os.umask(0o022)
-        os.umask(_UMASK)
-    return 0o666 & ~_UMASK
-
-
-def write_atomic(path: Path, data: bytes | Callable[[BinaryIO], object]) -> Path:
-    """Write ``path`` whole: a temp file in the same directory, fsync, then os.replace.
-
-    ``data`` is the bytes, or a function that writes the contents to the open binary file.
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            if callable(data):
-                data(f)
-            else:
-                f.write(data)
-            f.flush()
-            os.fchmod(f.fileno(), _new_file_mode(path))
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
-    return path
-
-
 def _json_default(o: Any) -> Any:
     if isinstance(o, np.generic):
         return o.item()
@@ -109,29 +67,31 @@ def _json_bytes(obj: Any, what: str) -> bytes:
     try:
         return (json.dumps(obj, indent=2, default=_json_default) + "\n").encode("utf-8")
     except (TypeError, ValueError) as e:
-        raise ValueError(f"{what} cannot be written as JSON ({e})") from None
+        raise RendererInputError(f"{what} cannot be written as JSON ({e})") from None
 
 
 # ----------------------------------------------------------------------------- images in
-def _module_stack(display: HPODisplay, module_images: Any) -> Sequence[np.ndarray]:
+def _module_stack(display: HPODisplay,
+                  module_images: Any) -> np.ndarray | list[np.ndarray]:
     """Validate N RGB module images of the display's size; returns them indexable."""
     want = (display.module_h, display.module_w, 3)
     if isinstance(module_images, np.ndarray):
         if module_images.shape != (display.n_modules, *want):
-            raise ValueError(f"module images must be {(display.n_modules, *want)} for display "
-                             f"{display.name!r}, got shape {module_images.shape}")
+            raise RendererInputError(
+                f"module images must be {(display.n_modules, *want)} for display "
+                f"{display.name!r}, got shape {module_images.shape}")
         if module_images.dtype != np.uint8:
-            raise ValueError(f"module images must be uint8, got {module_images.dtype}")
+            raise RendererInputError(f"module images must be uint8, got {module_images.dtype}")
         return module_images
     imgs = list(module_images)
     if len(imgs) != display.n_modules:
-        raise ValueError(f"display {display.name!r} has {display.n_modules} modules, got "
-                         f"{len(imgs)} module images")
+        raise RendererInputError(f"display {display.name!r} has {display.n_modules} modules, got "
+                                 f"{len(imgs)} module images")
     for k, im in enumerate(imgs):
         if not isinstance(im, np.ndarray) or im.dtype != np.uint8 or im.shape != want:
             got = (f"{im.dtype} {im.shape}" if isinstance(im, np.ndarray)
                    else type(im).__name__)
-            raise ValueError(f"module image {k} must be uint8 {want}, got {got}")
+            raise RendererInputError(f"module image {k} must be uint8 {want}, got {got}")
     return imgs
 
 
@@ -140,8 +100,9 @@ def _background(background: Any) -> np.ndarray:
     if bg.shape not in ((), (3,)) or bg.dtype.kind not in "iuf" or bg.dtype == np.bool_ \
             or not np.isfinite(bg).all() or (bg < 0).any() or (bg > 255).any() \
             or (np.rint(bg) != bg).any():
-        raise ValueError(f"background must be an integer 0..255 or an RGB triple of them, got "
-                         f"{background!r}")
+        raise RendererInputError(
+            f"background must be an integer 0..255 or an RGB triple of them, got "
+            f"{background!r}")
     return np.broadcast_to(bg.astype(np.uint8), (3,))
 
 
@@ -184,7 +145,7 @@ def observer_view(display: HPODisplay, module_images: Any, eye_x: float, *,
 # ----------------------------------------------------------------------------------- quilt
 def _positive_int(name: str, v: Any) -> int:
     if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < 1:
-        raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
+        raise RendererInputError(f"{name} must be an integer >= 1, got {v!r}")
     return int(v)
 
 
@@ -212,20 +173,21 @@ def quilt(views: Any, cols: int, rows: int) -> np.ndarray:
     vs = views if isinstance(views, np.ndarray) and views.ndim == 4 else list(views)
     n = len(vs)
     if n == 0:
-        raise ValueError("quilt needs at least one view")
+        raise RendererInputError("quilt needs at least one view")
     if n > cols * rows:
-        raise ValueError(f"{n} views do not fit a {cols}x{rows} quilt ({cols * rows} tiles)")
+        raise RendererInputError(
+            f"{n} views do not fit a {cols}x{rows} quilt ({cols * rows} tiles)")
     first = vs[0]
     if not (isinstance(first, np.ndarray) and first.ndim == 3 and first.shape[2] == 3):
-        raise ValueError(f"views must be (H, W, 3) uint8, got "
-                         f"{getattr(first, 'shape', type(first).__name__)}")
+        raise RendererInputError(f"views must be (H, W, 3) uint8, got "
+                                 f"{getattr(first, 'shape', type(first).__name__)}")
     h, w = first.shape[:2]
     out = np.zeros((rows * h, cols * w, 3), dtype=np.uint8)
     for i in range(n):
         v = vs[i]
         if not isinstance(v, np.ndarray) or v.dtype != np.uint8 or v.shape != (h, w, 3):
             got = f"{v.dtype} {v.shape}" if isinstance(v, np.ndarray) else type(v).__name__
-            raise ValueError(f"view {i} must be uint8 {(h, w, 3)} like view 0, got {got}")
+            raise RendererInputError(f"view {i} must be uint8 {(h, w, 3)} like view 0, got {got}")
         tc, tr = i % cols, i // cols
         top = (rows - 1 - tr) * h
         out[top:top + h, tc * w:(tc + 1) * w] = v
@@ -242,9 +204,9 @@ def quilt_name(stem: str, cols: int, rows: int, aspect: float) -> str:
     rows = _positive_int("rows", rows)
     if not (isinstance(aspect, int | float | np.floating) and math.isfinite(aspect)
             and aspect > 0):
-        raise ValueError(f"aspect must be finite and > 0, got {aspect!r}")
+        raise RendererInputError(f"aspect must be finite and > 0, got {aspect!r}")
     if not isinstance(stem, str) or not stem or "/" in stem or os.sep in stem:
-        raise ValueError(f"stem must be a non-empty file name without '/', got {stem!r}")
+        raise RendererInputError(f"stem must be a non-empty file name without '/', got {stem!r}")
     return f"{stem}_qs{cols}x{rows}a{float(aspect):.4g}.png"
 
 
@@ -291,24 +253,27 @@ def write_module_images(out_dir: str | os.PathLike[str], images: Any, *,
     """
     frames = [check_frame(f) for f in images]
     if not frames:
-        raise ValueError("no module images to write")
+        raise RendererInputError("no module images to write")
     ks = list(range(len(frames))) if modules is None else [int(k) for k in modules]
     if len(ks) != len(frames) or len(set(ks)) != len(ks) or min(ks) < 0:
-        raise ValueError(f"modules must be {len(frames)} distinct numbers >= 0, one per image")
+        raise RendererInputError(
+            f"modules must be {len(frames)} distinct numbers >= 0, one per image")
     if display is not None:
         if modules is not None and max(ks) >= display.n_modules:
-            raise ValueError(f"display {display.name!r} has modules 0-{display.n_modules - 1}, "
-                             f"got module {max(ks)}")
+            raise RendererInputError(
+                f"display {display.name!r} has modules 0-{display.n_modules - 1}, "
+                f"got module {max(ks)}")
         if modules is None and len(frames) != display.n_modules:
-            raise ValueError(f"display {display.name!r} has {display.n_modules} modules, got "
-                             f"{len(frames)} images")
+            raise RendererInputError(
+                f"display {display.name!r} has {display.n_modules} modules, got "
+                f"{len(frames)} images")
         for k, f in enumerate(frames):
             if f.shape[:2] != (display.module_h, display.module_w):
-                raise ValueError(f"module image {k} is {f.shape[:2]} (H, W); display "
-                                 f"{display.name!r} modules are "
-                                 f"{(display.module_h, display.module_w)}")
+                raise RendererInputError(f"module image {k} is {f.shape[:2]} (H, W); display "
+                                         f"{display.name!r} modules are "
+                                         f"{(display.module_h, display.module_w)}")
     if extra is not None and not isinstance(extra, dict):
-        raise ValueError(f"extra must be a dict, got {type(extra).__name__}")
+        raise RendererInputError(f"extra must be a dict, got {type(extra).__name__}")
     out = Path(out_dir)
     n_all = display.n_modules if display is not None else max(ks) + 1
     digits = max(3, len(str(n_all - 1)))
@@ -356,8 +321,8 @@ def save_lightfield(out_dir: str | os.PathLike[str], data: np.ndarray,
         the ``.npy`` first.
     """
     if not isinstance(geometry, LightFieldGeometry):
-        raise ValueError(f"geometry must be a LightFieldGeometry, got "
-                         f"{type(geometry).__name__}")
+        raise RendererInputError(f"geometry must be a LightFieldGeometry, got "
+                                 f"{type(geometry).__name__}")
     lf = LightField(np.asarray(data), geometry)  # validates dtype, shape and the geometry
     fields: dict[str, Any] = {"format": LIGHTFIELD_FORMAT, "version": LIGHTFIELD_VERSION}
     for f in dataclasses.fields(LightFieldGeometry):
@@ -375,28 +340,28 @@ def _sidecar_geometry(path: Path) -> LightFieldGeometry:
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
-        raise ValueError(f"{path}: missing light-field sidecar (the geometry of the .npy "
-                         "next to it)") from None
+        raise RendererInputError(f"{path}: missing light-field sidecar (the geometry of the .npy "
+                                 "next to it)") from None
     except (OSError, UnicodeDecodeError) as e:
-        raise ValueError(f"{path}: cannot read the light-field sidecar ({e})") from None
+        raise RendererInputError(f"{path}: cannot read the light-field sidecar ({e})") from None
     try:
         doc = json.loads(text)
     except json.JSONDecodeError as e:
-        raise ValueError(f"{path}: not valid JSON ({e})") from None
+        raise RendererInputError(f"{path}: not valid JSON ({e})") from None
     if not isinstance(doc, dict):
-        raise ValueError(f"{path}: the sidecar must be a JSON object, got "
-                         f"{type(doc).__name__}")
+        raise RendererInputError(f"{path}: the sidecar must be a JSON object, got "
+                                 f"{type(doc).__name__}")
     if doc.get("format") != LIGHTFIELD_FORMAT:
-        raise ValueError(f"{path}: field 'format' is {doc.get('format')!r}, expected "
-                         f"{LIGHTFIELD_FORMAT!r}")
+        raise RendererInputError(f"{path}: field 'format' is {doc.get('format')!r}, expected "
+                                 f"{LIGHTFIELD_FORMAT!r}")
     ver = doc.get("version")
     if isinstance(ver, bool) or not isinstance(ver, int) or not 1 <= ver <= LIGHTFIELD_VERSION:
-        raise ValueError(f"{path}: field 'version' is {ver!r}; this reader reads "
-                         f"1..{LIGHTFIELD_VERSION}")
+        raise RendererInputError(f"{path}: field 'version' is {ver!r}; this reader reads "
+                                 f"1..{LIGHTFIELD_VERSION}")
     kwargs: dict[str, Any] = {}
     for f in dataclasses.fields(LightFieldGeometry):
         if f.name not in doc:
-            raise ValueError(f"{path}: missing field {f.name!r}")
+            raise RendererInputError(f"{path}: missing field {f.name!r}")
         v = doc[f.name]
         if f.name in _INT_FIELDS:
             ok = isinstance(v, int) and not isinstance(v, bool)
@@ -406,12 +371,12 @@ def _sidecar_geometry(path: Path) -> LightFieldGeometry:
                 v is None and f.name == "capture_x0_m")
             kind = "a number" if f.name != "capture_x0_m" else "a number or null"
         if not ok:
-            raise ValueError(f"{path}: field {f.name!r} must be {kind}, got {v!r}")
+            raise RendererInputError(f"{path}: field {f.name!r} must be {kind}, got {v!r}")
         kwargs[f.name] = v
     try:
         return LightFieldGeometry(**kwargs)
     except ValueError as e:
-        raise ValueError(f"{path}: {e}") from None
+        raise RendererInputError(f"{path}: {e}") from None
 
 
 def load_lightfield(path_or_dir: str | os.PathLike[str], *, mmap: bool = True) -> LightField:
@@ -443,12 +408,13 @@ def load_lightfield(path_or_dir: str | os.PathLike[str], *, mmap: bool = True) -
         npy = p
     sidecar = npy.with_suffix(".json")
     if not npy.exists():
-        raise FileNotFoundError(f"{npy}: no such light-field file")
+        raise RendererFileNotFoundError(f"{npy}: no such light-field file")
     geometry = _sidecar_geometry(sidecar)
     lf = LightField.from_npy(npy, None, mmap=mmap)
     n, h, w = lf.data.shape[:3]
     if (geometry.n_views, geometry.height_px, geometry.width_px) != (n, h, w):
-        raise ValueError(f"{sidecar}: fields n_views, height_px, width_px = "
-                         f"{geometry.n_views}, {geometry.height_px}, {geometry.width_px} do "
-                         f"not match the views of {npy.name}, shape {lf.data.shape}")
+        raise RendererInputError(
+            f"{sidecar}: fields n_views, height_px, width_px = "
+            f"{geometry.n_views}, {geometry.height_px}, {geometry.width_px} do "
+            f"not match the views of {npy.name}, shape {lf.data.shape}")
     return LightField(lf.data, geometry, name=npy.parent.name or npy.name)

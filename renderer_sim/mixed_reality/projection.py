@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from renderer_sim._errors import RendererInputError
 from renderer_sim.mixed_reality.hpo import HPODisplay
 
 __all__ = ["clip_coords", "edge_error_px", "project_exact"]
@@ -31,7 +32,7 @@ __all__ = ["clip_coords", "edge_error_px", "project_exact"]
 
 def _module(display: HPODisplay, module: int) -> np.ndarray:
     if not 0 <= int(module) < display.n_modules:
-        raise ValueError(f"module must be in [0, {display.n_modules}), got {module!r}")
+        raise RendererInputError(f"module must be in [0, {display.n_modules}), got {module!r}")
     return display.module_positions()[int(module)]
 
 
@@ -51,7 +52,7 @@ def project_exact(display: HPODisplay, module: int, points: np.ndarray) -> np.nd
     x = np.asarray(points, dtype=np.float64)
     z = x[..., 2]
     if np.any(z <= p[2]) or np.any(z >= display.observer_d_m):
-        raise ValueError("points must lie between the module line and the observer line")
+        raise RendererInputError("points must lie between the module line and the observer line")
     sx = p[0] + (x[..., 0] - p[0]) * (-p[2]) / (z - p[2])
     h, d = display.observer_h_m, display.observer_d_m
     sy = h + (x[..., 1] - h) * d / (d - z)
@@ -75,7 +76,7 @@ def edge_error_px(display: HPODisplay, module: int, a: np.ndarray, b: np.ndarray
     a = np.atleast_2d(np.asarray(a, dtype=np.float64))
     b = np.atleast_2d(np.asarray(b, dtype=np.float64))
     if a.shape != b.shape or a.shape[-1] != 3:
-        raise ValueError("a and b must both be (E, 3)")
+        raise RendererInputError("a and b must both be (E, 3)")
     t = np.linspace(0.0, 1.0, samples)[:, None, None]
     pts = (1 - t) * a[None] + t * b[None]  # (S, E, 3)
     exact = project_exact(display, module, pts)

@@ -22,19 +22,28 @@ against the reference.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from renderer_sim._errors import RendererInputError
+from renderer_sim.mixed_reality.gl import (
+    GLUnavailable,
+    bind_default_framebuffer,
+    create_context,
+    quad_buffer,
+    write_uniform_arrays,
+)
 from renderer_sim.mixed_reality.hpo import HPODisplay
 
+if TYPE_CHECKING:
+    import moderngl
+
+# GLUnavailable and create_context live in .gl; they are importable from here as before.
 __all__ = ["GLUnavailable", "Scene", "Sphere", "create_context", "module_rays",
            "trace_gl", "trace_reference"]
 
 MAX_SPHERES = 8
-
-
-class GLUnavailable(RuntimeError):
-    """No headless OpenGL context could be made (names the Debian packages it needs)."""
 
 
 @dataclass(frozen=True)
@@ -60,14 +69,14 @@ class Scene:
 
     def __post_init__(self) -> None:
         if len(self.spheres) > MAX_SPHERES:
-            raise ValueError(f"at most {MAX_SPHERES} spheres, got {len(self.spheres)}")
+            raise RendererInputError(f"at most {MAX_SPHERES} spheres, got {len(self.spheres)}")
         for s in self.spheres:
             if not s.radius > 0:
-                raise ValueError(f"a sphere's radius must be > 0, got {s.radius!r}")
+                raise RendererInputError(f"a sphere's radius must be > 0, got {s.radius!r}")
         light = np.asarray(self.light_dir, dtype=np.float64)
         n = float(np.linalg.norm(light))
         if not n > 0:
-            raise ValueError("light_dir must be a non-zero vector")
+            raise RendererInputError("light_dir must be a non-zero vector")
         object.__setattr__(self, "_l", light / n)
 
 
@@ -133,20 +142,6 @@ def trace_reference(origins: np.ndarray, dirs: np.ndarray, scene: Scene) -> np.n
     col = albedo * (scene.ambient + np.maximum(ndl, 0.0))[:, None] + specular[:, None]
     col = np.where(hit_any[:, None], col, np.asarray(scene.background, dtype=np.float64))
     return col.reshape(shape + (3,))
-
-
-def create_context():
-    """A headless moderngl context through EGL (Mesa llvmpipe here, the driver on a GPU)."""
-    try:
-        import moderngl
-    except ImportError as e:  # pragma: no cover - moderngl comes with the window extra
-        raise GLUnavailable("moderngl is not installed: pip install 'latency-lab[window]'") \
-            from e
-    try:
-        return moderngl.create_standalone_context(backend="egl", require=330)
-    except Exception as e:
-        raise GLUnavailable(f"no headless OpenGL 3.3 context through EGL ({e}); on Debian "
-                            f"install libegl1, libegl-mesa0 and libgl1-mesa-dri") from None
 
 
 _VS = """
@@ -215,7 +210,8 @@ void main() {
 """
 
 
-def trace_gl(display: HPODisplay, module: int, scene: Scene, *, ctx=None) -> np.ndarray:
+def trace_gl(display: HPODisplay, module: int, scene: Scene, *,
+             ctx: moderngl.Context | None = None) -> np.ndarray:
     """:func:`trace_reference` for one module on the GPU: (H, W, 3) float32 linear RGB.
 
     Row 0 is the module image's top row, as in :meth:`HPODisplay.ray_lut`.
@@ -229,7 +225,7 @@ def trace_gl(display: HPODisplay, module: int, scene: Scene, *, ctx=None) -> np.
         t_ox = ctx.texture((w, h), 1, np.ascontiguousarray(ox[::-1]).tobytes(), dtype="f4")
         t_d = ctx.texture((w, h), 3, np.ascontiguousarray(d[::-1]).tobytes(), dtype="f4")
         prog = ctx.program(vertex_shader=_VS, fragment_shader=_FS % {"n": MAX_SPHERES})
-        quad = ctx.buffer(np.array([-1, -1, 1, -1, -1, 1, 1, 1], dtype="f4").tobytes())
+        quad = quad_buffer(ctx)
         vao = ctx.vertex_array(prog, [(quad, "2f", "pos")])
         out = ctx.texture((w, h), 4, dtype="f4")
         fbo = ctx.framebuffer(color_attachments=[out])
@@ -246,9 +242,8 @@ def trace_gl(display: HPODisplay, module: int, scene: Scene, *, ctx=None) -> np.
         prog["obs_d"] = float(display.observer_d_m)
         prog["n_spheres"] = len(scene.spheres)
         if scene.spheres:
-            prog["spheres"].write(sp.tobytes())
-            prog["sph_albedo"].write(al.tobytes())
-            prog["sph_spec"].write(ss.tobytes())
+            write_uniform_arrays(prog, {"spheres": sp, "sph_albedo": al, "sph_spec": ss},
+                                 frozenset(prog))
         prog["has_floor"] = int(scene.floor_y is not None)
         prog["floor_y"] = float(scene.floor_y or 0.0)
         prog["floor_albedo"] = tuple(float(v) for v in scene.floor_albedo)
@@ -261,7 +256,7 @@ def trace_gl(display: HPODisplay, module: int, scene: Scene, *, ctx=None) -> np.
         t_d.use(1)
         vao.render(ctx.TRIANGLE_STRIP)
         img = np.frombuffer(fbo.read(components=4, dtype="f4"), dtype="f4").reshape(h, w, 4)
-        ctx.detect_framebuffer(0).use()  # moderngl would re-bind the released one later
+        bind_default_framebuffer(ctx)  # moderngl would re-bind the released one later
         for obj in (vao, quad, prog, fbo, out, t_ox, t_d):
             obj.release()
         return img[::-1, :, :3].copy()

@@ -20,7 +20,14 @@ import numpy as np
 from numba import njit, prange
 
 from renderer_sim.mixed_reality._sampling import bilinear
+from renderer_sim.mixed_reality.camera import (
+    CameraFeed,
+    camera_uv,
+    open_camera,
+    sample_image_bilinear,
+)
 from renderer_sim.mixed_reality.colour import reinhard, srgb_decode, to_srgb8
+from renderer_sim.mixed_reality.environment import get_probe, sample_cube
 from renderer_sim.mixed_reality.hpo import HPODisplay
 from renderer_sim.mixed_reality.raytrace import module_rays
 from renderer_sim.mixed_reality.scene import MRScene, normal_map_image
@@ -137,7 +144,7 @@ class ReferenceTracer:
         Overrides the scene's camera source (used only when a material reflects).
     """
 
-    def __init__(self, scene: MRScene, display: HPODisplay, *, camera=None):
+    def __init__(self, scene: MRScene, display: HPODisplay, *, camera: CameraFeed | None = None):
         self.scene = sc = scene.fitted(display)
         tris, normals, uvs, tangents, obj_of = [], [], [], [], []
         starts, ends, los, his = [], [], [], []
@@ -171,18 +178,16 @@ class ReferenceTracer:
         self.obj_hi = np.asarray(his)
         self.all_on = np.ones(len(sc.objects), dtype=bool)
         self.casters = np.array([o.cast_shadows for o in sc.objects])
-        self.env = None
-        if sc.has_probe and (sc.reflective or sc.has_skybox):
-            from renderer_sim.mixed_reality.environment import get_probe
-
-            self.env = get_probe(sc.environment.probe).astype(np.float32)
-        self.feed = None
+        self.env: np.ndarray | None = None
+        probe = sc.environment.probe  # has_probe: not None
+        if probe is not None and (sc.reflective or sc.has_skybox):
+            self.env = get_probe(probe).astype(np.float32)
+        self.feed: CameraFeed | None = None
         self._own_feed = False
-        if sc.uses_camera:
+        source = sc.camera.source  # uses_camera: not None
+        if sc.uses_camera and source is not None:
             if camera is None:
-                from renderer_sim.mixed_reality.camera import open_camera
-
-                camera = open_camera(sc.camera.source)
+                camera = open_camera(source)
                 self._own_feed = True
             self.feed = camera
         self.normal_maps = {o.material.normal_map: normal_map_image(o.material.normal_map,
@@ -201,14 +206,10 @@ class ReferenceTracer:
     def _environment(self, r: np.ndarray, cam_img: np.ndarray | None) -> np.ndarray:
         sc = self.scene
         if self.env is not None:
-            from renderer_sim.mixed_reality.environment import sample_cube
-
             e = sample_cube(self.env, r) * sc.environment.intensity
         else:
             e = np.broadcast_to(np.asarray(sc.background, dtype=np.float64), r.shape).copy()
         if cam_img is not None:
-            from renderer_sim.mixed_reality.camera import camera_uv, sample_image_bilinear
-
             h, w = cam_img.shape[:2]
             u, v, wt = camera_uv(r, sc.camera.fov_deg, w / h)
             cam = srgb_decode(sample_image_bilinear(cam_img, u, v)) * sc.camera.gain
@@ -224,9 +225,7 @@ class ReferenceTracer:
         t, tri, bu, bv = self._hits(o, d, np.full(o.shape[0], np.inf), self.all_on, False)
         hit = tri >= 0
         out = np.empty((o.shape[0], 3))
-        if sc.has_skybox:
-            from renderer_sim.mixed_reality.environment import sample_cube
-
+        if sc.has_skybox and self.env is not None:  # a skybox: the probe is loaded
             out[~hit] = sample_cube(self.env, d[~hit]) * sc.environment.intensity
         else:
             out[~hit] = np.asarray(sc.background, dtype=np.float64)

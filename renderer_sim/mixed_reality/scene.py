@@ -70,6 +70,10 @@ from typing import Any
 
 import numpy as np
 
+from renderer_sim._errors import RendererFileNotFoundError, RendererInputError
+from renderer_sim.display import read_png
+from renderer_sim.mixed_reality.environment import PROBES
+from renderer_sim.mixed_reality.hpo import HPODisplay
 from renderer_sim.mixed_reality.mesh import PRIMITIVES, Mesh, load_mesh_file, make_primitive
 
 __all__ = ["BUILTIN_SCENES", "NORMAL_MAPS", "CameraSpec", "Environment", "Light", "MRScene",
@@ -193,7 +197,7 @@ class MRScene:
         hi = np.max([o.mesh.bounds()[1] for o in self.objects], axis=0)
         return lo, hi
 
-    def fit_scale(self, display) -> float:
+    def fit_scale(self, display: HPODisplay) -> float:
         """The uniform scale that fits the scene to an :class:`HPODisplay`: the ratio of the
         screen widths, reduced where the scaled scene would reach beyond 85 % of the depth
         between the screen and the modules (or the observer line)."""
@@ -205,7 +209,7 @@ class MRScene:
             s = min(s, 0.85 * display.observer_d_m / hi[2])
         return s
 
-    def fitted(self, display) -> MRScene:
+    def fitted(self, display: HPODisplay) -> MRScene:
         """The scene scaled by :meth:`fit_scale` for ``display``."""
         return self.scaled(self.screen_w_m * self.fit_scale(display))
 
@@ -215,12 +219,16 @@ class MRScene:
         if s == 1.0:
             return self
         objs = tuple(replace(o, mesh=o.mesh.transformed(scale=s)) for o in self.objects)
-        lights = tuple(replace(lt, position=tuple(float(v) * s for v in lt.position),
+        lights = tuple(replace(lt, position=_scaled3(lt.position, s),
                                intensity=lt.intensity * (s * s if lt.type != "directional"
                                                          else 1.0))
                        for lt in self.lights)
         return replace(self, objects=objs, lights=lights, screen_w_m=float(screen_w_m),
                        tessellation_m=self.tessellation_m * s)
+
+
+def _scaled3(v: tuple[float, float, float], s: float) -> tuple[float, float, float]:
+    return float(v[0]) * s, float(v[1]) * s, float(v[2]) * s
 
 
 # -- normal maps ------------------------------------------------------------------------------
@@ -247,16 +255,14 @@ def normal_map_image(spec: str, base_dir: str = ".", size: int = 256) -> np.ndar
         return np.rint((n * 0.5 + 0.5) * 255).astype(np.uint8)
     path = spec if os.path.isabs(spec) else os.path.join(base_dir, spec)
     if not os.path.isfile(path):
-        raise FileNotFoundError(f"{path}: no such normal map (built-in maps: "
-                                f"{', '.join(NORMAL_MAPS)})")
-    from renderer_sim.display import read_png
-
+        raise RendererFileNotFoundError(f"{path}: no such normal map (built-in maps: "
+                                        f"{', '.join(NORMAL_MAPS)})")
     try:
         img = read_png(path)
     except Exception as e:
-        raise ValueError(f"{path}: not a readable PNG normal map ({e})") from None
+        raise RendererInputError(f"{path}: not a readable PNG normal map ({e})") from None
     if img.ndim != 3 or img.shape[2] < 3:
-        raise ValueError(f"{path}: a normal map must be an RGB image")
+        raise RendererInputError(f"{path}: a normal map must be an RGB image")
     return np.ascontiguousarray(img[..., :3])
 
 
@@ -277,8 +283,9 @@ class _Ctx:
     def __init__(self, source: str):
         self.source = source
 
-    def err(self, where: str, msg: str) -> ValueError:
-        return ValueError(f"{self.source}: {where}: {msg}" if where else f"{self.source}: {msg}")
+    def err(self, where: str, msg: str) -> RendererInputError:
+        return RendererInputError(f"{self.source}: {where}: {msg}" if where
+                                  else f"{self.source}: {msg}")
 
     def table(self, v: Any, where: str, allowed: set[str]) -> dict:
         if not isinstance(v, dict):
@@ -303,10 +310,10 @@ class _Ctx:
              nonzero: bool = False) -> tuple[float, float, float]:
         if not isinstance(v, list | tuple) or len(v) != 3:
             raise self.err(where, f"must be a list of 3 numbers, got {v!r}")
-        out = tuple(self.number(x, where, lo=0.0 if nonneg else None) for x in v)
-        if nonzero and not any(out):
+        x, y, z = (self.number(c, where, lo=0.0 if nonneg else None) for c in v)
+        if nonzero and not (x or y or z):
             raise self.err(where, "must be a non-zero vector")
-        return out  # type: ignore[return-value]
+        return x, y, z
 
     def boolean(self, v: Any, where: str) -> bool:
         if not isinstance(v, bool):
@@ -345,14 +352,12 @@ def parse_scene(data: dict, *, source: str = "<scene>", base_dir: str = ".") -> 
         env = Environment()
         if "probe" in e:
             probe = c.string(e["probe"], "environment.probe")
-            from renderer_sim.mixed_reality import environment as envmod
-
-            if probe not in envmod.PROBES:
+            if probe not in PROBES:
                 path = probe if os.path.isabs(probe) else os.path.join(base_dir, probe)
                 if not os.path.isfile(path):
-                    raise FileNotFoundError(
+                    raise RendererFileNotFoundError(
                         f"{source}: environment.probe: {path}: no such light-probe file "
-                        f"(built-in probes: {', '.join(envmod.PROBES)})")
+                        f"(built-in probes: {', '.join(PROBES)})")
                 probe = path
             env = replace(env, probe=probe)
         if "intensity" in e:
@@ -400,8 +405,9 @@ def parse_scene(data: dict, *, source: str = "<scene>", base_dir: str = ".") -> 
             if nm not in NORMAL_MAPS:
                 path = nm if os.path.isabs(nm) else os.path.join(base_dir, nm)
                 if not os.path.isfile(path):
-                    raise FileNotFoundError(f"{source}: {where}.normal_map: {path}: no such "
-                                            f"file (built-in maps: {', '.join(NORMAL_MAPS)})")
+                    raise RendererFileNotFoundError(
+                        f"{source}: {where}.normal_map: {path}: no such "
+                        f"file (built-in maps: {', '.join(NORMAL_MAPS)})")
                 nm = path
             mat = replace(mat, normal_map=nm)
         materials[mname] = mat
@@ -428,14 +434,15 @@ def parse_scene(data: dict, *, source: str = "<scene>", base_dir: str = ".") -> 
                 raise c.err(f"{where}.params", "only primitives take params")
             path = mesh_spec if os.path.isabs(mesh_spec) else os.path.join(base_dir, mesh_spec)
             if not os.path.isfile(path):
-                raise FileNotFoundError(f"{source}: {where}.mesh: {path}: no such mesh file "
-                                        f"(primitives: {', '.join(PRIMITIVES)})")
+                raise RendererFileNotFoundError(
+                    f"{source}: {where}.mesh: {path}: no such mesh file "
+                    f"(primitives: {', '.join(PRIMITIVES)})")
             mesh = load_mesh_file(path)
         pos = c.vec3(o.get("position", [0, 0, 0]), f"{where}.position")
         rot = c.vec3(o.get("rotation_deg", [0, 0, 0]), f"{where}.rotation_deg")
         sc = o.get("scale", 1.0)
         if isinstance(sc, list):
-            scale: Any = c.vec3(sc, f"{where}.scale")
+            scale: float | tuple[float, float, float] = c.vec3(sc, f"{where}.scale")
         else:
             scale = c.number(sc, f"{where}.scale")
         if not np.all(np.asarray(scale, dtype=float) != 0):
@@ -483,8 +490,9 @@ def parse_scene(data: dict, *, source: str = "<scene>", base_dir: str = ".") -> 
             if k in lt:
                 if kind != "spot":
                     raise c.err(f"{where}.{k}", "only spot lights have a cone")
-                light = replace(light, **{k: c.number(lt[k], f"{where}.{k}", lo=0.0,
-                                                      hi=89.0)})
+                deg = c.number(lt[k], f"{where}.{k}", lo=0.0, hi=89.0)
+                light = (replace(light, inner_deg=deg) if k == "inner_deg"
+                         else replace(light, outer_deg=deg))
         if light.type == "spot" and not light.inner_deg < light.outer_deg:
             raise c.err(where, "inner_deg must be less than outer_deg")
         if "shadows" in lt:
@@ -503,8 +511,9 @@ def load_scene(spec: str | os.PathLike[str]) -> MRScene:
     if s in BUILTIN_SCENES:
         return parse_scene(BUILTIN_SCENES[s], source=f"built-in scene {s!r}")
     if not os.path.isfile(s):
-        raise FileNotFoundError(f"{s}: no such scene file, and no built-in scene of that name "
-                                f"(built-in: {', '.join(BUILTIN_SCENES)})")
+        raise RendererFileNotFoundError(
+            f"{s}: no such scene file, and no built-in scene of that name "
+            f"(built-in: {', '.join(BUILTIN_SCENES)})")
     ext = os.path.splitext(s)[1].lower()
     try:
         if ext == ".toml":
@@ -514,13 +523,13 @@ def load_scene(spec: str | os.PathLike[str]) -> MRScene:
             with open(s, encoding="utf-8") as f:
                 data = json.load(f)
         else:
-            raise ValueError(f"{s}: a scene file must end in .toml or .json")
+            raise RendererInputError(f"{s}: a scene file must end in .toml or .json")
     except tomllib.TOMLDecodeError as e:
-        raise ValueError(f"{s}: not valid TOML ({e})") from None
+        raise RendererInputError(f"{s}: not valid TOML ({e})") from None
     except json.JSONDecodeError as e:
-        raise ValueError(f"{s}: not valid JSON (line {e.lineno}: {e.msg})") from None
+        raise RendererInputError(f"{s}: not valid JSON (line {e.lineno}: {e.msg})") from None
     except UnicodeDecodeError as e:
-        raise ValueError(f"{s}: not a text file ({e.reason})") from None
+        raise RendererInputError(f"{s}: not a text file ({e.reason})") from None
     return parse_scene(data, source=s, base_dir=os.path.dirname(os.path.abspath(s)))
 
 
