@@ -129,6 +129,12 @@ if HAVE_NUMBA:
         b = np.int64(lf[p + hw])
         return np.uint8((a * (wmax - w) + b * w + half) >> weight_bits)
 
+    @njit(cache=True, inline="always")
+    def _line_offsets(row, line, chan, wv, row_stride, x_off, nch):
+        """Flat offsets of a raster line's first drawn pixel: in a view of ``lf`` (the row
+        ``row`` of view ``i`` starts at i*hw + base) and in ``out`` (channel ``chan``)."""
+        return uint64(row * wv), uint64(line * row_stride + x_off * nch + chan)
+
     @njit(parallel=True, cache=True)
     def _render_lines_numba(lf, n, hw, wv, out, row_stride, nch, lines_y, rows, s0, ds, chan,
                             x_off, xa, xb, frac_bits, weight_bits, nearest):
@@ -143,8 +149,7 @@ if HAVE_NUMBA:
         uhw = uint64(hw)
         unch = uint64(nch)
         for k in prange(m):
-            base = uint64(rows[k] * wv)
-            ob = uint64(lines_y[k] * row_stride + x_off * nch + chan[k])
+            base, ob = _line_offsets(rows[k], lines_y[k], chan[k], wv, row_stride, x_off, nch)
             d = ds[k]
             s_first = s0[k] + xa * d
             s_last = s0[k] + (xb - 1) * d
@@ -183,8 +188,7 @@ if HAVE_NUMBA:
         uhw = uint64(hw)
         unch = uint64(nch)
         for k in prange(m):
-            base = uint64(rows[k] * wv)
-            ob = uint64(lines_y[k] * row_stride + x_off * nch + chan[k])
+            base, ob = _line_offsets(rows[k], lines_y[k], chan[k], wv, row_stride, x_off, nch)
             cnt = 0
             for j in range(xb - xa):
                 s = s_all[k, j]
