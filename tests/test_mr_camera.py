@@ -8,7 +8,6 @@ import sys
 import numpy as np
 import pytest
 
-from renderer_sim.display import VideoWriter
 from renderer_sim.mixed_reality.camera import (
     CAMERA_GLSL,
     CameraFeed,
@@ -20,6 +19,7 @@ from renderer_sim.mixed_reality.camera import (
     sample_image_bilinear,
 )
 from renderer_sim.mixed_reality.gl import GLUnavailable, create_context
+from renderer_sim.video import VideoWriter
 
 HAVE_FFMPEG = importlib.util.find_spec("imageio_ffmpeg") is not None
 needs_ffmpeg = pytest.mark.skipif(not HAVE_FFMPEG, reason="imageio-ffmpeg is not installed")

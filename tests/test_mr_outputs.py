@@ -9,7 +9,7 @@ import os
 import numpy as np
 import pytest
 
-from renderer_sim.display import read_png
+from renderer_sim.images import read_png
 from renderer_sim.lightfield import LightField, LightFieldGeometry
 from renderer_sim.mixed_reality import HPODisplay, get_display, outputs
 from renderer_sim.mixed_reality.outputs import (

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from renderer_sim.display import encode_png, read_png
+from renderer_sim.images import encode_png, read_png
 from renderer_sim.mixed_reality.colour import SRGB_GLSL, psnr, srgb_decode, srgb_encode, to_srgb8
 from renderer_sim.mixed_reality.hpo import HPODisplay, get_display
 from renderer_sim.mixed_reality.raster import Renderer

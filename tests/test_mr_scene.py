@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from renderer_sim.display import encode_png
+from renderer_sim.images import encode_png
 from renderer_sim.mixed_reality.hpo import get_display
 from renderer_sim.mixed_reality.scene import (
     BUILTIN_SCENES,

@@ -54,8 +54,8 @@ import numpy as np
 
 from renderer_sim._errors import RendererFileNotFoundError, RendererInputError, SetupError
 from renderer_sim._optional import VIDEO_HINT
-from renderer_sim.display import read_video_frames
 from renderer_sim.mixed_reality._sampling import bilinear
+from renderer_sim.video import read_video_frames
 
 __all__ = ["CAMERA_GLSL", "CameraFeed", "SyntheticCamera", "VideoCamera", "WebcamCamera",
            "camera_uv", "open_camera", "sample_image_bilinear"]

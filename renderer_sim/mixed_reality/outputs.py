@@ -28,7 +28,8 @@ import numpy as np
 
 from labio import write_atomic
 from renderer_sim._errors import RendererFileNotFoundError, RendererInputError
-from renderer_sim.display import check_frame, encode_png
+from renderer_sim.frames import check_frame
+from renderer_sim.images import encode_png
 from renderer_sim.lightfield import LightField, LightFieldGeometry
 from renderer_sim.mixed_reality.hpo import HPODisplay
 
@@ -219,7 +220,7 @@ def write_module_images(out_dir: str | os.PathLike[str], images: Any, *,
 
     Files are ``module_000.png``, ``module_001.png``, ... (zero-padded to at least three
     digits, more when there are over 1000 modules), encoded by
-    :func:`renderer_sim.display.encode_png`, each written atomically; ``manifest.json`` is
+    :func:`renderer_sim.images.encode_png`, each written atomically; ``manifest.json`` is
     written last, so that its presence means every PNG it lists is complete. Files of an
     earlier run that this one does not list (e.g. more modules) are left alone.
 
@@ -228,7 +229,7 @@ def write_module_images(out_dir: str | os.PathLike[str], images: Any, *,
     out_dir : str or path-like
         Created, with its parents, if missing.
     images : (N, H, W, 3) or (N, H, W) uint8 ndarray, or sequence of frames
-        One frame per module (any valid :func:`~renderer_sim.display.check_frame`), row 0 at
+        One frame per module (any valid :func:`~renderer_sim.frames.check_frame`), row 0 at
         the top.
     display : HPODisplay, optional
         When given, there must be ``n_modules`` images of ``module_h x module_w``, and the

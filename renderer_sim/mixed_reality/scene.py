@@ -71,7 +71,7 @@ from typing import Any
 import numpy as np
 
 from renderer_sim._errors import RendererFileNotFoundError, RendererInputError
-from renderer_sim.display import read_png
+from renderer_sim.images import read_png
 from renderer_sim.mixed_reality.environment import PROBES
 from renderer_sim.mixed_reality.hpo import HPODisplay
 from renderer_sim.mixed_reality.mesh import PRIMITIVES, Mesh, load_mesh_file, make_primitive
