@@ -184,6 +184,7 @@ class Window:
         self._key_callbacks: list[Callable[[str, int], object]] = []
         self._closed = False
         self._count = 0
+        # pyglet's window and moderngl's objects: imported at run time, untyped to mypy.
         self._win: Any = None
         self._queries: Any = None
         self._texture: Any = None
