@@ -113,7 +113,7 @@ def pytest_addoption(parser):
 def gl_ctx():
     """A headless OpenGL context (EGL; Mesa llvmpipe on these machines), checked for GL
     errors when the module's tests are done."""
-    from renderer_sim.mixed_reality.raytrace import GLUnavailable, create_context
+    from renderer_sim.mixed_reality.gl import GLUnavailable, create_context
 
     try:
         ctx = create_context()
