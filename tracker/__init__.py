@@ -11,6 +11,9 @@ The data flow is ``source -> Samples (t_ns, counts) -> Rig.eyes_from_counts -> D
 * :mod:`tracker.hci` and :mod:`tracker.stream` are the two serial framings (pure: bytes in,
   frames out); :mod:`tracker.emulator` plays a device speaking either;
 * :mod:`tracker.trace` reads and writes the versioned trace-file format.
+
+Every error the package raises on purpose is a :class:`TrackerError`; one about the caller's
+input is also the builtin a caller expects (``ValueError``, ``FileNotFoundError``, ...).
 """
 
 from tracker._errors import (
@@ -20,6 +23,9 @@ from tracker._errors import (
     SourceURLError,
     TraceFormatError,
     TrackerError,
+    TrackerFileExistsError,
+    TrackerFileNotFoundError,
+    TrackerInputError,
 )
 from tracker.arm import MICROSCRIBE_3DX, ArmModel, HeadMount, Rig
 from tracker.delay import Delayed, DelayLine
@@ -64,6 +70,9 @@ __all__ = [
     "TraceFormatError",
     "TraceWriter",
     "TrackerError",
+    "TrackerFileExistsError",
+    "TrackerFileNotFoundError",
+    "TrackerInputError",
     "open_source",
     "parse_source_url",
     "read_trace",

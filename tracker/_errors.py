@@ -1,9 +1,10 @@
 """Exceptions raised by the tracker package.
 
 Library code raises; only the CLI chooses exit codes. Errors that mean "the input you gave is
-wrong" (a bad URL, a malformed trace, a missing port) derive from ``ValueError`` or ``OSError``
-as well as ``TrackerError``, so callers can catch them by meaning. Each message names the file,
-line, field or URL that is at fault.
+wrong" (a bad URL, a malformed trace, a missing port, a parameter out of range) derive from
+the builtin a caller expects (``ValueError``, ``FileNotFoundError``, ``FileExistsError``,
+``OSError``) as well as ``TrackerError``, so callers can catch them by meaning, and the CLI can
+tell them from bugs. Each message names the file, line, field, parameter or URL at fault.
 """
 
 from __future__ import annotations
@@ -15,6 +16,9 @@ __all__ = [
     "SourceURLError",
     "TraceFormatError",
     "TrackerError",
+    "TrackerFileExistsError",
+    "TrackerFileNotFoundError",
+    "TrackerInputError",
 ]
 
 
@@ -22,11 +26,26 @@ class TrackerError(Exception):
     """Base class of every error the tracker package raises on purpose."""
 
 
-class SourceURLError(TrackerError, ValueError):
+class TrackerInputError(TrackerError, ValueError):
+    """A parameter given to a tracker function or class is of the wrong type, shape or range.
+
+    The message names the parameter (or field) at fault.
+    """
+
+
+class TrackerFileNotFoundError(TrackerError, FileNotFoundError):
+    """A file or folder named by the user (e.g. the folder of a trace to write) is missing."""
+
+
+class TrackerFileExistsError(TrackerError, FileExistsError):
+    """An output file exists already and overwriting it was not asked for."""
+
+
+class SourceURLError(TrackerInputError):
     """A tracker source URL is malformed, has an unknown scheme or a bad query parameter."""
 
 
-class TraceFormatError(TrackerError, ValueError):
+class TraceFormatError(TrackerInputError):
     """A trace file is malformed, truncated, non-monotonic or holds non-finite values.
 
     Parameters
@@ -60,5 +79,5 @@ class DisconnectedError(TrackerError, ConnectionError):
     """The device stopped answering or the port went away while a source was reading."""
 
 
-class IKError(TrackerError, ValueError):
+class IKError(TrackerInputError):
     """Inverse kinematics did not converge: the target is out of reach or near a singularity."""

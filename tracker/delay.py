@@ -23,6 +23,8 @@ from typing import Literal
 
 import numpy as np
 
+from tracker._errors import TrackerInputError
+
 __all__ = ["DelayLine", "Delayed"]
 
 
@@ -64,7 +66,7 @@ class Delayed:
     @staticmethod
     def concat(parts: list[Delayed]) -> Delayed:
         if not parts:
-            raise ValueError("nothing to concatenate")
+            raise TrackerInputError("nothing to concatenate")
         return Delayed(*(np.concatenate([getattr(p, f) for p in parts]) for f in
                          ("t_ns", "latency_ns", "sample_t_ns", "pose", "true_t_ns",
                           "true_pose", "valid")))
@@ -107,17 +109,17 @@ class DelayLine:
         log: bool = False,
     ):
         if pose_dim < 1:
-            raise ValueError(f"pose_dim must be >= 1, got {pose_dim}")
+            raise TrackerInputError(f"pose_dim must be >= 1, got {pose_dim}")
         if mode not in ("hold", "linear"):
-            raise ValueError(f"mode must be 'hold' or 'linear', got {mode!r}")
+            raise TrackerInputError(f"mode must be 'hold' or 'linear', got {mode!r}")
         if jitter not in ("normal", "uniform"):
-            raise ValueError(f"jitter must be 'normal' or 'uniform', got {jitter!r}")
+            raise TrackerInputError(f"jitter must be 'normal' or 'uniform', got {jitter!r}")
         if jitter_ns < 0:
-            raise ValueError(f"jitter_ns must be >= 0, got {jitter_ns}")
+            raise TrackerInputError(f"jitter_ns must be >= 0, got {jitter_ns}")
         if jitter_ns > 0 and rng is None:
-            raise ValueError("jitter_ns > 0 needs rng (a numpy.random.Generator)")
+            raise TrackerInputError("jitter_ns > 0 needs rng (a numpy.random.Generator)")
         if max_latency_ns < 0:
-            raise ValueError(f"max_latency_ns must be >= 0, got {max_latency_ns}")
+            raise TrackerInputError(f"max_latency_ns must be >= 0, got {max_latency_ns}")
         self.pose_dim = int(pose_dim)
         self.mode = mode
         self.jitter_ns = int(jitter_ns)
@@ -135,9 +137,9 @@ class DelayLine:
     def _check_latency(self, latency_ns: int) -> int:
         latency_ns = int(latency_ns)
         if latency_ns < 0:
-            raise ValueError(f"latency_ns must be >= 0, got {latency_ns}")
+            raise TrackerInputError(f"latency_ns must be >= 0, got {latency_ns}")
         if latency_ns > self.max_latency_ns:
-            raise ValueError(
+            raise TrackerInputError(
                 f"latency_ns {latency_ns} exceeds max_latency_ns {self.max_latency_ns}"
             )
         return latency_ns
@@ -147,17 +149,18 @@ class DelayLine:
         """Append samples; ``t_ns`` (N,) int64 strictly increasing, ``pose`` (N, pose_dim)."""
         t_ns = np.asarray(t_ns)
         if t_ns.dtype.kind not in "iu":
-            raise ValueError(f"t_ns must be integer nanoseconds, got dtype {t_ns.dtype}")
+            raise TrackerInputError(f"t_ns must be integer nanoseconds, got dtype {t_ns.dtype}")
         t_ns = t_ns.astype(np.int64)
         pose = np.asarray(pose, dtype=np.float64)
         if pose.ndim != 2 or pose.shape != (t_ns.shape[0], self.pose_dim):
-            raise ValueError(f"pose must be ({t_ns.shape[0]}, {self.pose_dim}), got {pose.shape}")
+            raise TrackerInputError(
+                f"pose must be ({t_ns.shape[0]}, {self.pose_dim}), got {pose.shape}")
         if t_ns.size == 0:
             return
         if np.any(np.diff(t_ns) <= 0) or (self._t.size and t_ns[0] <= self._t[-1]):
-            raise ValueError("sample times must strictly increase")
+            raise TrackerInputError("sample times must strictly increase")
         if not np.isfinite(pose).all():
-            raise ValueError("poses must be finite")
+            raise TrackerInputError("poses must be finite")
         self._t = np.concatenate([self._t, t_ns])
         self._p = np.concatenate([self._p, pose])
         self._trim()
@@ -185,7 +188,7 @@ class DelayLine:
                 np.iinfo(np.int64).min)
         from_t_ns = int(from_t_ns)
         if from_t_ns < self._sched_t[-1]:
-            raise ValueError("latency steps must be added in time order")
+            raise TrackerInputError("latency steps must be added in time order")
         if from_t_ns == self._sched_t[-1]:
             self._sched_l[-1] = latency_ns
         else:
@@ -212,14 +215,14 @@ class DelayLine:
         """Delayed poses at host times ``t_ns`` (M,) int64, non-decreasing."""
         t_ns = np.atleast_1d(np.asarray(t_ns))
         if t_ns.dtype.kind not in "iu":
-            raise ValueError(f"t_ns must be integer nanoseconds, got dtype {t_ns.dtype}")
+            raise TrackerInputError(f"t_ns must be integer nanoseconds, got dtype {t_ns.dtype}")
         t_ns = t_ns.astype(np.int64)
         if np.any(np.diff(t_ns) < 0) or (
             self._last_query is not None and t_ns.size and t_ns[0] < self._last_query
         ):
-            raise ValueError("query times must not decrease")
+            raise TrackerInputError("query times must not decrease")
         if self._t.size == 0:
-            raise ValueError("the delay line holds no samples yet")
+            raise TrackerInputError("the delay line holds no samples yet")
         lat = self.scheduled_latency(t_ns)
         if self.jitter_ns:
             assert self.rng is not None

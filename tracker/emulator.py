@@ -20,6 +20,7 @@ pyserial URL. The clock and the sleep function are injected.
 
 from __future__ import annotations
 
+import array
 import contextlib
 import fcntl
 import os
@@ -31,14 +32,20 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+import serial
 
+from tracker import hci, stream
+from tracker._errors import PortError, TrackerInputError
+from tracker.arm import ArmModel
 from tracker.samples import Samples
+from tracker.sources import Source
 
 __all__ = ["Emulator", "EmulatorStats", "Faults", "PtyPort", "SerialPort", "open_pty"]
 
 _NS = 1_000_000_000
-#: Argument bytes that follow each configuration command (the rest take none).
-_CONFIG_ARGS = {0xC4: 1, 0xCF: 24, 0xD2: 1}
+_HCI_TICK_HZ = int(hci.TIMESTAMP_HZ)
+_STREAM_T_MOD = 1 << 32  # the stream frame's microsecond timestamp wraps modulo this
+_STREAM_MOD = 1 << 16  # and its sequence number and counters modulo this
 
 
 @dataclass(frozen=True)
@@ -74,12 +81,12 @@ class Faults:
         for name in ("flip_rate", "drop_rate", "insert_rate"):
             v = getattr(self, name)
             if not 0.0 <= v <= 1.0:
-                raise ValueError(f"{name} must be a probability in [0, 1], got {v}")
+                raise TrackerInputError(f"{name} must be a probability in [0, 1], got {v}")
         for name in ("burst_every_s", "dropout_at_s", "dropout_s", "disconnect_after_s"):
             if not getattr(self, name) >= 0:
-                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+                raise TrackerInputError(f"{name} must be >= 0, got {getattr(self, name)}")
         if self.burst_bytes < 1:
-            raise ValueError(f"burst_bytes must be >= 1, got {self.burst_bytes}")
+            raise TrackerInputError(f"burst_bytes must be >= 1, got {self.burst_bytes}")
 
     @property
     def any_byte_faults(self) -> bool:
@@ -140,8 +147,6 @@ class PtyPort:
 
     def pending_to_host(self) -> int:
         """Bytes written that the host has not read yet."""
-        import array
-
         buf = array.array("i", [0])
         try:
             fcntl.ioctl(self.slave_fd, termios.FIONREAD, buf, True)
@@ -189,9 +194,7 @@ def open_pty(link: str | None = None) -> PtyPort:
 class SerialPort:
     """Any pyserial port (a device path or URL), used by the emulator."""
 
-    def __init__(self, url: str, baud: int, *, port: Any = None):
-        import serial
-
+    def __init__(self, url: str, baud: int, *, port: serial.Serial | None = None):
         self.path = url
         self.overrun = 0
         if port is not None:  # an already-open port object, e.g. a shared loop://
@@ -200,13 +203,9 @@ class SerialPort:
         try:
             self._port = serial.serial_for_url(url, baudrate=baud, timeout=0, write_timeout=0)
         except (serial.SerialException, ValueError) as e:
-            from tracker._errors import PortError
-
             raise PortError(f"{url}: cannot open serial port: {e}") from e
 
     def write(self, data: bytes) -> int:
-        import serial
-
         try:
             n = self._port.write(data) or 0
         except serial.SerialTimeoutException:
@@ -236,7 +235,7 @@ class _Motion:
     chunk = 1000
     lookahead_ns = 500_000_000
 
-    def __init__(self, source: Any):
+    def __init__(self, source: Source):
         self.source = source
         self.t = np.zeros(0, dtype=np.int64)
         self.c = np.zeros((0, source.n_joints), dtype=np.int64)
@@ -304,8 +303,8 @@ class Emulator:
     def __init__(
         self,
         protocol: str,
-        port: Any,
-        motion: Any,
+        port: PtyPort | SerialPort,
+        motion: Source,
         *,
         baud: int,
         duration_s: float | None = None,
@@ -315,13 +314,13 @@ class Emulator:
         serial_number: str = "EMU-0001",
     ):
         if protocol not in ("stream", "hci"):
-            raise ValueError(f"protocol must be 'stream' or 'hci', got {protocol!r}")
+            raise TrackerInputError(f"protocol must be 'stream' or 'hci', got {protocol!r}")
         if baud <= 0:
-            raise ValueError(f"baud must be positive, got {baud}")
+            raise TrackerInputError(f"baud must be positive, got {baud}")
         self.protocol = protocol
         self.port = port
         self.motion = _Motion(motion)
-        self.arm = motion.rig.arm
+        self.arm: ArmModel = motion.rig.arm
         self.baud = int(baud)
         self.duration_ns = None if duration_s is None else int(duration_s * _NS)
         self.faults = faults or Faults()
@@ -413,8 +412,6 @@ class Emulator:
         return False
 
     def _run_stream(self) -> None:
-        from tracker import stream
-
         n = self.arm.n_joints
         flen = stream.frame_length(n)
         mot = self.motion
@@ -432,7 +429,7 @@ class Emulator:
             if times.size:
                 if period is None and mot.t.size > 1:
                     period = int(np.median(np.diff(mot.t[: min(mot.t.size, 1000)])))
-                counts = mot.counts_at(times) % 65536
+                counts = mot.counts_at(times) % _STREAM_MOD
                 keep = np.ones(times.size, dtype=bool)
                 for i, ts in enumerate(times.tolist()):
                     if self._in_dropout(ts):
@@ -445,10 +442,10 @@ class Emulator:
                         self.stats.frames_skipped_baud += 1
                         continue
                     self._link_free = start + self._byte_ns(flen)
-                seqs = (seq + np.arange(times.size, dtype=np.int64)) % 65536
+                seqs = (seq + np.arange(times.size, dtype=np.int64)) % _STREAM_MOD
                 seq += times.size
                 if keep.any():
-                    t_us = (times[keep] // 1000) % (1 << 32)
+                    t_us = (times[keep] // 1000) % _STREAM_T_MOD
                     data = stream.encode_frames(seqs[keep], t_us, counts[keep])
                     self._send(data, t_rel)
                     self.stats.frames_sent += int(keep.sum())
@@ -467,20 +464,17 @@ class Emulator:
         return t_rel, c
 
     def _hci_packet(self, cmd: int, t_rel: int, counts: np.ndarray) -> bytes:
-        from tracker import hci
-
         k = hci.angle_count(cmd)
         ang = np.zeros(k, dtype=np.int64)
         m = min(k, counts.size)
-        ang[:m] = counts[:m] % 16384
-        ts = ((t_rel * 900) // _NS) % 16384 if cmd & hci.TIMESTAMP_BIT else None
+        ang[:m] = counts[:m] % hci.ANGLE_MODULUS
+        ts = (((t_rel * _HCI_TICK_HZ) // _NS) % hci.TIMESTAMP_MODULUS
+              if cmd & hci.TIMESTAMP_BIT else None)
         ctrl = (0,) * hci.controller_count(cmd)
         return hci.encode_packet(cmd, buttons=0, timestamp=ts, angles=tuple(ang.tolist()),
                                  controllers=ctrl)
 
     def _config_reply(self, code: int, args: bytes) -> bytes | None:
-        from tracker import hci
-
         cc = hci.ConfigCommand
         arm = self.arm
         if code == cc.GET_PHYSICAL_PARAMS:
@@ -489,9 +483,10 @@ class Emulator:
             return hci.encode_ext_physical_params(arm.beta_deg)
         if code == cc.GET_MAX_FIELDS:
             angles = [c - 1 for c in arm.cpr] + [0] * (6 - len(arm.cpr))
-            return hci.encode_max_fields(angles[:6], buttons=0b11, timestamp=16383,
+            return hci.encode_max_fields(angles[:6], buttons=0b11,
+                                         timestamp=hci.TIMESTAMP_MODULUS - 1,
                                          controllers=(0,) * 8, ad_extra=0)
-        strings = {
+        strings: dict[int, str] = {
             cc.PRODUCT_NAME: "MicroScribe-3D",
             cc.PRODUCT_ID: "MSCR",
             cc.MODEL_NAME: "DX",
@@ -509,8 +504,6 @@ class Emulator:
         return None
 
     def _run_hci(self) -> None:
-        from tracker import hci
-
         state = "sync"
         inbuf = b""
         motion_cmd: int | None = None
@@ -529,29 +522,23 @@ class Emulator:
             progressed = True
             while progressed:
                 progressed = False
-                if state == "sync":
-                    i = inbuf.find(b"IMMC")
+                if state in ("sync", "begin"):
+                    # The start-up strings: SYNC is echoed, BEGIN answered with BEGIN_REPLY.
+                    want, answer, after = ((hci.SYNC, hci.SYNC, "begin") if state == "sync"
+                                           else (hci.BEGIN, hci.BEGIN_REPLY, "normal"))
+                    i = inbuf.find(want)
                     if i >= 0:
-                        inbuf = inbuf[i + 4:]
-                        self._send(b"IMMC", t_rel)
-                        state = "begin"
+                        inbuf = inbuf[i + len(want):]
+                        self._send(answer, t_rel)
+                        state = after
                         progressed = True
                     else:
-                        inbuf = inbuf[-3:]
-                elif state == "begin":
-                    i = inbuf.find(b"BEGIN")
-                    if i >= 0:
-                        inbuf = inbuf[i + 5:]
-                        self._send(b"MSCR\x00", t_rel)
-                        state = "normal"
-                        progressed = True
-                    else:
-                        inbuf = inbuf[-4:]
+                        inbuf = inbuf[-(len(want) - 1):]
                 elif inbuf:
                     c = inbuf[0]
-                    code = c | 0x80
+                    code = c | hci.MARKER_BIT
                     if code & hci.CONFIG_BIT:
-                        nargs = _CONFIG_ARGS.get(code, 0)
+                        nargs = hci.CONFIG_ARG_LENGTHS.get(code, 0)
                         if len(inbuf) < 1 + nargs:
                             break
                         args, inbuf = inbuf[1:1 + nargs], inbuf[1 + nargs:]
@@ -559,15 +546,16 @@ class Emulator:
                         motion_cmd = None  # any new command ends motion mode
                         if code == hci.ConfigCommand.END:
                             self._send(hci.END_REPLY, t_rel)
-                            if inbuf.startswith(b"ND"):
-                                inbuf = inbuf[2:]
+                            rest = hci.END[len(hci.END_SHORT):]  # "END" is "E" + "ND"
+                            if inbuf.startswith(rest):
+                                inbuf = inbuf[len(rest):]
                             state = "sync"
                         elif code == hci.ConfigCommand.REPORT_MOTION:
                             try:
                                 m = hci.decode_report_motion(args)
                             except ValueError:
                                 continue  # a garbled request: a real device ignores it too
-                            motion_cmd = m["cmd"] | 0x80
+                            motion_cmd = m["cmd"] | hci.MARKER_BIT
                             motion_delay_ns = int(m["min_delay_ticks"]) * 1_000_000
                             self._send(bytes([hci.ConfigCommand.REPORT_MOTION]), t_rel)
                             next_motion = t_rel

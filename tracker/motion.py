@@ -33,6 +33,8 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from tracker._errors import TrackerInputError
+
 __all__ = ["MOTION_MODELS", "MinJerk", "Motion", "RandomSway", "Still", "Sway", "eyes_from_head"]
 
 _NS = 1_000_000_000
@@ -80,9 +82,9 @@ class Motion:
         for f in fields(self):
             v = getattr(self, f.name)
             if isinstance(v, float | int) and not isinstance(v, bool) and not math.isfinite(v):
-                raise ValueError(f"{f.name} must be finite, got {v}")
+                raise TrackerInputError(f"{f.name} must be finite, got {v}")
         if self.centre_z_m <= 0.05:
-            raise ValueError(
+            raise TrackerInputError(
                 f"centre_z_m must be > 0.05 m (in front of the screen), got {self.centre_z_m}")
 
     def lateral(self, t_ns: np.ndarray) -> np.ndarray:
@@ -129,9 +131,9 @@ class Sway(Motion):
     def __post_init__(self) -> None:
         super().__post_init__()
         if not 0 <= self.amplitude_m <= 1.0:
-            raise ValueError(f"amplitude_m must be in [0, 1] m, got {self.amplitude_m}")
+            raise TrackerInputError(f"amplitude_m must be in [0, 1] m, got {self.amplitude_m}")
         if not 0 < self.freq_hz <= 20:
-            raise ValueError(f"freq_hz must be in (0, 20] Hz, got {self.freq_hz}")
+            raise TrackerInputError(f"freq_hz must be in (0, 20] Hz, got {self.freq_hz}")
 
     def lateral(self, t_ns: np.ndarray) -> np.ndarray:
         return self.amplitude_m * np.sin(_phase(t_ns, self.freq_hz) + np.deg2rad(self.phase_deg))
@@ -154,11 +156,11 @@ class MinJerk(Motion):
     def __post_init__(self) -> None:
         super().__post_init__()
         if not 0 <= self.amplitude_m <= 1.0:
-            raise ValueError(f"amplitude_m must be in [0, 1] m, got {self.amplitude_m}")
+            raise TrackerInputError(f"amplitude_m must be in [0, 1] m, got {self.amplitude_m}")
         if not 0.01 <= self.move_s <= 60:
-            raise ValueError(f"move_s must be in [0.01, 60] s, got {self.move_s}")
+            raise TrackerInputError(f"move_s must be in [0.01, 60] s, got {self.move_s}")
         if not 0 <= self.dwell_s <= 60:
-            raise ValueError(f"dwell_s must be in [0, 60] s, got {self.dwell_s}")
+            raise TrackerInputError(f"dwell_s must be in [0, 60] s, got {self.dwell_s}")
 
     def lateral(self, t_ns: np.ndarray) -> np.ndarray:
         t_ns = np.asarray(t_ns, dtype=np.int64)
@@ -191,14 +193,14 @@ class RandomSway(Motion):
     def __post_init__(self) -> None:
         super().__post_init__()
         if not 0 <= self.amplitude_m <= 1.0:
-            raise ValueError(f"amplitude_m must be in [0, 1] m, got {self.amplitude_m}")
+            raise TrackerInputError(f"amplitude_m must be in [0, 1] m, got {self.amplitude_m}")
         if not 0 < self.band_lo_hz < self.band_hi_hz <= 20:
-            raise ValueError(
+            raise TrackerInputError(
                 "band_lo_hz and band_hi_hz must satisfy 0 < band_lo_hz < band_hi_hz <= 20, "
                 f"got {self.band_lo_hz} and {self.band_hi_hz}"
             )
         if not 1 <= self.components <= 1000:
-            raise ValueError(f"components must be in [1, 1000], got {self.components}")
+            raise TrackerInputError(f"components must be in [1, 1000], got {self.components}")
 
     def _spectrum(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         rng = np.random.default_rng(self.seed)

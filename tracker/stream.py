@@ -54,13 +54,16 @@ found (the search restarts at every sync word, not after the damaged frame's cla
 
 from __future__ import annotations
 
-import operator
+import binascii
 from collections.abc import Sequence
 
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
-from tracker.framing import Frames, ParseStats
+from tracker._checks import check_int, check_int_array
+from tracker._chunked import ChunkedParser
+from tracker._errors import TrackerInputError
+from tracker.framing import Frames
 
 __all__ = [
     "HEADER_LEN",
@@ -107,7 +110,6 @@ def _make_crc_tables() -> tuple[np.ndarray, np.ndarray]:
 
 
 _CRC_T8, _CRC_T16 = _make_crc_tables()
-_CRC_T8_LIST = [int(v) for v in _CRC_T8]
 
 
 def frame_length(n_counts: int) -> int:
@@ -128,7 +130,7 @@ def frame_length(n_counts: int) -> int:
     ValueError
         If ``n_counts`` is not an integer in 1..15.
     """
-    n = _check_int(n_counts, "n_counts", 1, MAX_COUNTS)
+    n = check_int(n_counts, "n_counts", 1, MAX_COUNTS)
     return HEADER_LEN + 2 * n + 2
 
 
@@ -146,12 +148,13 @@ def crc16_ccitt(data: bytes | bytearray | memoryview, init: int = 0xFFFF) -> int
     -------
     int
         The 16-bit CRC; ``crc16_ccitt(b"123456789") == 0x29B1``.
+
+    Notes
+    -----
+    This is :func:`binascii.crc_hqx` (the same MSB-first CRC with polynomial 0x1021) started
+    from ``init``.
     """
-    crc = init & 0xFFFF
-    table = _CRC_T8_LIST
-    for byte in bytes(data):
-        crc = ((crc << 8) & 0xFFFF) ^ table[(crc >> 8) ^ byte]
-    return crc
+    return binascii.crc_hqx(data, init & 0xFFFF)
 
 
 def crc16_ccitt_rows(rows: np.ndarray) -> np.ndarray:
@@ -176,7 +179,7 @@ def crc16_ccitt_rows(rows: np.ndarray) -> np.ndarray:
     """
     rows = np.asarray(rows, dtype=np.uint8)
     if rows.ndim != 2:
-        raise ValueError(f"rows must be a 2-D (M, L) array, got shape {rows.shape}")
+        raise TrackerInputError(f"rows must be a 2-D (M, L) array, got shape {rows.shape}")
     m, length = rows.shape
     # Column-major copy so that each step reads a contiguous column.
     cols = np.asfortranarray(rows)
@@ -187,32 +190,6 @@ def crc16_ccitt_rows(rows: np.ndarray) -> np.ndarray:
     if length % 2:
         crc = (crc << 8) ^ _CRC_T8[(crc >> 8) ^ cols[:, length - 1]]
     return crc
-
-
-def _check_int(value: object, name: str, lo: int, hi: int) -> int:
-    try:
-        v = operator.index(value)  # type: ignore[arg-type]
-    except TypeError:
-        raise ValueError(f"{name} must be an integer, got {value!r}") from None
-    if not lo <= v <= hi:
-        raise ValueError(f"{name} = {v} is out of range [{lo}, {hi}]")
-    return v
-
-
-def _check_array(value: object, name: str, lo: int, hi: int, ndim: int) -> np.ndarray:
-    arr = np.asarray(value)
-    if arr.ndim != ndim:
-        raise ValueError(f"{name} must be {ndim}-dimensional, got shape {arr.shape}")
-    if arr.size == 0:
-        return arr.astype(np.int64)
-    if arr.dtype.kind not in "iu":
-        raise ValueError(f"{name} must hold integers, got dtype {arr.dtype}")
-    bad = (arr < lo) | (arr > hi)
-    if bad.any():
-        where = tuple(int(i) for i in np.argwhere(bad)[0])
-        idx = where[0] if len(where) == 1 else where
-        raise ValueError(f"{name}[{idx}] = {arr[where]} is out of range [{lo}, {hi}]")
-    return arr.astype(np.int64)
 
 
 def encode_frame(seq: int, t_us: int, counts: Sequence[int]) -> bytes:
@@ -238,16 +215,16 @@ def encode_frame(seq: int, t_us: int, counts: Sequence[int]) -> bytes:
         Naming the field (``seq``, ``t_us``, ``counts`` or ``counts[i]``) that is not an
         integer or is out of range.
     """
-    s = _check_int(seq, "seq", 0, _SEQ_MOD - 1)
-    t = _check_int(t_us, "t_us", 0, _T_MAX)
+    s = check_int(seq, "seq", 0, _SEQ_MOD - 1)
+    t = check_int(t_us, "t_us", 0, _T_MAX)
     try:
         cs = list(counts)
     except TypeError:
-        raise ValueError(f"counts must be a sequence of integers, got {counts!r}") from None
+        raise TrackerInputError(f"counts must be a sequence of integers, got {counts!r}") from None
     n = len(cs)
     if not 1 <= n <= MAX_COUNTS:
-        raise ValueError(f"counts has {n} values, expected 1..{MAX_COUNTS}")
-    cs = [_check_int(c, f"counts[{i}]", 0, _COUNT_MAX) for i, c in enumerate(cs)]
+        raise TrackerInputError(f"counts has {n} values, expected 1..{MAX_COUNTS}")
+    cs = [check_int(c, f"counts[{i}]", 0, _COUNT_MAX) for i, c in enumerate(cs)]
     body = bytearray(((VERSION << 4) | n,))
     body += s.to_bytes(2, "little") + t.to_bytes(4, "little")
     for c in cs:
@@ -280,16 +257,16 @@ def encode_frames(seq: np.ndarray, t_us: np.ndarray, counts: np.ndarray) -> byte
         Naming the array that has the wrong shape, a non-integer dtype or an out-of-range
         value (with the index of the first offending element).
     """
-    s = _check_array(seq, "seq", 0, _SEQ_MOD - 1, 1)
-    t = _check_array(t_us, "t_us", 0, _T_MAX, 1)
-    c = _check_array(counts, "counts", 0, _COUNT_MAX, 2)
+    s = check_int_array(seq, "seq", 0, _SEQ_MOD - 1, ndim=1)
+    t = check_int_array(t_us, "t_us", 0, _T_MAX, ndim=1)
+    c = check_int_array(counts, "counts", 0, _COUNT_MAX, ndim=2)
     n_frames, n = c.shape
     if not 1 <= n <= MAX_COUNTS:
-        raise ValueError(f"counts has {n} columns, expected 1..{MAX_COUNTS}")
+        raise TrackerInputError(f"counts has {n} columns, expected 1..{MAX_COUNTS}")
     if s.shape != (n_frames,):
-        raise ValueError(f"seq has shape {s.shape}, expected ({n_frames},) to match counts")
+        raise TrackerInputError(f"seq has shape {s.shape}, expected ({n_frames},) to match counts")
     if t.shape != (n_frames,):
-        raise ValueError(f"t_us has shape {t.shape}, expected ({n_frames},) to match counts")
+        raise TrackerInputError(f"t_us has shape {t.shape}, expected ({n_frames},) to match counts")
     length = HEADER_LEN + 2 * n + 2
     rows = np.empty((n_frames, length), dtype=np.uint8)
     rows[:, 0] = _SYNC0
@@ -303,28 +280,7 @@ def encode_frames(seq: np.ndarray, t_us: np.ndarray, counts: np.ndarray) -> byte
     return rows.tobytes()
 
 
-def _count_runs(
-    starts: np.ndarray, ends: np.ndarray, resolved: int, prev: bool
-) -> tuple[int, bool]:
-    """Runs of bytes outside the sorted, disjoint intervals ``[starts, ends)`` in ``[0, resolved)``.
-
-    ``prev`` says whether the byte just before position 0 was outside any interval (a run that
-    continues from the previous chunk is not counted again). Returns the number of new runs and
-    whether the last resolved byte is outside any interval.
-    """
-    if resolved == 0:
-        return 0, prev
-    if starts.size == 0:
-        return (0 if prev else 1), True
-    runs = int(np.count_nonzero(starts[1:] > ends[:-1]))
-    if starts[0] > 0 and not prev:
-        runs += 1
-    last_out = bool(ends[-1] < resolved)
-    runs += last_out
-    return runs, last_out
-
-
-class StreamParser:
+class StreamParser(ChunkedParser):
     """Streaming, vectorised resync parser of the encoder-stream frame.
 
     Parameters
@@ -350,21 +306,24 @@ class StreamParser:
 
     Notes
     -----
+    :meth:`feed` returns the frames completed by each chunk: ``counts`` (N, n_joints) raw
+    uint16 values as int64, ``device_ticks`` the raw uint32 microsecond timestamp, ``seq`` the
+    raw uint16 sequence number, ``buttons`` 0, ``offset`` the absolute byte offset.
+
     Bytes whose fate depends on data not yet received (a frame that runs past the end of the
     chunk, a trailing 0xA5) are held back; :attr:`buffered` says how many. They are at most
-    40 bytes. Call :meth:`flush` at the end of a stream to decide them.
+    40 bytes. Call :meth:`flush` at the end of a stream to decide them: a frame that the end of
+    data cut short counts as bad (``extra["truncated"]``); frames after it in the held-back
+    bytes are still found.
     """
 
     def __init__(self, n_counts: int | None = None) -> None:
         if n_counts is not None:
-            n_counts = _check_int(n_counts, "n_counts", 1, MAX_COUNTS)
+            n_counts = check_int(n_counts, "n_counts", 1, MAX_COUNTS)
+        super().__init__({"bad_header": 0, "bad_crc": 0, "truncated": 0})
         self.n_counts = n_counts
         self.n_joints = n_counts if n_counts is not None else MAX_COUNTS
-        self.stats = ParseStats(extra={"bad_header": 0, "bad_crc": 0, "truncated": 0})
-        self._carry = np.zeros(0, dtype=np.uint8)
-        self._base = 0  # absolute offset of self._carry[0]
         self._prev_seq: int | None = None
-        self._prev_discarded = False
         ok = np.zeros(256, dtype=bool)
         for n in range(1, MAX_COUNTS + 1):
             if n_counts is None or n == n_counts:
@@ -373,44 +332,6 @@ class StreamParser:
         lengths = np.zeros(256, dtype=np.int64)
         lengths[ok] = HEADER_LEN + 2 + 2 * (np.flatnonzero(ok) & 0x0F)
         self._len_tab = lengths
-
-    @property
-    def buffered(self) -> int:
-        """Bytes received but not yet decided (held for the next chunk)."""
-        return int(self._carry.size)
-
-    def feed(self, data: bytes | bytearray | memoryview) -> Frames:
-        """Parse the next chunk of the byte stream.
-
-        Parameters
-        ----------
-        data : bytes-like
-            The next bytes, in arrival order; any length, any content.
-
-        Returns
-        -------
-        Frames
-            The frames completed by this chunk: ``counts`` (N, n_joints) raw uint16 values as
-            int64, ``device_ticks`` the raw uint32 microsecond timestamp, ``seq`` the raw
-            uint16 sequence number, ``buttons`` 0, ``offset`` the absolute byte offset.
-        """
-        chunk = np.frombuffer(data, dtype=np.uint8)
-        self.stats.bytes_in += chunk.size
-        buf = np.concatenate((self._carry, chunk)) if self._carry.size else chunk
-        return self._process(buf, final=False)
-
-    def flush(self) -> Frames:
-        """Decide the held-back bytes as if the stream ended here.
-
-        A frame that the end of data cut short counts as bad (``extra["truncated"]``); frames
-        after it in the held-back bytes are still found. The parser stays usable.
-
-        Returns
-        -------
-        Frames
-            Any frames found in the held-back bytes.
-        """
-        return self._process(self._carry, final=True)
 
     def _process(self, b: np.ndarray, final: bool) -> Frames:
         st = self.stats
@@ -439,8 +360,7 @@ class StreamParser:
             comp_idx = np.flatnonzero(complete)
             comp_n = vn[comp_idx] & 0x0F
             present = np.flatnonzero(np.bincount(comp_n, minlength=MAX_COUNTS + 1))
-            for k in present:
-                k = int(k)
+            for k in present.tolist():
                 gidx = comp_idx if present.size == 1 else comp_idx[comp_n == k]
                 flen = HEADER_LEN + 2 * k + 2
                 rows = sliding_window_view(b, flen)[cand[gidx]]
@@ -493,12 +413,7 @@ class StreamParser:
         st.frames_bad += n_bad_hdr + n_bad_crc + n_trunc
 
         # --- byte accounting ---------------------------------------------------------------
-        st.bytes_discarded += resolved - int((a_end - a_start).sum())
-        runs, self._prev_discarded = _count_runs(a_start, a_end, resolved, self._prev_discarded)
-        st.resyncs += runs
-        base = self._base
-        self._carry = b[resolved:].copy()
-        self._base = base + resolved
+        base = self._settle(b, a_start, a_end, resolved)
 
         # --- decode accepted frames --------------------------------------------------------
         n_out = acc_pos.size
@@ -513,8 +428,8 @@ class StreamParser:
             if not sel.any():
                 continue
             r = rows[sel] if not sel.all() else rows
-            dest = rank[gidx[sel]]
-            if dest.size == n_out:
+            dest: np.ndarray | slice = rank[gidx[sel]]
+            if rank[gidx[sel]].size == n_out:
                 dest = slice(None)
             out_seq[dest] = r[:, 3].astype(np.int64) | (r[:, 4].astype(np.int64) << 8)
             t = r[:, 5:9].astype(np.int64)

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import dataclasses
 import datetime as _dt
+import importlib.metadata
 import json
 import os
 from dataclasses import dataclass
@@ -42,7 +43,13 @@ from typing import Any
 
 import numpy as np
 
-from tracker._errors import TraceFormatError
+from tracker._errors import (
+    TraceFormatError,
+    TrackerFileExistsError,
+    TrackerFileNotFoundError,
+    TrackerInputError,
+)
+from tracker.arm import ArmModel, HeadMount, Rig
 from tracker.samples import Samples
 
 __all__ = [
@@ -69,7 +76,7 @@ def trace_columns(n_joints: int) -> list[str]:
     return [*_INT_COLS, *(f"count_{j}" for j in range(n_joints)), *_POSE_COLS]
 
 
-def rig_to_dict(rig: Any) -> dict[str, Any]:
+def rig_to_dict(rig: Rig) -> dict[str, Any]:
     """A JSON-ready description of a :class:`tracker.arm.Rig`."""
     arm = {f.name: _jsonable(getattr(rig.arm, f.name)) for f in dataclasses.fields(rig.arm)}
     mount = {f.name: _jsonable(getattr(rig.mount, f.name)) for f in dataclasses.fields(rig.mount)}
@@ -81,20 +88,27 @@ def rig_to_dict(rig: Any) -> dict[str, Any]:
     }
 
 
-def rig_from_dict(d: dict[str, Any], *, path: str = "<meta>") -> Any:
+def rig_from_dict(d: dict[str, Any], *, path: str = "<meta>") -> Rig:
     """Rebuild a :class:`tracker.arm.Rig` from :func:`rig_to_dict` output."""
-    from tracker.arm import ArmModel, HeadMount, Rig
-
     try:
         arm = ArmModel(**{k: _tupled(v) for k, v in d["arm"].items()})
         mount = HeadMount(**{k: _tupled(v) for k, v in d["mount"].items()})
-        return Rig(arm=arm, mount=mount, base_to_world=np.asarray(d["base_to_world"], dtype=float),
+        b2w = np.asarray(d["base_to_world"], dtype=float).tolist()
+        return Rig(arm=arm, mount=mount, base_to_world=b2w,
                    nominal_angles=tuple(d.get("nominal_angles", ())))
     except KeyError as e:
         raise TraceFormatError(path, f"rig description lacks {e.args[0]!r}", line=2,
                                field="rig") from e
     except (TypeError, ValueError) as e:
         raise TraceFormatError(path, f"bad rig description: {e}", line=2, field="rig") from e
+
+
+def _installed_version() -> str:
+    """The installed latency-lab distribution's version, or ``"unknown"`` where it has none."""
+    try:
+        return importlib.metadata.version("latency-lab")
+    except importlib.metadata.PackageNotFoundError:
+        return "unknown"
 
 
 def _jsonable(v: Any) -> Any:
@@ -150,7 +164,7 @@ class Trace:
     def rate_hz(self) -> float:
         return float(self.meta["rate_hz"])
 
-    def rig(self) -> Any:
+    def rig(self) -> Rig:
         """The arm rig that the trace was recorded with."""
         return rig_from_dict(self.meta["rig"], path=self.path)
 
@@ -347,26 +361,37 @@ class TraceWriter:
         More keys for the ``#meta`` line.
     overwrite : bool
         Replace an existing file; otherwise an existing file raises ``FileExistsError``.
+    software_version : str, optional
+        The ``software_version`` header field; None means the installed latency-lab's version,
+        ``importlib.metadata.version("latency-lab")``.
+
+    Raises
+    ------
+    FileNotFoundError
+        The folder of ``path`` does not exist (a :class:`~tracker.TrackerError` too).
+    FileExistsError
+        ``path`` exists and ``overwrite`` is false (a :class:`~tracker.TrackerError` too).
     """
 
     def __init__(
         self,
         path: str | os.PathLike[str],
         *,
-        rig: Any,
+        rig: Rig,
         rate_hz: float,
         source: str,
         extra_meta: dict[str, Any] | None = None,
         overwrite: bool = False,
+        software_version: str | None = None,
     ):
-        from latency_lab._version import __version__
-
+        if software_version is None:
+            software_version = _installed_version()
         self.path = str(path)
         self.n_joints = int(rig.arm.n_joints)
         meta = {
             "rate_hz": rate_hz,
             "source": source,
-            "software_version": __version__,
+            "software_version": software_version,
             "created_utc": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
             "rig": rig_to_dict(rig),
         }
@@ -374,8 +399,12 @@ class TraceWriter:
             meta.update(extra_meta)
         parent = Path(self.path).parent
         if not parent.is_dir():
-            raise FileNotFoundError(f"{self.path}: the folder {str(parent)!r} does not exist")
-        self._fh = open(self.path, "w" if overwrite else "x", encoding="utf-8", newline="\n")  # noqa: SIM115
+            raise TrackerFileNotFoundError(
+                f"{self.path}: the folder {str(parent)!r} does not exist")
+        try:
+            self._fh = open(self.path, "w" if overwrite else "x", encoding="utf-8", newline="\n")  # noqa: SIM115
+        except FileExistsError as e:
+            raise TrackerFileExistsError(e.errno, e.strerror, e.filename) from e
         self._last_t: int | None = None
         self.samples_written = 0
         self._closed = False
@@ -394,17 +423,20 @@ class TraceWriter:
         if n == 0:
             return
         if samples.n_joints != self.n_joints:
-            raise ValueError(
+            raise TrackerInputError(
                 f"samples have {samples.n_joints} joints, the trace has {self.n_joints}")
         left = np.asarray(left, dtype=np.float64)
         right = np.asarray(right, dtype=np.float64)
         if left.shape != (n, 3) or right.shape != (n, 3):
-            raise ValueError(f"left and right must be ({n}, 3), got {left.shape} and {right.shape}")
+            raise TrackerInputError(
+                f"left and right must be ({n}, 3), got "
+                f"{left.shape} and {right.shape}"
+            )
         if not (np.isfinite(left).all() and np.isfinite(right).all()):
-            raise ValueError("eye positions must be finite")
+            raise TrackerInputError("eye positions must be finite")
         t = samples.t_ns
         if np.any(np.diff(t) <= 0) or (self._last_t is not None and t[0] <= self._last_t):
-            raise ValueError("t_ns must strictly increase across everything written")
+            raise TrackerInputError("t_ns must strictly increase across everything written")
         ints = np.column_stack([samples.t_ns, samples.recv_t_ns, samples.device_t_ns,
                                 samples.seq, samples.counts]).tolist()
         flts = np.column_stack([left, right]).tolist()
@@ -418,7 +450,7 @@ class TraceWriter:
         """Write the ``#end`` line, sync to disk and close. Idempotent."""
         if self._closed:
             return
-        end = {"samples": self.samples_written}
+        end: dict[str, Any] = {"samples": self.samples_written}
         if stats:
             end["stats"] = stats
         self._fh.write("#end " + json.dumps(end, sort_keys=True) + "\n")
@@ -503,14 +535,14 @@ def summarize_trace(trace: Trace, *, speed_window_s: float = 0.02) -> dict[str, 
     yaw = np.unwrap(np.arctan2(-axis[:, 2], axis[:, 0]))
     t_s = (s.t_ns - s.t_ns[0]) / 1e9
     k = max(1, round(speed_window_s / (mean / 1e9) / 2))
+    peak_v: float | None = None
+    peak_w: float | None = None
     if n > 2 * k:
         span = t_s[2 * k:] - t_s[: -2 * k]
         vx = (centre[2 * k:, 0] - centre[: -2 * k, 0]) / span
         wy = (yaw[2 * k:] - yaw[: -2 * k]) / span
         peak_v = float(np.max(np.abs(vx)))
         peak_w = float(np.degrees(np.max(np.abs(wy))))
-    else:
-        peak_v = peak_w = None
     lat = (s.recv_t_ns - s.t_ns) / 1e6
     out.update(
         duration_s=float((s.t_ns[-1] - s.t_ns[0]) / 1e9),

@@ -20,6 +20,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from tracker._errors import TrackerInputError
+
 __all__ = ["CounterUnwrapper", "SequenceUnwrapper", "TimestampUnwrapper", "unwrap_nearest"]
 
 
@@ -75,7 +77,7 @@ class CounterUnwrapper:
 
     def __init__(self, bits: int, reference: Sequence[int] | np.ndarray | None = None):
         if not 2 <= bits <= 62:
-            raise ValueError(f"bits must be in [2, 62], got {bits}")
+            raise TrackerInputError(f"bits must be in [2, 62], got {bits}")
         self.bits = int(bits)
         self._last: np.ndarray | None = (
             None if reference is None else np.asarray(reference, dtype=np.int64)
@@ -158,7 +160,7 @@ class TimestampUnwrapper:
 
     def __init__(self, bits: int, tick_hz: int):
         if tick_hz <= 0:
-            raise ValueError(f"tick_hz must be positive, got {tick_hz}")
+            raise TrackerInputError(f"tick_hz must be positive, got {tick_hz}")
         self.bits = int(bits)
         self.tick_hz = int(tick_hz)
         self._ticks: int | None = None
@@ -201,7 +203,7 @@ class TimestampUnwrapper:
         m = np.int64(1) << np.int64(self.bits)
         host = None if host_t_ns is None else np.asarray(host_t_ns, dtype=np.int64)
         if host is not None and host.shape != raw.shape:
-            raise ValueError(f"host_t_ns has shape {host.shape}, expected {raw.shape}")
+            raise TrackerInputError(f"host_t_ns has shape {host.shape}, expected {raw.shape}")
 
         if self._raw is None:
             prev_raw = raw[:1]
