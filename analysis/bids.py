@@ -26,8 +26,9 @@ from typing import Any
 
 import numpy as np
 
-from analysis._files import write_text_atomic
-from analysis.load import DataError, StudyData
+from analysis._errors import DataError
+from analysis.load import StudyData
+from labio import write_text_atomic
 from protocols.schema import TRIAL_COLUMNS
 
 __all__ = ["BIDS_VERSION", "TASK", "bids_label", "export_bids"]

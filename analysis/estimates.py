@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from analysis._errors import AnalysisInputError
 from analysis.load import SessionData
 from protocols import PsychometricFit, StudyConfig, fit_psychometric, reversal_threshold
 from protocols.fit import DEFAULT_LAPSE
@@ -84,8 +85,9 @@ class AnalysisOptions:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        def bad(name: str, why: str) -> ValueError:
-            return ValueError(f"analysis option {name}: {why}, got {getattr(self, name)!r}")
+        def bad(name: str, why: str) -> AnalysisInputError:
+            return AnalysisInputError(f"analysis option {name}: {why}, got "
+                                      f"{getattr(self, name)!r}")
 
         if self.reversals is not None and (not isinstance(self.reversals, int)
                                            or self.reversals < 1):

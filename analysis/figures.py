@@ -12,15 +12,20 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
+from types import ModuleType
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
 
 from analysis.group import PAPER
 from analysis.load import SessionData
+from labio import write_atomic
 from protocols import PsychometricFit
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 __all__ = ["learning_figure", "psychometric_figure", "staircase_figure",
            "threshold_figure"]
@@ -29,7 +34,13 @@ _DPI = 90
 _COLORS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd", "#8c564b", "#e377c2")
 
 
-def _plt():
+def _plt() -> ModuleType:
+    """pyplot on the Agg backend.
+
+    Imported here, not at the top: matplotlib is heavy (about half a second) and only the
+    figures need it, so loading and fitting data (``load_data``, ``session_thresholds``, the
+    sweep workers) never pay for it.
+    """
     import matplotlib
 
     matplotlib.use("Agg", force=False)
@@ -38,11 +49,9 @@ def _plt():
     return plt
 
 
-def _save(fig, path: Path) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp.png")
-    fig.savefig(tmp, dpi=_DPI)
-    os.replace(tmp, path)
+def _save(fig: Figure, path: Path) -> Path:
+    """Write the figure as a PNG, whole (:func:`labio.write_atomic`), and close it."""
+    write_atomic(path, lambda f: fig.savefig(f, dpi=_DPI, format="png"))
     _plt().close(fig)
     return path
 

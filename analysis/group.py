@@ -29,6 +29,7 @@ Participants with one session add nothing to the slope.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -45,10 +46,11 @@ LEARNING_COLUMNS = ("method", "n_participants", "n_thresholds", "slope_ms_per_se
                     "ci_low", "ci_high", "p_value", "flags")
 
 
-def _describe(values: np.ndarray, level: float) -> dict:
+def _describe(values: np.ndarray, level: float) -> dict[str, Any]:
     n = int(values.size)
-    out = {"n": n, "mean_ms": float(values.mean()), "median_ms": float(np.median(values)),
-           "min_ms": float(values.min()), "max_ms": float(values.max())}
+    out: dict[str, Any] = {"n": n, "mean_ms": float(values.mean()),
+                           "median_ms": float(np.median(values)),
+                           "min_ms": float(values.min()), "max_ms": float(values.max())}
     if n > 1:
         sd = float(values.std(ddof=1))
         sem = sd / math.sqrt(n)
@@ -79,7 +81,8 @@ def group_summary(thresholds: pd.DataFrame, *, level: float = 0.95) -> pd.DataFr
     rows = []
     comb = thresholds[thresholds["staircase"].astype(str) == "all"]
     for method, g in comb.groupby("method", sort=False):
-        for ses, gs in sorted(g.groupby("session"), key=lambda kv: int(kv[0])):
+        for ses in sorted(g["session"].unique(), key=int):
+            gs = g[g["session"] == ses]
             rows.append({"method": method, "session": str(ses),
                          **_describe(gs["threshold_ms"].to_numpy(float), level)})
         if g["session"].nunique() > 1:

@@ -30,17 +30,15 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from analysis._errors import DataError
 from protocols import Staircase, StudyConfig, TrialLogError, read_header, read_trial_log
 from protocols.schema import HEADER_FILE, LOG_VERSION, TRIAL_COLUMNS
+from protocols.staircase import StaircaseConfig
 
 __all__ = ["DataError", "SessionData", "StaircaseTrack", "StudyData", "load_data"]
 
 _SUB = re.compile(r"^sub-([A-Za-z0-9_-]+)$")
 _SES = re.compile(r"^ses-([0-9]+)$")
-
-
-class DataError(ValueError):
-    """A data directory cannot be analysed; the message names the path and the reason."""
 
 
 @dataclass(frozen=True)
@@ -112,8 +110,7 @@ class SessionData:
     @property
     def stimulus_range_ms(self) -> tuple[float, float]:
         """The lowest floor and highest ceiling of the session's staircases."""
-        return (min(c.floor_ms for c in self.study.staircases),
-                max(c.ceiling_ms for c in self.study.staircases))
+        return self.study.stimulus_range_ms
 
 
 @dataclass
@@ -148,7 +145,8 @@ class StudyData:
                 for n in s.notes]
 
 
-def _replay(cfgs: list, main: pd.DataFrame, path: Path) -> list[StaircaseTrack]:
+def _replay(cfgs: list[StaircaseConfig], main: pd.DataFrame, path: Path
+            ) -> list[StaircaseTrack]:
     tracks = []
     for i, cfg in enumerate(cfgs):
         rows = main[main["staircase"] == i].sort_values("staircase_trial")

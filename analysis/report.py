@@ -32,7 +32,6 @@ import html
 import json
 import math
 import os
-import shutil
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -43,11 +42,14 @@ import numpy as np
 import pandas as pd
 
 from analysis import figures as figs
-from analysis._files import write_text_atomic
+from analysis._errors import AnalysisFileNotFoundError, DataError
 from analysis.bids import export_bids
 from analysis.estimates import THRESHOLD_COLUMNS, AnalysisOptions, session_thresholds
 from analysis.group import PAPER, group_summary, learning
-from analysis.load import DataError, StudyData, load_data
+from analysis.load import StudyData, load_data
+from labio import write_atomic, write_text_atomic
+from protocols import PsychometricFit
+from protocols.schema import software_version
 
 __all__ = ["AnalysisResult", "analyze"]
 
@@ -82,7 +84,7 @@ class AnalysisResult:
         m = method or self.options.method
         s = self.summary[self.summary["method"] == m]
         pick = s[s["session"] == "all"] if (s["session"] == "all").any() else s.head(1)
-        return pick.iloc[0].to_dict() if len(pick) else {}
+        return {str(k): v for k, v in pick.iloc[0].to_dict().items()} if len(pick) else {}
 
 
 def _csv(df: pd.DataFrame, path: Path) -> Path:
@@ -205,7 +207,7 @@ def _report_md(res: AnalysisResult, fig_files: dict[str, Path]) -> str:
     if res.study.notes:
         lines += ["## Notes", ""] + [f"* {n}" for n in res.study.notes] + [""]
     lines += [f"Analysed in {res.seconds:.1f} s with latency-lab "
-              f"{_software_version()}.", ""]
+              f"{software_version()}.", ""]
     return "\n".join(lines)
 
 
@@ -247,17 +249,8 @@ def _report_html(res: AnalysisResult, fig_files: dict[str, Path]) -> str:
         parts.append("<h2>Notes</h2><ul>" + "".join(f"<li>{html.escape(n)}</li>"
                                                     for n in res.study.notes) + "</ul>")
     parts.append(f"<p><small>Analysed in {res.seconds:.1f} s with latency-lab "
-                 f"{html.escape(_software_version())}.</small></p></body></html>\n")
+                 f"{html.escape(software_version())}.</small></p></body></html>\n")
     return "\n".join(parts)
-
-
-def _software_version() -> str:
-    try:
-        from importlib.metadata import version
-
-        return version("latency-lab")
-    except Exception:  # pragma: no cover - running from a tree that is not installed
-        return "unknown"
 
 
 def analyze(data_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str],
@@ -283,6 +276,8 @@ def analyze(data_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str],
     ------
     DataError, protocols.TrialLogError
         Bad data (see :func:`analysis.load.load_data`), naming the file.
+    AnalysisFileNotFoundError
+        An extra figure that does not exist.
     """
     t0 = time.perf_counter()
     opts = options or AnalysisOptions()
@@ -294,7 +289,7 @@ def analyze(data_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str],
                       (lambda d, n: progress(d, n, "loading sessions")))
     truth = _truth(study)
     rows: list[dict[str, Any]] = []
-    fits: dict[tuple[str, int, str], Any] = {}
+    fits: dict[tuple[str, int, str], PsychometricFit] = {}
     n = len(study.sessions)
     if progress is not None:
         progress(0, n, "fitting")
@@ -332,11 +327,11 @@ def analyze(data_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str],
             pf = {(s.session, "all"): fits[(p, s.session, "all")] for s in ses}
             cis = {}
             for s in ses:
-                r = ml[(ml["participant"] == p) & (ml["session"] == s.session)
-                       & (ml["staircase"] == "all")]
-                if len(r):
-                    cis[s.session] = (float(r["ci_low_ms"].iloc[0]),
-                                      float(r["ci_high_ms"].iloc[0]))
+                sel = ml[(ml["participant"] == p) & (ml["session"] == s.session)
+                         & (ml["staircase"] == "all")]
+                if len(sel):
+                    cis[s.session] = (float(sel["ci_low_ms"].iloc[0]),
+                                      float(sel["ci_high_ms"].iloc[0]))
             fig_files[f"psychometric sub-{p}"] = figs.psychometric_figure(
                 ses, pf, fd / f"psychometric_sub-{p}.png", ci=cis)
             if progress is not None:
@@ -348,12 +343,10 @@ def analyze(data_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str],
     for cap, src in (extra_figures or {}).items():
         src = Path(src)
         if not src.is_file():
-            raise FileNotFoundError(f"{src}: no such figure")
+            raise AnalysisFileNotFoundError(f"{src}: no such figure")
         dst = src
         if not src.resolve().is_relative_to(out.resolve()):
-            dst = out / "figures" / src.name
-            dst.parent.mkdir(parents=True, exist_ok=True)
-            shutil.copyfile(src, dst)
+            dst = write_atomic(out / "figures" / src.name, src.read_bytes())
         fig_files[cap] = dst
     res.files.update({f"figure:{k}": v for k, v in fig_files.items()})
     if bids:
@@ -364,7 +357,7 @@ def analyze(data_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str],
         res, fig_files))
     summary = {
         "format": "latency-lab-analysis", "version": 1,
-        "software_version": _software_version(), "data_dir": str(data),
+        "software_version": software_version(), "data_dir": str(data),
         "options": opts.to_dict(), "sessions": len(study.sessions),
         "participants": study.participants, "paper": PAPER,
         "group": _records(summ), "learning": _records(learn), "notes": study.notes,

@@ -16,13 +16,14 @@ from typing import Any
 import numpy as np
 
 from protocols import StudyConfig, fit_psychometric, psychometric
+from protocols.psychometric import Function
 from protocols.staircase import Staircase
 
 __all__ = ["bootstrap_cost", "ci_coverage", "simulate_staircases"]
 
 
 def simulate_staircases(study: StudyConfig, threshold_ms: float, slope: float, lapse: float,
-                        rng: np.random.Generator, *, function: str = "weibull"
+                        rng: np.random.Generator, *, function: Function = "weibull"
                         ) -> tuple[np.ndarray, np.ndarray]:
     """Levels and responses of one simulated session's staircases (run one after another)."""
     xs: list[float] = []
@@ -30,18 +31,13 @@ def simulate_staircases(study: StudyConfig, threshold_ms: float, slope: float, l
     for cfg in study.staircases:
         s = Staircase(cfg)
         while not s.finished:
-            p = float(psychometric(s.level, threshold_ms, slope, function=function,  # type: ignore
+            p = float(psychometric(s.level, threshold_ms, slope, function=function,
                                    lapse=lapse))
             c = bool(rng.random() < p)
             xs.append(s.level)
             ys.append(c)
             s.update(c)
     return np.array(xs), np.array(ys)
-
-
-def _range(study: StudyConfig) -> tuple[float, float]:
-    return (min(c.floor_ms for c in study.staircases),
-            max(c.ceiling_ms for c in study.staircases))
 
 
 def ci_coverage(n_datasets: int = 500, *, study: StudyConfig | None = None,
@@ -70,11 +66,13 @@ def ci_coverage(n_datasets: int = 500, *, study: StudyConfig | None = None,
     for i in range(n_datasets):
         th = max(2.0, float(rng.normal(threshold_ms, sd_ms)))
         x, y = simulate_staircases(study, th, slope, lapse, rng)
-        f = fit_psychometric(x, y, stimulus_range=_range(study), n_boot=n_boot, seed=seed + i)
+        f = fit_psychometric(x, y, stimulus_range=study.stimulus_range_ms, n_boot=n_boot,
+                             seed=seed + i)
         err.append(f.threshold() - th)
-        for kind, kw in (("expanded", {}), ("parametric", {"expanded": False}),
-                         ("nonparametric", {"kind": "nonparametric"})):
-            lo, hi = f.ci(level=level, **kw)  # type: ignore[arg-type]
+        intervals = {"expanded": f.ci(level=level),
+                     "parametric": f.ci(level=level, expanded=False),
+                     "nonparametric": f.ci(level=level, kind="nonparametric")}
+        for kind, (lo, hi) in intervals.items():
             hits[kind] += lo <= th <= hi
             widths[kind].append(hi - lo)
     e = np.array(err)
@@ -100,7 +98,7 @@ def bootstrap_cost(counts: tuple[int, ...] = (100, 300, 1000, 3000), *, datasets
     data = [simulate_staircases(study, 15.0, 3.5, 0.02, rng) for _ in range(datasets)]
     refs = []
     for d, (x, y) in enumerate(data):
-        f = fit_psychometric(x, y, stimulus_range=_range(study), n_boot=reference,
+        f = fit_psychometric(x, y, stimulus_range=study.stimulus_range_ms, n_boot=reference,
                              seed=10_000 + d)
         refs.append(np.array(f.ci()))
     rows = []
@@ -110,7 +108,7 @@ def bootstrap_cost(counts: tuple[int, ...] = (100, 300, 1000, 3000), *, datasets
         for d, (x, y) in enumerate(data):
             for r in range(replicates):
                 t0 = time.perf_counter()
-                f = fit_psychometric(x, y, stimulus_range=_range(study), n_boot=n,
+                f = fit_psychometric(x, y, stimulus_range=study.stimulus_range_ms, n_boot=n,
                                      seed=1000 * d + r)
                 ci = np.array(f.ci())
                 times.append(time.perf_counter() - t0)

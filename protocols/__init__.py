@@ -4,14 +4,27 @@ A pure library: it imports no renderer and no tracker. The session runner is giv
 "present interval" callable and an observer; everything it records goes to an append-only,
 fsynced trial log (:mod:`protocols.schema`) from which :func:`resume_session` rebuilds the
 exact state after a crash.
+
+Every error it raises on purpose derives from :class:`ProtocolError`: bad input is also a
+``ValueError`` (:class:`ConfigError`, :class:`TrialLogError`, :class:`ProtocolInputError`), a
+session folder in the way or missing a ``FileExistsError`` or ``FileNotFoundError``, and
+:class:`AbortSession` ends a session cleanly.
 """
 
-from protocols.config import ConfigError, SessionConfig, StudyConfig, TrialConfig, load_study
+from protocols._errors import (
+    AbortSession,
+    ConfigError,
+    ProtocolError,
+    ProtocolInputError,
+    SessionExistsError,
+    SessionNotFoundError,
+    TrialLogError,
+)
+from protocols.config import SessionConfig, StudyConfig, TrialConfig, load_study
 from protocols.estimate import ReversalEstimate, reversal_threshold
 from protocols.fit import Bootstrap, PsychometricFit, fit_psychometric
 from protocols.interleave import Interleaved, NextTrial
 from protocols.observers import (
-    AbortSession,
     IntervalResult,
     KeyboardObserver,
     ModelObserver,
@@ -23,7 +36,7 @@ from protocols.observers import (
     TrialContext,
 )
 from protocols.psychometric import P_TWO_DOWN_ONE_UP, PsychometricFunction, psychometric
-from protocols.schema import TrialLogError, read_header, read_trial_log, session_dir
+from protocols.schema import read_header, read_trial_log, session_dir
 from protocols.session import (
     IntervalInfo,
     NullPresenter,
@@ -48,6 +61,8 @@ __all__ = [
     "ModelObserver",
     "NextTrial",
     "NullPresenter",
+    "ProtocolError",
+    "ProtocolInputError",
     "PsychometricFit",
     "PsychometricFunction",
     "QueueKeySource",
@@ -56,6 +71,8 @@ __all__ = [
     "ReversalEstimate",
     "ScriptedObserver",
     "SessionConfig",
+    "SessionExistsError",
+    "SessionNotFoundError",
     "SessionResult",
     "SessionRunner",
     "SimulatedObserver",

@@ -60,6 +60,7 @@ import tomllib
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+from protocols._errors import ConfigError
 from protocols.staircase import StaircaseConfig
 
 __all__ = [
@@ -76,10 +77,6 @@ DEFAULT_STAIRCASE = StaircaseConfig(
     start_ms=40.0, n_down=2, n_up=1, step_sizes_ms=(8.0, 4.0, 2.0), base_step_ms=0.5,
     floor_ms=0.0, ceiling_ms=100.0, initial_rule=False, n_reversals=16, n_trials=120,
     stop_rule="or", max_trials=150)
-
-
-class ConfigError(ValueError):
-    """A bad study configuration; the message names the file, table and field."""
 
 
 @dataclass(frozen=True)
@@ -174,6 +171,16 @@ class StudyConfig:
             staircases=tuple(StaircaseConfig.from_dict(s) for s in d["staircases"]),
             order=d["order"], seed=d["seed"], trial=TrialConfig(**d["trial"]),
             session=SessionConfig(**d["session"]), reversals_used=d.get("reversals_used", 10))
+
+    @property
+    def stimulus_range_ms(self) -> tuple[float, float]:
+        """The lowest floor and the highest ceiling of the staircases: where thresholds lie."""
+        floors = [c.floor_ms for c in self.staircases if c.floor_ms is not None]
+        ceilings = [c.ceiling_ms for c in self.staircases if c.ceiling_ms is not None]
+        if len(floors) < len(self.staircases) or len(ceilings) < len(self.staircases):
+            raise ConfigError("the stimulus range needs floor_ms and ceiling_ms on every "
+                              "staircase")
+        return min(floors), max(ceilings)
 
     def sha256(self) -> str:
         """Hash of the canonical JSON of the design (the seed excluded: it is logged apart)."""

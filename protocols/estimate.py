@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from protocols._errors import ProtocolInputError
+
 __all__ = ["ReversalEstimate", "reversal_threshold"]
 
 
@@ -55,11 +57,11 @@ def reversal_threshold(levels_ms: Sequence[float] | np.ndarray, *, last: int | N
     """
     r = np.asarray(levels_ms, dtype=np.float64)
     if r.ndim != 1:
-        raise ValueError(f"levels_ms must be 1-D, got shape {r.shape}")
+        raise ProtocolInputError(f"levels_ms must be 1-D, got shape {r.shape}")
     if not np.isfinite(r).all():
-        raise ValueError("levels_ms must be finite")
+        raise ProtocolInputError("levels_ms must be finite")
     if skip < 0 or (last is not None and last < 1):
-        raise ValueError("skip must be >= 0 and last >= 1")
+        raise ProtocolInputError("skip must be >= 0 and last >= 1")
     pool = r[skip:]
     if pool.size == 0:
         t = float(r.mean()) if r.size else 0.0

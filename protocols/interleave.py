@@ -13,11 +13,12 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Literal
 
 import numpy as np
 
-from protocols.staircase import Staircase, StaircaseConfig
+from protocols._errors import ProtocolInputError
+from protocols.staircase import Staircase, StaircaseConfig, TrialRecord
 
 __all__ = ["Interleaved", "NextTrial"]
 
@@ -48,11 +49,11 @@ class Interleaved:
     def __init__(self, configs: list[StaircaseConfig] | tuple[StaircaseConfig, ...], *,
                  seed: int, order: Literal["shuffled", "random"] = "shuffled"):
         if not configs:
-            raise ValueError("Interleaved needs at least one staircase")
+            raise ProtocolInputError("Interleaved needs at least one staircase")
         if order not in ("shuffled", "random"):
-            raise ValueError(f"order must be 'shuffled' or 'random', got {order!r}")
+            raise ProtocolInputError(f"order must be 'shuffled' or 'random', got {order!r}")
         if not isinstance(seed, int | np.integer) or isinstance(seed, bool):
-            raise ValueError(f"seed must be an integer, got {seed!r}")
+            raise ProtocolInputError(f"seed must be an integer, got {seed!r}")
         self.configs = tuple(configs)
         self.seed = int(seed)
         self.order = order
@@ -89,7 +90,7 @@ class Interleaved:
                                   s.n_trials)
         return self._pending
 
-    def update(self, correct: bool) -> Any:
+    def update(self, correct: bool) -> TrialRecord:
         """Record the response to the pending trial; returns the staircase's TrialRecord."""
         if self._pending is None:
             raise RuntimeError("update() called with no pending trial: call next_trial() first")
@@ -113,7 +114,7 @@ class Interleaved:
     def from_json(cls, text: str) -> Interleaved:
         d = json.loads(text)
         if d.get("format") != "latency-lab-interleaved" or d.get("version") != 1:
-            raise ValueError("not a latency-lab interleaved-staircases JSON document (v1)")
+            raise ProtocolInputError("not a latency-lab interleaved-staircases JSON document (v1)")
         configs = [StaircaseConfig.from_dict(s["config"]) for s in d["staircases"]]
         obj = cls(configs, seed=d["seed"], order=d["order"])
         obj.staircases = [Staircase.from_json(json.dumps(s)) for s in d["staircases"]]

@@ -26,7 +26,8 @@ from typing import IO, Any, ClassVar, Protocol
 
 import numpy as np
 
-from protocols.psychometric import P_TWO_DOWN_ONE_UP, psychometric
+from protocols._errors import AbortSession, ProtocolInputError
+from protocols.psychometric import P_TWO_DOWN_ONE_UP, Function, psychometric
 
 __all__ = [
     "AbortSession",
@@ -42,10 +43,6 @@ __all__ = [
     "TerminalKeySource",
     "TrialContext",
 ]
-
-
-class AbortSession(Exception):
-    """Raised by an observer (or a presenter) to end the session cleanly."""
 
 
 @dataclass(frozen=True)
@@ -93,7 +90,7 @@ class Response:
 
     def __post_init__(self) -> None:
         if self.choice not in (1, 2):
-            raise ValueError(f"Response.choice must be 1 or 2, got {self.choice!r}")
+            raise ProtocolInputError(f"Response.choice must be 1 or 2, got {self.choice!r}")
 
 
 class Observer(Protocol):
@@ -122,7 +119,7 @@ class SimulatedObserver:
     clock : callable
     """
 
-    def __init__(self, threshold_ms: float, slope: float = 3.5, *, function: str = "weibull",
+    def __init__(self, threshold_ms: float, slope: float = 3.5, *, function: Function = "weibull",
                  lapse: float = 0.0, seed: int = 0, use_measured: bool = True,
                  p_threshold: float = P_TWO_DOWN_ONE_UP,
                  clock: Callable[[], int] = time.monotonic_ns):
@@ -165,22 +162,24 @@ class ScriptedObserver:
                  choices: Sequence[int] | None = None, abort_after: int | None = None,
                  clock: Callable[[], int] = time.monotonic_ns):
         if (correct is None) == (choices is None):
-            raise ValueError("give exactly one of correct=[...] or choices=[...]")
+            raise ProtocolInputError("give exactly one of correct=[...] or choices=[...]")
         if choices is not None and any(c not in (1, 2) for c in choices):
-            raise ValueError("choices must be 1 or 2")
-        self._correct = None if correct is None else [bool(c) for c in correct]
-        self._choices = None if choices is None else [int(c) for c in choices]
+            raise ProtocolInputError("choices must be 1 or 2")
+        # Either True/False per trial (``correct``) or the interval chosen (``choices``).
+        self._by_correct = correct is not None
+        self._script: list[int] = ([int(bool(c)) for c in correct] if correct is not None
+                                   else [int(c) for c in choices or ()])
         self.abort_after = abort_after
         self.clock = clock
         self.n = 0
 
     def respond(self, ctx: TrialContext) -> Response:
-        script = self._correct if self._correct is not None else self._choices
-        if self.n >= len(script) or (self.abort_after is not None and self.n >= self.abort_after):
+        if self.n >= len(self._script) or (self.abort_after is not None
+                                           and self.n >= self.abort_after):
             raise AbortSession(f"the script ran out after {self.n} responses")
-        v = script[self.n]
+        v = self._script[self.n]
         self.n += 1
-        if self._correct is not None:
+        if self._by_correct:
             choice = ctx.latency_interval if v else _other(ctx.latency_interval)
         else:
             choice = v
@@ -200,7 +199,7 @@ class ModelObserver:
     def __init__(self, noise_px: float = 0.5, *, seed: int = 0,
                  clock: Callable[[], int] = time.monotonic_ns):
         if not noise_px >= 0:
-            raise ValueError(f"noise_px must be >= 0, got {noise_px!r}")
+            raise ProtocolInputError(f"noise_px must be >= 0, got {noise_px!r}")
         self.noise_px = float(noise_px)
         self.rng = np.random.default_rng(seed)
         self.clock = clock
@@ -208,7 +207,8 @@ class ModelObserver:
     def respond(self, ctx: TrialContext) -> Response:
         swims = [iv.swim_rms_px for iv in ctx.intervals]
         if any(s is None for s in swims):
-            raise ValueError("the model observer needs swim_rms_px measured in both intervals")
+            raise ProtocolInputError("the model observer needs swim_rms_px measured in both "
+                                     "intervals")
         d = np.asarray(swims, dtype=float) + self.rng.normal(0.0, self.noise_px, 2)
         return Response(1 if d[0] >= d[1] else 2, self.clock(), None, None)
 
@@ -299,7 +299,7 @@ class KeyboardObserver:
         self.source = source
         self.keys = dict(self.DEFAULT_KEYS if keys is None else keys)
         if any(v not in (1, 2) for v in self.keys.values()):
-            raise ValueError("keys must map to interval 1 or 2")
+            raise ProtocolInputError("keys must map to interval 1 or 2")
         self.on_pause = on_pause
         self.on_resume = on_resume
         self.timeout_s = timeout_s

@@ -24,22 +24,44 @@ Cumulative normal
 
 All three are non-decreasing in :math:`x` and equal :math:`p_t` at :math:`x = t` exactly (to
 rounding).
+
+The links
+---------
+Each family is a location-scale family on an axis :math:`u(x)` (:func:`to_u`: :math:`\ln x`
+for the Weibull, :math:`x` for the others), with a sigmoid :math:`G` (:func:`link`) and its
+inverse (:func:`link_inverse`):
+
+.. math::
+
+    \psi(x) = \gamma + (1 - \gamma - \lambda)\,G\big(\beta\,(u(x) - u(t)) + G^{-1}(q)\big),
+
+with :math:`G(z) = 1 - e^{-e^z}` (Weibull, the Gumbel distribution of :math:`\ln x`),
+:math:`1/(1 + e^{-z})` (logistic) and :math:`\Phi(z)` (normal). This is the one definition
+that :func:`psychometric`, :func:`inverse` and the fits (:mod:`protocols.fit`) use; the fits'
+compiled core holds a numba copy of :math:`G` and :math:`G^{-1}`, tested against these.
 """
 
 from __future__ import annotations
 
 import math
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from scipy import special
+
+from protocols._errors import ProtocolInputError
 
 __all__ = [
     "FUNCTIONS",
     "P_TWO_DOWN_ONE_UP",
     "PsychometricFunction",
+    "check_function",
+    "from_u",
     "inverse",
+    "link",
+    "link_inverse",
     "psychometric",
+    "to_u",
 ]
 
 #: The convergence point of a 2-down-1-up staircase: p² = 1/2.
@@ -48,41 +70,68 @@ FUNCTIONS = ("weibull", "logistic", "normal")
 Function = Literal["weibull", "logistic", "normal"]
 
 
-def _check(function: str, threshold: float, slope: float, guess: float, lapse: float,
-           p_threshold: float) -> float:
-    if function not in FUNCTIONS:
-        raise ValueError(f"function must be one of {', '.join(FUNCTIONS)}, got {function!r}")
-    if not (math.isfinite(threshold) and math.isfinite(slope)) or slope <= 0:
-        raise ValueError(f"slope must be finite and > 0, got {slope!r}")
-    if function == "weibull" and not threshold > 0:
-        raise ValueError(f"a Weibull threshold must be > 0, got {threshold!r}")
-    if not 0 <= guess < 1:
-        raise ValueError(f"guess must be in [0, 1), got {guess!r}")
-    if not 0 <= lapse < 1 - guess:
-        raise ValueError(f"lapse must be in [0, 1 - guess), got {lapse!r}")
-    q = (p_threshold - guess) / (1 - guess - lapse)
-    if not 0 < q < 1:
-        raise ValueError(f"p_threshold {p_threshold!r} must lie strictly between the guess "
-                         f"rate {guess} and 1 - lapse ({1 - lapse})")
-    return q
+# --------------------------------------------------------------------------- the links
+def to_u(function: str, x: np.ndarray | float) -> np.ndarray:
+    """The axis the family shifts and scales on: ln x for the Weibull (-inf for x <= 0), x
+    for the logistic and the normal."""
+    xa = np.asarray(x, dtype=np.float64)
+    if function != "weibull":
+        return xa
+    with np.errstate(divide="ignore"):
+        return np.log(np.maximum(xa, 0.0))
 
 
-def _alpha(function: str, threshold: float, slope: float, q: float) -> float:
-    if function == "weibull":
-        return threshold / (-math.log1p(-q)) ** (1.0 / slope)
-    if function == "logistic":
-        return threshold - math.log(q / (1 - q)) / slope
-    return threshold - float(special.ndtri(q)) / slope
+def from_u(function: str, u: np.ndarray | float) -> np.ndarray:
+    """The inverse of :func:`to_u`."""
+    ua = np.asarray(u, dtype=np.float64)
+    return np.exp(ua) if function == "weibull" else ua.copy()
 
 
-def _core(function: str, x: np.ndarray, alpha: float, slope: float) -> np.ndarray:
+def link(function: str, z: np.ndarray | float) -> np.ndarray:
+    """G(z): 1 - exp(-e^z) (Weibull), the logistic, or Φ (normal)."""
+    za = np.asarray(z, dtype=np.float64)
     with np.errstate(under="ignore", over="ignore"):
         if function == "weibull":
-            xp = np.maximum(x, 0.0) / alpha
-            return -np.expm1(-(xp**slope))
+            return -np.expm1(-np.exp(za))
         if function == "logistic":
-            return special.expit(slope * (x - alpha))
-        return special.ndtr(slope * (x - alpha))
+            return special.expit(za)
+        return special.ndtr(za)
+
+
+def link_inverse(function: str, q: np.ndarray | float) -> np.ndarray:
+    """G⁻¹(q) for 0 < q < 1: ln(-ln(1 - q)) (Weibull), ln(q / (1 - q)), or Φ⁻¹(q)."""
+    qa = np.asarray(q, dtype=np.float64)
+    if function == "weibull":
+        return np.log(-np.log1p(-qa))
+    if function == "logistic":
+        return np.log(qa / (1 - qa))
+    return special.ndtri(qa)
+
+
+# --------------------------------------------------------------------------- the functions
+def check_function(function: str) -> None:
+    """Refuse a name that is not one of :data:`FUNCTIONS` (with a ProtocolInputError)."""
+    if function not in FUNCTIONS:
+        raise ProtocolInputError(f"function must be one of {', '.join(FUNCTIONS)}, got "
+                                 f"{function!r}")
+
+
+def _check(function: str, threshold: float, slope: float, guess: float, lapse: float,
+           p_threshold: float) -> float:
+    check_function(function)
+    if not (math.isfinite(threshold) and math.isfinite(slope)) or slope <= 0:
+        raise ProtocolInputError(f"slope must be finite and > 0, got {slope!r}")
+    if function == "weibull" and not threshold > 0:
+        raise ProtocolInputError(f"a Weibull threshold must be > 0, got {threshold!r}")
+    if not 0 <= guess < 1:
+        raise ProtocolInputError(f"guess must be in [0, 1), got {guess!r}")
+    if not 0 <= lapse < 1 - guess:
+        raise ProtocolInputError(f"lapse must be in [0, 1 - guess), got {lapse!r}")
+    q = (p_threshold - guess) / (1 - guess - lapse)
+    if not 0 < q < 1:
+        raise ProtocolInputError(f"p_threshold {p_threshold!r} must lie strictly between the "
+                                 f"guess rate {guess} and 1 - lapse ({1 - lapse})")
+    return q
 
 
 def psychometric(
@@ -115,37 +164,23 @@ def psychometric(
     -------
     ndarray of float
     """
-    q = _check(function, float(threshold), float(slope), guess, lapse, p_threshold)
-    a = _alpha(function, float(threshold), float(slope), q)
-    xa = np.asarray(x, dtype=np.float64)
-    with np.errstate(under="ignore"):  # far tails: a subnormal probability is still right
-        return guess + (1.0 - guess - lapse) * _core(function, xa, a, float(slope))
+    t, b = float(threshold), float(slope)
+    q = _check(function, t, b, guess, lapse, p_threshold)
+    with np.errstate(under="ignore", over="ignore"):  # far tails: 0, 1 or subnormal, all right
+        z = b * (to_u(function, x) - to_u(function, t)) + link_inverse(function, q)
+        return guess + (1.0 - guess - lapse) * link(function, z)
 
 
-def inverse(
-    p: np.ndarray | float,
-    threshold: float,
-    slope: float,
-    *,
-    function: Function = "weibull",
-    guess: float = 0.5,
-    lapse: float = 0.0,
-    p_threshold: float = P_TWO_DOWN_ONE_UP,
-) -> np.ndarray:
+def inverse(p: np.ndarray | float, threshold: float, slope: float, *,
+            function: Function = "weibull", guess: float = 0.5, lapse: float = 0.0,
+            p_threshold: float = P_TWO_DOWN_ONE_UP) -> np.ndarray:
     """The stimulus at which the probability correct is ``p`` (NaN outside (γ, 1 - λ))."""
-    q0 = _check(function, float(threshold), float(slope), guess, lapse, p_threshold)
-    a = _alpha(function, float(threshold), float(slope), q0)
-    pa = np.asarray(p, dtype=np.float64)
-    q = (pa - guess) / (1.0 - guess - lapse)
+    t, b = float(threshold), float(slope)
+    q0 = _check(function, t, b, guess, lapse, p_threshold)
+    q = (np.asarray(p, dtype=np.float64) - guess) / (1.0 - guess - lapse)
     inside = (q > 0) & (q < 1)
-    qc = np.where(inside, q, 0.5)
-    if function == "weibull":
-        x = a * (-np.log1p(-qc)) ** (1.0 / slope)
-    elif function == "logistic":
-        x = a + np.log(qc / (1 - qc)) / slope
-    else:
-        x = a + special.ndtri(qc) / slope
-    return np.where(inside, x, np.nan)
+    shift = (link_inverse(function, np.where(inside, q, 0.5)) - link_inverse(function, q0)) / b
+    return np.where(inside, from_u(function, to_u(function, t) + shift), np.nan)
 
 
 class PsychometricFunction:
@@ -165,7 +200,7 @@ class PsychometricFunction:
         self.lapse = float(lapse)
         self.p_threshold = float(p_threshold)
 
-    def _kw(self) -> dict:
+    def _kw(self) -> dict[str, Any]:
         return {"function": self.function, "guess": self.guess, "lapse": self.lapse,
                 "p_threshold": self.p_threshold}
 

@@ -30,6 +30,7 @@ rows in one unit to a log in another.
 
 from __future__ import annotations
 
+import importlib.metadata
 import json
 import math
 import os
@@ -37,6 +38,9 @@ import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+from labio import fsync_dir, write_text_atomic
+from protocols._errors import ProtocolInputError, TrialLogError
 
 __all__ = [
     "HEADER_FILE",
@@ -50,6 +54,7 @@ __all__ = [
     "read_header",
     "read_trial_log",
     "session_dir",
+    "software_version",
     "write_header",
 ]
 
@@ -89,36 +94,24 @@ TRIAL_COLUMNS: tuple[tuple[str, str, str], ...] = (
 COLUMN_NAMES = tuple(c[0] for c in TRIAL_COLUMNS)
 
 
-class TrialLogError(ValueError):
-    """A trial log or session header is malformed; the message names the file and line."""
-
-    def __init__(self, path: str | os.PathLike[str], message: str, *, line: int | None = None,
-                 field: str | None = None):
-        self.path = str(path)
-        self.line = line
-        self.field = field
-        where = self.path if line is None else f"{self.path}:{line}"
-        what = f" (field {field!r})" if field else ""
-        super().__init__(f"{where}: {message}{what}")
-
-
 def session_dir(data_dir: str | os.PathLike[str], participant: str, session: int) -> Path:
     """``DATA_DIR/sub-<participant>/ses-<session>``."""
     return Path(data_dir) / f"sub-{participant}" / f"ses-{int(session)}"
 
 
 # --------------------------------------------------------------------------- header
+def software_version() -> str:
+    """The installed latency-lab's version, for headers ("unknown" in a tree not installed)."""
+    try:
+        return importlib.metadata.version("latency-lab")
+    except importlib.metadata.PackageNotFoundError:
+        return "unknown"
+
+
 def write_header(folder: str | os.PathLike[str], header: dict[str, Any]) -> None:
     """Write ``session.json`` atomically (a crash leaves the old or the new, never half)."""
-    p = Path(folder) / HEADER_FILE
-    tmp = p.with_suffix(".json.tmp")
-    with open(tmp, "w", encoding="utf-8") as fh:
-        json.dump(header, fh, indent=2, sort_keys=True)
-        fh.write("\n")
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, p)
-    _fsync_dir(p.parent)
+    write_text_atomic(Path(folder) / HEADER_FILE,
+                      json.dumps(header, indent=2, sort_keys=True) + "\n")
 
 
 def read_header(folder: str | os.PathLike[str]) -> dict[str, Any]:
@@ -142,23 +135,12 @@ def read_header(folder: str | os.PathLike[str]) -> dict[str, Any]:
     return d
 
 
-def _fsync_dir(path: Path) -> None:
-    try:
-        fd = os.open(path, os.O_RDONLY)
-    except OSError:  # pragma: no cover - platforms without directory fds
-        return
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
 # --------------------------------------------------------------------------- rows
 def _fmt(v: Any, kind: str) -> str:
     if kind in ("float", "float?"):
         if v is None or (isinstance(v, float) and math.isnan(v)):
             if kind == "float":
-                raise ValueError("a required float is missing")
+                raise ProtocolInputError("a required float is missing")
             return ""
         return repr(float(v))
     if kind == "bool":
@@ -167,7 +149,8 @@ def _fmt(v: Any, kind: str) -> str:
         return str(int(v))
     s = "" if v is None else str(v)
     if any(ch in s for ch in ",\n\r\""):
-        raise ValueError(f"text field {s!r} must not contain commas, quotes or line ends")
+        raise ProtocolInputError(f"text field {s!r} must not contain commas, quotes or line "
+                                 "ends")
     return s
 
 
@@ -218,7 +201,7 @@ class TrialLogWriter:
         if new:
             self._fh.write(",".join(COLUMN_NAMES) + "\n")
             self._sync()
-            _fsync_dir(self.path.parent)
+            fsync_dir(self.path.parent)
 
     def _sync(self) -> None:
         self._fh.flush()

@@ -34,19 +34,26 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from protocols.config import ConfigError, StudyConfig
+from protocols._errors import (
+    AbortSession,
+    ConfigError,
+    SessionExistsError,
+    SessionNotFoundError,
+    TrialLogError,
+)
+from protocols.config import StudyConfig
 from protocols.estimate import reversal_threshold
 from protocols.interleave import Interleaved
-from protocols.observers import AbortSession, IntervalResult, Observer, TrialContext
+from protocols.observers import IntervalResult, Observer, TrialContext
 from protocols.schema import (
     LOG_FORMAT,
     LOG_VERSION,
     TRIALS_FILE,
-    TrialLogError,
     TrialLogWriter,
     read_header,
     read_trial_log,
     session_dir,
+    software_version,
     write_header,
 )
 
@@ -194,11 +201,15 @@ class SessionRunner:
         Host monotonic clock in ns (trial timestamps).
     seed : int, optional
         Overrides ``study.seed``; without either a fresh seed is drawn and logged.
+    software_version : str, optional
+        The version recorded in a new session's header (the application passes its own);
+        default: the installed latency-lab's version.
     """
 
     def __init__(self, study: StudyConfig, *, participant: str, session: int = 1,
                  data_dir: str | os.PathLike[str], observer: Observer, presenter: Presenter,
-                 clock: Callable[[], int] = time.monotonic_ns, seed: int | None = None):
+                 clock: Callable[[], int] = time.monotonic_ns, seed: int | None = None,
+                 software_version: str | None = None):
         if not participant or not all(ch.isalnum() or ch in "-_" for ch in participant):
             raise ConfigError(f"participant ID {participant!r} must be letters, digits, - or _")
         if not isinstance(session, int) or session < 1:
@@ -210,10 +221,13 @@ class SessionRunner:
         self.observer = observer
         self.presenter = as_presenter(presenter)
         self.clock = clock
+        self.software_version = software_version
         if seed is None:
             seed = study.seed
         if seed is None:
-            seed = int(np.random.SeedSequence().entropy % (2**63))
+            entropy = np.random.SeedSequence().entropy
+            assert isinstance(entropy, int)  # a SeedSequence made without one draws an int
+            seed = entropy % (2**63)
         self.seed = int(seed)
         self._header: dict[str, Any] = {}
         self._trial_no = 0
@@ -225,13 +239,12 @@ class SessionRunner:
 
     # -- files -----------------------------------------------------------------------------
     def _new_header(self) -> dict[str, Any]:
-        from latency_lab._version import __version__
-
+        version = self.software_version
         return {
             "format": LOG_FORMAT, "version": LOG_VERSION,
             "participant": self.participant, "session": self.session,
             "config": self.study.to_dict(), "config_sha256": self.study.sha256(),
-            "software_version": __version__,
+            "software_version": software_version() if version is None else version,
             "seeds": {"trials": self.seed},
             "display": dict(getattr(self.presenter, "display_info", {}) or {}),
             "host": {"node": platform.node(), "platform": platform.platform(),
@@ -307,8 +320,9 @@ class SessionRunner:
     def run(self) -> SessionResult:
         """Run a new session; the folder must not hold one already (see :func:`resume_session`)."""
         if (self.folder / TRIALS_FILE).exists():
-            raise FileExistsError(f"{self.folder}: a session is already recorded here; resume "
-                                  "it (latency-lab session --resume) or pick another session")
+            raise SessionExistsError(f"{self.folder}: a session is already recorded here; "
+                                     "resume it (latency-lab session --resume) or pick another "
+                                     "session")
         self.folder.mkdir(parents=True, exist_ok=True)
         (self.folder / "traces").mkdir(exist_ok=True)
         self._header = self._new_header()
@@ -448,7 +462,7 @@ class SessionRunner:
     def resume(self) -> SessionResult:
         """Continue a crashed or aborted session from its log."""
         if not (self.folder / "session.json").exists():
-            raise FileNotFoundError(f"{self.folder}: no session to resume")
+            raise SessionNotFoundError(f"{self.folder}: no session to resume")
         self._rebuild()
         self._header.setdefault("resumes", []).append(
             {"utc": _utc(), "after_trial": self._trial_no, "notices": list(self.notices)})

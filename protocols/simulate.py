@@ -5,7 +5,7 @@ paper's: mean 15.0 ms, SD 3.1 ms, over 12 participants), truncated at ``min_thre
 a :class:`~protocols.observers.SimulatedObserver` answers, and a presenter (by default
 :class:`~protocols.session.NullPresenter`) stands in for the display. The data directory has
 exactly the format of real sessions, so ``analysis`` reads both alike. The true thresholds are
-written to ``DATA_DIR/simulation.json`` next to them.
+written to ``DATA_DIR/simulation.json`` next to them (atomically).
 """
 
 from __future__ import annotations
@@ -19,6 +19,8 @@ from typing import Any
 
 import numpy as np
 
+from labio import write_text_atomic
+from protocols._errors import ProtocolInputError
 from protocols.config import StudyConfig
 from protocols.observers import SimulatedObserver
 from protocols.session import NullPresenter, SessionResult, SessionRunner
@@ -40,9 +42,9 @@ def draw_participants(n: int = 12, *, mean_ms: float = 15.0, sd_ms: float = 3.1,
                       min_threshold_ms: float = 1.0) -> list[SimulatedParticipant]:
     """Draw ``n`` participants (IDs ``S01``, ``S02``, ...), reproducibly from ``seed``."""
     if not isinstance(n, int) or n < 1:
-        raise ValueError(f"n must be an integer >= 1, got {n!r}")
+        raise ProtocolInputError(f"n must be an integer >= 1, got {n!r}")
     if not (sd_ms >= 0 and mean_ms > 0 and slope > 0 and 0 <= lapse < 0.5):
-        raise ValueError("need mean_ms > 0, sd_ms >= 0, slope > 0 and lapse in [0, 0.5)")
+        raise ProtocolInputError("need mean_ms > 0, sd_ms >= 0, slope > 0 and lapse in [0, 0.5)")
     rng = np.random.default_rng([seed, 11])
     th = np.maximum(rng.normal(mean_ms, sd_ms, n), min_threshold_ms)
     seeds = rng.integers(0, 2**31, n)
@@ -56,7 +58,7 @@ def simulate_study(data_dir: str | os.PathLike[str], study: StudyConfig | None =
                    sessions: int = 1, learning_ms_per_session: float = 0.0,
                    presenter_factory: Callable[[SimulatedParticipant, int], Any] | None = None,
                    seed: int = 0, progress: Callable[[int, int], Any] | None = None,
-                   **draw: Any) -> list[SessionResult]:
+                   software_version: str | None = None, **draw: Any) -> list[SessionResult]:
     """Run a whole simulated study into ``data_dir``.
 
     Parameters
@@ -76,6 +78,8 @@ def simulate_study(data_dir: str | os.PathLike[str], study: StudyConfig | None =
     seed : int
     progress : callable, optional
         Called with ``(done, total)`` sessions.
+    software_version : str, optional
+        Recorded in each session header (default: the installed latency-lab's version).
     """
     study = study or StudyConfig()
     people = participants or draw_participants(seed=seed, **draw)
@@ -90,13 +94,14 @@ def simulate_study(data_dir: str | os.PathLike[str], study: StudyConfig | None =
             obs = SimulatedObserver(th, p.slope, lapse=p.lapse, seed=p.seed + 1000 * s)
             pres = presenter_factory(p, s) if presenter_factory else NullPresenter()
             runner = SessionRunner(study, participant=p.participant, session=s, data_dir=out,
-                                   observer=obs, presenter=pres, seed=p.seed * 7 + s)
+                                   observer=obs, presenter=pres, seed=p.seed * 7 + s,
+                                   software_version=software_version)
             results.append(runner.run())
             truth.append({"participant": p.participant, "session": s, "threshold_ms": th,
                           "slope": p.slope, "lapse": p.lapse, "function": "weibull"})
             if progress is not None:
                 progress(len(results), total)
-    (out / "simulation.json").write_text(json.dumps({
+    write_text_atomic(out / "simulation.json", json.dumps({
         "format": "latency-lab-simulation", "version": 1, "seed": seed,
         "sessions": sessions, "learning_ms_per_session": learning_ms_per_session,
         "truth": truth}, indent=2) + "\n")

@@ -42,6 +42,8 @@ from dataclasses import dataclass
 from fractions import Fraction
 from typing import Any, Literal
 
+from protocols._errors import ConfigError, ProtocolInputError
+
 __all__ = ["Reversal", "Staircase", "StaircaseConfig", "TrialRecord"]
 
 _TOL = 1e-9
@@ -51,7 +53,7 @@ def _on_grid(value: float, base: float, field: str) -> int:
     k = value / base
     r = round(k)
     if abs(k - r) > _TOL * max(1.0, abs(k)):
-        raise ValueError(f"StaircaseConfig.{field}={value!r} is not a multiple of "
+        raise ConfigError(f"StaircaseConfig.{field}={value!r} is not a multiple of "
                          f"base_step_ms={base!r}")
     return int(r)
 
@@ -117,55 +119,55 @@ class StaircaseConfig:
                                tuple(float(s) for s in self.up_step_sizes_ms))
         b = self.base_step_ms
         if not (isinstance(b, int | float) and math.isfinite(b) and b > 0):
-            raise ValueError(f"StaircaseConfig.base_step_ms must be finite and > 0, got {b!r}")
+            raise ConfigError(f"StaircaseConfig.base_step_ms must be finite and > 0, got {b!r}")
         for name in ("n_down", "n_up"):
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
-                raise ValueError(f"StaircaseConfig.{name} must be an integer >= 1, got {v!r}")
+                raise ConfigError(f"StaircaseConfig.{name} must be an integer >= 1, got {v!r}")
         if not steps:
-            raise ValueError("StaircaseConfig.step_sizes_ms must hold at least one step")
+            raise ConfigError("StaircaseConfig.step_sizes_ms must hold at least one step")
         for name, seq in (("step_sizes_ms", steps), ("up_step_sizes_ms", self.up_step_sizes_ms)):
             for s in seq or ():
                 if not (math.isfinite(s) and s > 0):
-                    raise ValueError(f"StaircaseConfig.{name} must be > 0, got {s!r}")
+                    raise ConfigError(f"StaircaseConfig.{name} must be > 0, got {s!r}")
                 _on_grid(s, b, name)
         if not math.isfinite(self.start_ms):
-            raise ValueError(f"StaircaseConfig.start_ms must be finite, got {self.start_ms!r}")
+            raise ConfigError(f"StaircaseConfig.start_ms must be finite, got {self.start_ms!r}")
         _on_grid(self.start_ms, b, "start_ms")
         for name in ("floor_ms", "ceiling_ms"):
             v = getattr(self, name)
             if v is not None:
                 if not math.isfinite(v):
-                    raise ValueError(f"StaircaseConfig.{name} must be finite or None")
+                    raise ConfigError(f"StaircaseConfig.{name} must be finite or None")
                 _on_grid(v, b, name)
         if (self.floor_ms is not None and self.ceiling_ms is not None
                 and not self.floor_ms < self.ceiling_ms):
-            raise ValueError(f"StaircaseConfig.floor_ms ({self.floor_ms}) must be below "
+            raise ConfigError(f"StaircaseConfig.floor_ms ({self.floor_ms}) must be below "
                              f"ceiling_ms ({self.ceiling_ms})")
         if self.strict_bounds and (
                 (self.floor_ms is not None and self.start_ms < self.floor_ms)
                 or (self.ceiling_ms is not None and self.start_ms > self.ceiling_ms)):
-            raise ValueError(f"StaircaseConfig.start_ms={self.start_ms} lies outside "
+            raise ConfigError(f"StaircaseConfig.start_ms={self.start_ms} lies outside "
                              f"[floor_ms, ceiling_ms] = [{self.floor_ms}, {self.ceiling_ms}]")
         if self.weighted_target is not None:
             p = self.weighted_target
             if not 0.5 < p < 1:
-                raise ValueError(f"StaircaseConfig.weighted_target must be in (0.5, 1), got {p!r}")
+                raise ConfigError(f"StaircaseConfig.weighted_target must be in (0.5, 1), got {p!r}")
             if self.n_down != 1 or self.n_up != 1:
-                raise ValueError("StaircaseConfig.weighted_target (Kaernbach) needs n_down=1 "
+                raise ConfigError("StaircaseConfig.weighted_target (Kaernbach) needs n_down=1 "
                                  "and n_up=1")
             if self.up_step_sizes_ms is not None:
-                raise ValueError("StaircaseConfig: give weighted_target or up_step_sizes_ms, "
+                raise ConfigError("StaircaseConfig: give weighted_target or up_step_sizes_ms, "
                                  "not both")
         if self.stop_rule not in ("or", "and"):
-            raise ValueError(f"StaircaseConfig.stop_rule must be 'or' or 'and', got "
+            raise ConfigError(f"StaircaseConfig.stop_rule must be 'or' or 'and', got "
                              f"{self.stop_rule!r}")
         if self.n_reversals is None and self.n_trials is None:
-            raise ValueError("StaircaseConfig: set n_reversals, n_trials or both")
+            raise ConfigError("StaircaseConfig: set n_reversals, n_trials or both")
         for name in ("n_reversals", "n_trials", "max_trials"):
             v = getattr(self, name)
             if v is not None and (not isinstance(v, int) or isinstance(v, bool) or v < 1):
-                raise ValueError(f"StaircaseConfig.{name} must be an integer >= 1 or None, "
+                raise ConfigError(f"StaircaseConfig.{name} must be an integer >= 1 or None, "
                                  f"got {v!r}")
 
     # -- grid helpers ----------------------------------------------------------------------
@@ -195,7 +197,7 @@ class StaircaseConfig:
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(d) - known)
         if unknown:
-            raise ValueError(f"unknown staircase setting {unknown[0]!r}; allowed: "
+            raise ConfigError(f"unknown staircase setting {unknown[0]!r}; allowed: "
                              f"{', '.join(sorted(known))}")
         d = dict(d)
         for k in ("step_sizes_ms", "up_step_sizes_ms"):
@@ -306,7 +308,7 @@ class Staircase:
         if self.finished:
             raise RuntimeError(f"the staircase has finished ({self.finish_reason})")
         if not isinstance(correct, bool | int) or correct not in (0, 1):
-            raise ValueError(f"correct must be True or False, got {correct!r}")
+            raise ProtocolInputError(f"correct must be True or False, got {correct!r}")
         correct = bool(correct)
         c = self.config
         trial = len(self._history)
@@ -388,15 +390,16 @@ class Staircase:
         try:
             d = json.loads(text)
         except json.JSONDecodeError as e:
-            raise ValueError(f"staircase JSON is malformed: {e.msg} at char {e.pos}") from None
+            raise ProtocolInputError(f"staircase JSON is malformed: {e.msg} at char {e.pos}"
+                                     ) from None
         if not isinstance(d, dict) or d.get("format") != "latency-lab-staircase":
-            raise ValueError("not a latency-lab staircase JSON document")
+            raise ProtocolInputError("not a latency-lab staircase JSON document")
         if d.get("version") != 1:
-            raise ValueError(f"unsupported staircase version {d.get('version')!r}")
+            raise ProtocolInputError(f"unsupported staircase version {d.get('version')!r}")
         s = cls(StaircaseConfig.from_dict(d["config"]))
         for i, correct in enumerate(d["responses"]):
             if s.finished:
-                raise ValueError(f"staircase JSON holds responses after it finished "
+                raise ProtocolInputError(f"staircase JSON holds responses after it finished "
                                  f"(response {i})")
             s.update(bool(correct))
         st = d["state"]
@@ -406,7 +409,7 @@ class Staircase:
                 "reversals": [dataclasses.asdict(r) for r in s._reversals]}
         for k, v in mine.items():
             if st.get(k) != v:
-                raise ValueError(f"staircase JSON state {k!r} is {st.get(k)!r} but the "
+                raise ProtocolInputError(f"staircase JSON state {k!r} is {st.get(k)!r} but the "
                                  f"responses give {v!r}")
         return s
 
@@ -437,12 +440,12 @@ class Staircase:
                    "name", "autoLog", "originPath"}
         unknown = sorted(set(kwargs) - allowed)
         if unknown:
-            raise ValueError(f"from_psychopy: unknown StairHandler keyword {unknown[0]!r}; "
+            raise ConfigError(f"from_psychopy: unknown StairHandler keyword {unknown[0]!r}; "
                              f"accepted: {', '.join(sorted(allowed))}")
         if "startVal" not in kwargs:
-            raise ValueError("from_psychopy: startVal is required")
+            raise ConfigError("from_psychopy: startVal is required")
         if kwargs.get("stepType", "lin") != "lin":
-            raise ValueError(f"from_psychopy: only stepType='lin' is supported, got "
+            raise ConfigError(f"from_psychopy: only stepType='lin' is supported, got "
                              f"{kwargs['stepType']!r}")
         steps = kwargs.get("stepSizes", 4)
         steps = [float(s) for s in (steps if isinstance(steps, list | tuple) else [steps])]

@@ -15,14 +15,14 @@ import numpy as np
 
 from protocols.config import StudyConfig
 from protocols.estimate import reversal_threshold
-from protocols.psychometric import psychometric
+from protocols.psychometric import Function, psychometric
 from protocols.staircase import Staircase
 
 __all__ = ["staircase_bias"]
 
 
 def staircase_bias(study: StudyConfig | None = None, *, threshold_ms: float = 15.0,
-                   slope: float = 3.5, lapse: float = 0.0, function: str = "weibull",
+                   slope: float = 3.5, lapse: float = 0.0, function: Function = "weibull",
                    runs: int = 1000, seed: int = 0, n_reversals: int | None = None,
                    reversals_used: int | None = None) -> dict[str, Any]:
     """Bias and SD of the design's threshold estimate, by simulation.

@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from scipy import optimize, special
 
 from protocols import fit_psychometric, psychometric
-from protocols.fit import _ndtri
+from protocols._fitcore import ndtri
 from protocols.psychometric import FUNCTIONS
 
 DATA = Path(__file__).parent / "data"
@@ -204,7 +204,7 @@ def test_fixed_lapse_is_respected_and_changes_the_fit():
 
 @given(st.floats(1e-12, 1 - 1e-12))
 def test_the_compiled_normal_quantile_matches_scipy(p):
-    assert _ndtri(p) == pytest.approx(float(special.ndtri(p)), rel=1e-12, abs=1e-12)
+    assert ndtri(p) == pytest.approx(float(special.ndtri(p)), rel=1e-12, abs=1e-12)
 
 
 def test_agrees_with_psignifit_within_1_ms():
