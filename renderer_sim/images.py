@@ -11,6 +11,7 @@ from __future__ import annotations
 import io
 import os
 import struct
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -97,6 +98,30 @@ def _check_header(path: Path, data: bytes) -> None:
         raise RendererInputError(f"{path}: unsupported PNG (interlaced)")
 
 
+def _check_image_data(path: Path, data: bytes) -> None:
+    """Refuse a PNG whose IDAT stream holds fewer (or more) bytes than its IHDR size needs.
+
+    Pillow fills the rows of a short but well-formed zlib stream with zeros; a cut-short file
+    must be an error instead, never an image with a black bottom.
+    """
+    _, _, w, h, _, colour, _, _, _ = _IHDR.unpack_from(data, len(_PNG_SIGNATURE))
+    need = h * (1 + w * (3 if colour == _RGB else 1))
+    idat = bytearray()
+    pos = len(_PNG_SIGNATURE)
+    while pos + 8 <= len(data):
+        length = int.from_bytes(data[pos:pos + 4], "big")
+        if data[pos + 4:pos + 8] == b"IDAT":
+            idat += data[pos + 8:pos + 8 + length]
+        pos += 12 + length
+    try:
+        got = len(zlib.decompress(bytes(idat)))
+    except zlib.error as exc:
+        raise RendererInputError(f"{path}: corrupt or truncated PNG ({exc})") from None
+    if got != need:
+        raise RendererInputError(f"{path}: corrupt or truncated PNG (image data holds {got} "
+                                 f"bytes, its {w}x{h} size needs {need})")
+
+
 def read_png(path: str | os.PathLike[str]) -> np.ndarray:
     """Read an 8-bit greyscale or RGB PNG file, such as :class:`PngSequenceWriter` writes.
 
@@ -144,6 +169,7 @@ def read_png(path: str | os.PathLike[str]) -> np.ndarray:
     # (truncated, bad zlib data), ValueError, EOFError or struct.error (short reads).
     except (SyntaxError, OSError, ValueError, EOFError, struct.error) as exc:
         raise RendererInputError(f"{path}: corrupt or truncated PNG ({exc})") from None
+    _check_image_data(path, data)
     return pixels
 
 

@@ -287,6 +287,9 @@ def test_read_png_rejects_what_it_does_not_read(tmp_path):
         "zlib.png": (good[:33] + _chunk(b"IDAT", b"not zlib") + _chunk(b"IEND", b""),
                      "corrupt or truncated PNG"),
         "no_idat.png": (good[:33] + _chunk(b"IEND", b""), r"corrupt PNG \(no image data\)"),
+        # a well-formed zlib stream of two of the four rows: Pillow alone fills zeros
+        "rows.png": (good[:33] + _chunk(b"IDAT", zlib.compress(b"\0" * 10))
+                     + _chunk(b"IEND", b""), r"image data holds 10 bytes, .*4x4 size needs 20"),
         "not_ihdr.png": (good[:8] + _chunk(b"gAMA", b"\0\0\0\1") + ihdr + good[33:],
                          "corrupt PNG .*not a 13-byte IHDR"),
         "interlaced.png": (good[:8] + _chunk(b"IHDR", ihdr[8:20] + b"\1") + good[33:],

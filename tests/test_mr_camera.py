@@ -8,6 +8,7 @@ import sys
 import numpy as np
 import pytest
 
+from renderer_sim._errors import MissingDependencyError
 from renderer_sim.mixed_reality.camera import (
     CAMERA_GLSL,
     CameraFeed,
@@ -159,15 +160,15 @@ def test_missing_and_corrupt_videos_are_named(tmp_path):
 
 def test_video_camera_without_imageio_ffmpeg(monkeypatch, tmp_path):
     monkeypatch.setitem(sys.modules, "imageio_ffmpeg", None)
-    with pytest.raises(ValueError, match=r"pip install 'latency-lab\[video\]'"):
+    with pytest.raises(MissingDependencyError, match=r"pip install 'latency-lab\[video\]'"):
         VideoCamera(tmp_path / "x.mp4")
 
 
 def test_webcam_without_cv2(monkeypatch):
     monkeypatch.setitem(sys.modules, "cv2", None)
-    with pytest.raises(ValueError, match=r"pip install .latency-lab\[webcam\]."):
+    with pytest.raises(MissingDependencyError, match=r"pip install .latency-lab\[webcam\]."):
         WebcamCamera(0)
-    with pytest.raises(ValueError, match="opencv-python-headless"):
+    with pytest.raises(MissingDependencyError, match="opencv-python-headless"):
         open_camera("webcam")
 
 

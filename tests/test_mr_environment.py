@@ -10,6 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from renderer_sim._errors import MissingDependencyError
 from renderer_sim.mixed_reality.environment import (
     PROBES,
     direction_to_face,
@@ -243,7 +244,8 @@ def test_hdr_through_imageio_and_its_errors(tmp_path, monkeypatch):
         load_probe(p, size=4)
     monkeypatch.setitem(sys.modules, "imageio", None)
     monkeypatch.setitem(sys.modules, "imageio.v3", None)
-    with pytest.raises(ValueError, match=r"env\.hdr.*pip install 'latency-lab\[video\]'"):
+    with pytest.raises(MissingDependencyError,
+                       match=r"env\.hdr.*pip install 'latency-lab\[video\]'"):
         load_probe(p)
 
 

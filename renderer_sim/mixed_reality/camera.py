@@ -52,7 +52,12 @@ from typing import Any
 
 import numpy as np
 
-from renderer_sim._errors import RendererFileNotFoundError, RendererInputError, SetupError
+from renderer_sim._errors import (
+    MissingDependencyError,
+    RendererFileNotFoundError,
+    RendererInputError,
+    SetupError,
+)
 from renderer_sim._optional import VIDEO_HINT
 from renderer_sim.mixed_reality._sampling import bilinear
 from renderer_sim.video import read_video_frames
@@ -201,7 +206,7 @@ def _require_ffmpeg(what: str) -> ModuleType:
     try:
         return importlib.import_module("imageio_ffmpeg")
     except ImportError:
-        raise RendererInputError(f"{what} needs imageio-ffmpeg, which is not installed: "
+        raise MissingDependencyError(f"{what} needs imageio-ffmpeg, which is not installed: "
                                  f"{VIDEO_HINT}") from None
 
 
@@ -353,7 +358,7 @@ class WebcamCamera(CameraFeed):
             # OpenCV (the optional webcam extra) is heavy: imported only for a webcam.
             import cv2
         except ImportError:
-            raise RendererInputError(f"WebcamCamera needs OpenCV, which is not installed: "
+            raise MissingDependencyError(f"WebcamCamera needs OpenCV, which is not installed: "
                                      f"{_CV2_HINT}") from None
         self.device = device
         self.name = f"webcam:{device}"

@@ -62,7 +62,11 @@ from pathlib import Path
 
 import numpy as np
 
-from renderer_sim._errors import RendererFileNotFoundError, RendererInputError
+from renderer_sim._errors import (
+    MissingDependencyError,
+    RendererFileNotFoundError,
+    RendererInputError,
+)
 from renderer_sim._optional import VIDEO_HINT
 from renderer_sim.mixed_reality._sampling import bilinear
 
@@ -299,7 +303,7 @@ def _read_image_imageio(path: Path) -> np.ndarray:
         # imageio (the optional video extra) is imported only for .hdr and .exr files.
         import imageio.v3 as iio
     except ImportError:
-        raise RendererInputError(
+        raise MissingDependencyError(
             f"{path}: reading {path.suffix} images needs imageio, which is not "
             f"installed: {VIDEO_HINT}") from None
     try:

@@ -25,7 +25,11 @@ from typing import TYPE_CHECKING, cast
 
 import numpy as np
 
-from renderer_sim._errors import RendererFileNotFoundError, RendererInputError
+from renderer_sim._errors import (
+    MissingDependencyError,
+    RendererFileNotFoundError,
+    RendererInputError,
+)
 
 if TYPE_CHECKING:
     import trimesh
@@ -317,7 +321,7 @@ def load_mesh_file(path: str | os.PathLike[str]) -> Mesh:
         # trimesh (the optional render extra) is imported only to read a mesh file.
         import trimesh
     except ImportError:  # pragma: no cover - trimesh comes with the render extra
-        raise RendererInputError(f"{p}: reading mesh files needs trimesh: "
+        raise MissingDependencyError(f"{p}: reading mesh files needs trimesh: "
                                  f"pip install 'latency-lab[render]'") from None
     try:
         # force="mesh" joins a scene's parts into one Trimesh
