@@ -19,18 +19,11 @@ import traceback
 from collections.abc import Sequence
 
 from latency_lab._version import __version__
+from latency_lab.errors import CLIError
 
-__all__ = ["CLIError", "build_parser", "main"]
+__all__ = ["CLIError", "build_parser", "main"]  # CLIError: re-exported from its old place
 
 PROG = "latency-lab"
-
-
-class CLIError(Exception):
-    """An error the CLI reports as one line, with an exit code (2 by default)."""
-
-    def __init__(self, message: str, code: int = 2):
-        super().__init__(message)
-        self.code = code
 
 
 class _Parser(argparse.ArgumentParser):
@@ -41,15 +34,15 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from latency_lab import (
-        analyze_cli,
+    from latency_lab.commands import (
+        analyze,
         bench,
         demo,
-        render_cli,
+        render,
         replay,
         session,
-        simulate_cli,
-        tracker_cli,
+        simulate,
+        tracker,
     )
 
     parser = _Parser(
@@ -60,13 +53,13 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
     demo.register(sub)
-    analyze_cli.register(sub)
+    analyze.register(sub)
     replay.register(sub)
     session.register(sub)
     bench.register(sub)
-    simulate_cli.register(sub)
-    render_cli.register(sub)
-    tracker_cli.register(sub)
+    simulate.register(sub)
+    render.register(sub)
+    tracker.register(sub)
     return parser
 
 

@@ -16,8 +16,8 @@ import time
 import pandas as pd
 import pytest
 
-from latency_lab.analyze_cli import parse_lapse
 from latency_lab.cli import main
+from latency_lab.commands.analyze import parse_lapse
 from protocols import draw_participants, simulate_study
 
 

@@ -35,9 +35,9 @@ def test_all_lists_exactly_the_public_names(name):
                                   "protocols.fit", "analysis.load", "analysis.estimates",
                                   "analysis.group", "analysis.figures", "analysis.report",
                                   "analysis.bids", "analysis.validate",
-                                  "latency_lab.progress", "latency_lab.analyze_cli",
-                                  "latency_lab.bench_analysis", "latency_lab.pipeline",
-                                  "latency_lab.replay", "latency_lab.session",
+                                  "latency_lab.progress", "latency_lab.commands.analyze",
+                                  "latency_lab.bench.analysis", "latency_lab.pipeline",
+                                  "latency_lab.commands.replay", "latency_lab.commands.session",
                                   "latency_lab.sweep", "renderer_sim.mixed_reality.hpo",
                                   "renderer_sim.mixed_reality.raytrace",
                                   "renderer_sim.mixed_reality.projection",
@@ -50,7 +50,7 @@ def test_all_lists_exactly_the_public_names(name):
                                   "renderer_sim.mixed_reality.camera",
                                   "renderer_sim.mixed_reality.calibration",
                                   "renderer_sim.mixed_reality.outputs",
-                                  "latency_lab.render_cli", "latency_lab.bench_mr"])
+                                  "latency_lab.commands.render", "latency_lab.bench.mixed_reality"])
 def test_submodule_all_names_exist(name):
     mod = importlib.import_module(name)
     assert mod.__all__

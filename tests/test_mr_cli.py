@@ -9,7 +9,7 @@ import pytest
 from helpers import one_line_error
 
 from latency_lab.cli import main
-from latency_lab.render_cli import parse_modules
+from latency_lab.commands.render import parse_modules
 from renderer_sim.display import read_png
 
 

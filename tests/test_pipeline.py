@@ -74,7 +74,7 @@ def test_frame_strip_shows_error_growing_with_latency(track, tmp_path):
 
 
 def test_text_frames_are_centred_and_wrapped():
-    from latency_lab.session import text_frame
+    from latency_lab.commands.session import text_frame
 
     f = text_frame("Interval 1", 640, 480)
     assert f.shape == (480, 640) and f.dtype == np.uint8
@@ -88,7 +88,7 @@ def test_text_frames_are_centred_and_wrapped():
 
 
 def test_observer_specs():
-    from latency_lab.session import parse_observer
+    from latency_lab.commands.session import parse_observer
     from protocols import KeyboardObserver, QueueKeySource, SimulatedObserver
 
     obs, waits = parse_observer("simulated:threshold=12,slope=2,lapse=0,seed=5")

@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 
 from latency_lab.cli import main
-from latency_lab.replay import METRIC_COLUMNS, replay
+from latency_lab.commands.replay import METRIC_COLUMNS, replay
 
 SYNTH = "synthetic://sway?amplitude_m=0.15&freq_hz=0.5&rate_hz=5000&duration_s=3"
 

@@ -51,7 +51,7 @@ def register(sub: Any) -> None:
 
 
 def _cmd(args: argparse.Namespace) -> int:
-    from latency_lab.cli import CLIError
+    from latency_lab.errors import CLIError
 
     if not 1 <= args.participants <= 500:
         raise CLIError("demo: --participants must be in [1, 500]")
@@ -80,7 +80,7 @@ def run_demo(out_dir: str | Path = "latency-lab-demo", *, participants: int = 12
              seed: int = 1, force: bool = False, echo: Any = print) -> dict[str, Any]:
     """Run the whole demo (see the module notes); returns its figures and paths."""
     from analysis import AnalysisOptions, analyze
-    from latency_lab.analyze_cli import print_group
+    from latency_lab.commands.analyze import print_group
     from latency_lab.pipeline import SimulatedDisplay, default_renderer, frame_strip
     from latency_lab.progress import progress
     from protocols import draw_participants, simulate_study

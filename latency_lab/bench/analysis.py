@@ -37,7 +37,7 @@ import numpy as np
 __all__ = ["bench_bootstrap_cost", "bench_coverage", "bench_fit", "bench_psignifit",
            "bench_report", "bench_sweep_scaling"]
 
-_REF = Path(__file__).resolve().parents[1] / "tests" / "data" / "psignifit_fits.json"
+_REF = Path(__file__).resolve().parents[2] / "tests" / "data" / "psignifit_fits.json"
 FIT_GOAL_S = 0.2
 
 

@@ -8,7 +8,7 @@ are noisy. ``--json`` prints one JSON object per row on stdout instead of the ta
 Benchmarks
 ----------
 ``renderer``
-    The JIT renderer simulator (see :mod:`latency_lab.bench_renderer`): rows with ``name``
+    The JIT renderer simulator (see :mod:`latency_lab.bench.renderer`): rows with ``name``
     (mono or stereo), ``policy``, ``kernel`` (numba, numpy or metrics-only), ``seconds``,
     ``realtime_factor``, ``mpix_per_s`` and ``error``, for the kernels, the update policies
     and the blend modes.
@@ -21,7 +21,7 @@ Benchmarks
     the speed of a fit with its interval (goal <= 0.2 s, against psignifit 4), agreement
     with psignifit (goal within 1 ms), interval coverage over simulated datasets (goal
     92-98 %), run time against CI error per bootstrap count, and a whole report (see
-    :mod:`latency_lab.bench_analysis`).
+    :mod:`latency_lab.bench.analysis`).
 ``tracker.stream_parse``
     The stream-frame parser on a buffer of 10^6 frames (10^5 with ``--quick``) with 1 % of the
     frames damaged (a flipped bit, a dropped byte or an inserted byte): frames/s fed as one
@@ -74,7 +74,7 @@ def register(sub: Any) -> None:
 
 
 def _cmd(args: argparse.Namespace) -> int:
-    from latency_lab.cli import CLIError
+    from latency_lab.errors import CLIError
 
     names = args.only or list(BENCHMARKS)
     unknown = [n for n in names if n not in BENCHMARKS]
@@ -422,16 +422,16 @@ def bench_staircase_bias(*, quick: bool = False, repeat: int = 1) -> list[dict[s
 
 
 def bench_renderer(*, quick: bool = False, repeat: int = 3) -> list[dict[str, Any]]:
-    from latency_lab.bench_renderer import renderer_rows
+    from latency_lab.bench.renderer import renderer_rows
 
     return renderer_rows(quick=quick, repeat=min(repeat, 3))
 
 
 def _mr(name: str) -> Callable[..., list[dict[str, Any]]]:
     def run(*, quick: bool = False, repeat: int = 3) -> list[dict[str, Any]]:
-        from latency_lab import bench_mr
+        from latency_lab.bench import mixed_reality
 
-        return getattr(bench_mr, name)(quick=quick, repeat=min(repeat, 3))
+        return getattr(mixed_reality, name)(quick=quick, repeat=min(repeat, 3))
 
     run.__name__ = name
     return run
@@ -439,9 +439,9 @@ def _mr(name: str) -> Callable[..., list[dict[str, Any]]]:
 
 def _analysis(name: str) -> Callable[..., list[dict[str, Any]]]:
     def run(*, quick: bool = False, repeat: int = 5) -> list[dict[str, Any]]:
-        from latency_lab import bench_analysis
+        from latency_lab.bench import analysis
 
-        return getattr(bench_analysis, name)(quick=quick, repeat=repeat)
+        return getattr(analysis, name)(quick=quick, repeat=repeat)
 
     run.__name__ = name
     return run

@@ -9,7 +9,7 @@ import sys
 from typing import Any
 from urllib.parse import parse_qsl, urlencode, urlsplit, urlunsplit
 
-from latency_lab.cli import CLIError
+from latency_lab.errors import CLIError
 
 __all__ = ["register"]
 

@@ -563,7 +563,7 @@ def register(sub: Any) -> None:
 
 
 def _cmd(args: argparse.Namespace) -> int:
-    from latency_lab.cli import CLIError
+    from latency_lab.errors import CLIError
     from protocols import QueueKeySource, SessionRunner, StudyConfig, load_study, session_dir
 
     if args.resume and args.force:

@@ -95,7 +95,7 @@ def _size(spec: str, what: str) -> tuple[int, int]:
 
 
 def _cmd(args: argparse.Namespace) -> int:
-    from latency_lab.cli import CLIError
+    from latency_lab.errors import CLIError
     from renderer_sim.mixed_reality.scene import load_scene, scene_names
 
     if args.list_scenes:

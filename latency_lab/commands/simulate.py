@@ -45,7 +45,7 @@ def register(sub: Any) -> None:
 
 
 def _cmd(args: argparse.Namespace) -> int:
-    from latency_lab.cli import CLIError
+    from latency_lab.errors import CLIError
     from protocols import StudyConfig, draw_participants, load_study, simulate_study
 
     if args.participants < 1 or args.sessions < 1:
@@ -89,7 +89,7 @@ def _cmd(args: argparse.Namespace) -> int:
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    from latency_lab.cli import CLIError
+    from latency_lab.errors import CLIError
     from latency_lab.progress import progress
     from latency_lab.sweep import parse_grid, run_sweep, write_sweep
 
