@@ -79,7 +79,8 @@ def handshake(
     Parameters
     ----------
     port : serial.Serial
-        An open port with a short read timeout.
+        An open port with a short, non-zero read timeout: reads block until data arrive or
+        the timeout passes.
     arm : ArmModel
         The model whose number of joints and home counts the device's parameters complete.
     clock : callable
@@ -111,10 +112,9 @@ def handshake(
         port.write(SYNC)
         t_try = clock() + _SYNC_TRY_NS
         while clock() < t_try:
-            got += port.read(port.in_waiting or 1)
+            got += port.read(max(1, port.in_waiting))
             if SYNC in got:
                 break
-            time.sleep(0.001)
         if SYNC in got:
             break
         if clock() > deadline:
@@ -189,10 +189,8 @@ class _ReplyReader:
         deadline = self.clock() + self.timeout_ns
         while len(buf) < n:
             buf += self.port.read(n - len(buf))
-            if len(buf) < n:
-                if self.clock() > deadline:
-                    raise self._timed_out(what)
-                time.sleep(0.0005)
+            if len(buf) < n and self.clock() > deadline:
+                raise self._timed_out(what)
         return buf
 
     def until(self, end: bytes, what: str) -> bytes:
@@ -204,6 +202,4 @@ class _ReplyReader:
                 buf += b
             elif self.clock() > deadline:
                 raise self._timed_out(what)
-            else:
-                time.sleep(0.0005)
         return buf

@@ -4,6 +4,9 @@ The source opens the port (a device path or any pyserial URL), runs the HCI hand
 protocol needs one, parses the bytes as they arrive, unwraps counters, sequence numbers and
 device timestamps, and maps device time onto the host clock. A silence or a port error is a
 :class:`~tracker.DisconnectedError`, or, with ``reconnect_s``, a reconnect.
+
+Reading blocks in the port (pyserial's read with a short timeout): it wakes as soon as a byte
+arrives, and it takes no CPU while the link is silent.
 """
 
 from __future__ import annotations
@@ -31,6 +34,8 @@ __all__ = ["SerialSource"]
 # HCI angles and timestamps are both 14-bit fields; the timestamp ticks at 900 Hz.
 _HCI_BITS = hci.TIMESTAMP_MODULUS.bit_length() - 1
 _HCI_TICK_HZ = int(hci.TIMESTAMP_HZ)
+#: Longest a blocking read of the port waits before the source looks at its deadlines again.
+_WAIT_S = 0.05
 
 
 class SerialSource(Source):
@@ -57,7 +62,8 @@ class SerialSource(Source):
     clock : callable, optional
         Host monotonic clock in ns.
     port : serial.Serial, optional
-        An already-open port object (for in-process transports such as ``loop://``).
+        An already-open port object (for in-process transports such as ``loop://``). The
+        source sets its read ``timeout`` (short, non-zero), as it does on a port it opens.
     """
 
     def __init__(
@@ -117,9 +123,10 @@ class SerialSource(Source):
             raise PortError(f"{self.port_url}: no such serial port")
         try:
             if is_url:
-                port = serial.serial_for_url(self.port_url, baudrate=self.baud, timeout=0)
+                port = serial.serial_for_url(self.port_url, baudrate=self.baud,
+                                             timeout=_WAIT_S)
             else:
-                port = serial.Serial(self.port_url, baudrate=self.baud, timeout=0,
+                port = serial.Serial(self.port_url, baudrate=self.baud, timeout=_WAIT_S,
                                      exclusive=True)
         except serial.SerialException as e:
             msg = str(e)
@@ -131,6 +138,7 @@ class SerialSource(Source):
         return port
 
     def _start(self, port: serial.Serial) -> None:
+        _set_wait(port, _WAIT_S)
         if self.protocol == "stream":
             self._parser = StreamParser(n_counts=self._n)
             self._ts = TimestampUnwrapper(32, 1_000_000)
@@ -194,10 +202,15 @@ class SerialSource(Source):
     def read(self, max_samples: int | None = None, timeout_s: float | None = None) -> Samples:
         if self._port is None:
             raise DisconnectedError(f"{self.url}: source is closed")
+        wait_s = min(timeout_s or 0.0, _WAIT_S)
         deadline = self.clock() + int((timeout_s or 0) * 1e9)
         while True:
+            port = self._port
             try:
-                data = self._port.read(self._port.in_waiting or 1)  # the port never blocks
+                block = wait_s > 0 and self.clock() < deadline
+                if block:
+                    _set_wait(port, wait_s)
+                data = _read_some(port, block)
             except (serial.SerialException, OSError) as e:
                 if self.reconnect_s > 0:
                     self._reconnect(f"port error ({e})")
@@ -205,7 +218,7 @@ class SerialSource(Source):
                 raise DisconnectedError(f"{self.url}: device disconnected ({e})") from e
             now = self.clock()
             if data:
-                frames = self._parser.feed(bytes(data))
+                frames = self._parser.feed(data)
                 if len(frames):
                     self._last_data_ns = now
                     return self._to_samples(frames, now)
@@ -217,7 +230,6 @@ class SerialSource(Source):
                                         f"{self.timeout_s:g} s")
             if now >= deadline:
                 return Samples.empty(self._n)
-            time.sleep(0.0002)
 
     def _to_samples(self, frames: Frames, recv_ns: int) -> Samples:
         n = len(frames)
@@ -246,3 +258,22 @@ class SerialSource(Source):
         d["reconnects"] = self.reconnects
         return d
 
+
+def _set_wait(port: serial.Serial, wait_s: float) -> None:
+    """Give ``port`` a read timeout of ``wait_s`` (reconfiguring it only on a change)."""
+    if port.timeout != wait_s:
+        port.timeout = wait_s
+
+
+def _read_some(port: serial.Serial, block: bool) -> bytes:
+    """The bytes ``port`` holds now. When it holds none and ``block`` is true, wait (up to the
+    port's timeout) for the first byte to arrive, and take what arrived with it."""
+    n = port.in_waiting
+    if not n and not block:
+        return b""
+    data = port.read(max(1, n))
+    if not n and data:
+        n = port.in_waiting
+        if n:
+            data += port.read(n)
+    return bytes(data)
