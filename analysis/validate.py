@@ -11,55 +11,60 @@ error for several bootstrap counts. ``latency-lab bench --only analysis.coverage
 from __future__ import annotations
 
 import time
-from typing import Any
+from collections.abc import Sequence
+from typing import Any, Literal
 
 import numpy as np
 
-from protocols import StudyConfig, fit_psychometric, psychometric
+from analysis._errors import AnalysisInputError
+from protocols import StudyConfig, fit_psychometric
 from protocols.psychometric import Function
-from protocols.staircase import Staircase
+from protocols.validate import grid_observer, run_staircase
 
-__all__ = ["bootstrap_cost", "ci_coverage", "simulate_staircases"]
+__all__ = ["INTERVAL_KINDS", "bootstrap_cost", "ci_coverage", "simulate_staircases"]
+
+IntervalKind = Literal["expanded", "parametric", "nonparametric"]
+#: The intervals :func:`ci_coverage` can count: the default (expanded parametric), the plain
+#: parametric percentile interval and the non-parametric one.
+INTERVAL_KINDS: tuple[IntervalKind, ...] = ("expanded", "parametric", "nonparametric")
 
 
 def simulate_staircases(study: StudyConfig, threshold_ms: float, slope: float, lapse: float,
                         rng: np.random.Generator, *, function: Function = "weibull"
                         ) -> tuple[np.ndarray, np.ndarray]:
     """Levels and responses of one simulated session's staircases (run one after another)."""
-    xs: list[float] = []
-    ys: list[bool] = []
-    for cfg in study.staircases:
-        s = Staircase(cfg)
-        while not s.finished:
-            p = float(psychometric(s.level, threshold_ms, slope, function=function,
-                                   lapse=lapse))
-            c = bool(rng.random() < p)
-            xs.append(s.level)
-            ys.append(c)
-            s.update(c)
-    return np.array(xs), np.array(ys)
+    p_correct = grid_observer(threshold_ms, slope, lapse=lapse, function=function)
+    trials = [r for cfg in study.staircases for r in run_staircase(cfg, p_correct, rng).history]
+    return np.array([r.level_ms for r in trials]), np.array([r.correct for r in trials])
 
 
 def ci_coverage(n_datasets: int = 500, *, study: StudyConfig | None = None,
                 threshold_ms: float = 15.0, sd_ms: float = 3.1, slope: float = 3.5,
                 lapse: float = 0.02, n_boot: int = 1000, level: float = 0.95,
-                seed: int = 0) -> dict[str, Any]:
+                seed: int = 0, kinds: Sequence[IntervalKind] = INTERVAL_KINDS
+                ) -> dict[str, Any]:
     """How often each interval covers the true threshold, over simulated datasets.
 
     Each dataset's observer has a threshold drawn from N(``threshold_ms``, ``sd_ms``) (at
     least 2 ms), a Weibull slope and a lapse rate; the fit has its defaults (Weibull, lapse
-    free in [0, 0.06], threshold at 70.7 %).
+    free in [0, 0.06], threshold at 70.7 %). ``kinds`` picks the intervals (default all of
+    :data:`INTERVAL_KINDS`); each costs ``n_boot`` refits per dataset, the expanded one
+    ``3 * n_boot`` (it includes the parametric one's).
 
     Returns
     -------
     dict
         ``coverage_expanded`` (the default interval), ``coverage_parametric`` (plain
-        percentile), ``coverage_nonparametric``, ``bias_ms``, ``rmse_ms``, the median widths,
-        ``datasets``, ``seconds``.
+        percentile), ``coverage_nonparametric`` (those of ``kinds``), ``bias_ms``,
+        ``rmse_ms``, the median widths, ``datasets``, ``seconds``.
     """
+    unknown = [k for k in kinds if k not in INTERVAL_KINDS]
+    if unknown or not kinds:
+        raise AnalysisInputError(f"kinds must name some of {', '.join(INTERVAL_KINDS)}, got "
+                                 f"{list(kinds)!r}")
     study = study or StudyConfig()
     rng = np.random.default_rng([seed, 77])
-    hits = {"expanded": 0, "parametric": 0, "nonparametric": 0}
+    hits = dict.fromkeys(kinds, 0)
     widths: dict[str, list[float]] = {k: [] for k in hits}
     err = []
     t0 = time.perf_counter()
@@ -69,10 +74,9 @@ def ci_coverage(n_datasets: int = 500, *, study: StudyConfig | None = None,
         f = fit_psychometric(x, y, stimulus_range=study.stimulus_range_ms, n_boot=n_boot,
                              seed=seed + i)
         err.append(f.threshold() - th)
-        intervals = {"expanded": f.ci(level=level),
-                     "parametric": f.ci(level=level, expanded=False),
-                     "nonparametric": f.ci(level=level, kind="nonparametric")}
-        for kind, (lo, hi) in intervals.items():
+        for kind in hits:
+            lo, hi = (f.ci(level=level, kind="nonparametric") if kind == "nonparametric"
+                      else f.ci(level=level, expanded=kind == "expanded"))
             hits[kind] += lo <= th <= hi
             widths[kind].append(hi - lo)
     e = np.array(err)

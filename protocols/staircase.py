@@ -255,7 +255,8 @@ class Staircase:
         self._base = float(c.base_step_ms)
         # Levels are the correctly rounded doubles of exact rational grid points, so that a
         # 0.1 ms grid gives 0.3, not 3 * 0.1 = 0.30000000000000004.
-        self._base_q = Fraction(repr(self._base)).limit_denominator(10**9)
+        base_q = Fraction(repr(self._base)).limit_denominator(10**9)
+        self._base_num, self._base_den = base_q.numerator, base_q.denominator
         self._lo = None if c.floor_ms is None else _on_grid(c.floor_ms, self._base, "floor_ms")
         self._hi = (None if c.ceiling_ms is None
                     else _on_grid(c.ceiling_ms, self._base, "ceiling_ms"))
@@ -270,7 +271,9 @@ class Staircase:
 
     # -- state -----------------------------------------------------------------------------
     def _ms(self, index: int) -> float:
-        return float(index * self._base_q)
+        # index * num / den in integers: Python's int division rounds correctly, as
+        # float(Fraction) does, and is ten times faster.
+        return (index * self._base_num) / self._base_den
 
     @property
     def level(self) -> float:

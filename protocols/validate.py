@@ -1,14 +1,18 @@
 """Validation of a staircase design with simulated observers of known threshold.
 
-:func:`staircase_bias` runs a design many times against a simulated observer whose 70.7 %
-point is known, and reports how far the reversal-average estimate lands from it (bias) and
-how much it scatters (SD), per staircase and for their mean, with the trials it took.
+:func:`run_staircase` runs one staircase to its end against a simulated observer, in memory
+(:func:`grid_observer`).
+:func:`staircase_bias` runs a design many times against an observer whose 70.7 % point is
+known, and reports how far the reversal-average estimate lands from it (bias) and how much it
+scatters (SD), per staircase and for their mean, with the trials it took.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -16,9 +20,31 @@ import numpy as np
 from protocols.config import StudyConfig
 from protocols.estimate import reversal_threshold
 from protocols.psychometric import Function, psychometric
-from protocols.staircase import Staircase
+from protocols.staircase import Staircase, StaircaseConfig
 
-__all__ = ["staircase_bias"]
+__all__ = ["grid_observer", "run_staircase", "staircase_bias"]
+
+
+def grid_observer(threshold_ms: float, slope: float, *, lapse: float = 0.0,
+                  function: Function = "weibull") -> Callable[[float], float]:
+    """The probability correct of a simulated observer at each level, for
+    :func:`run_staircase`; evaluated once per level (levels lie on the staircases' grid)."""
+
+    @functools.cache
+    def p_correct(level: float) -> float:
+        return float(psychometric(level, threshold_ms, slope, function=function, lapse=lapse))
+
+    return p_correct
+
+
+def run_staircase(config: StaircaseConfig, p_correct: Callable[[float], float],
+                  rng: np.random.Generator) -> Staircase:
+    """Run a staircase to its end; each response is correct when ``rng.random()`` falls below
+    ``p_correct(level)`` (one draw per trial)."""
+    s = Staircase(config)
+    while not s.finished:
+        s.update(bool(rng.random() < p_correct(s.level)))
+    return s
 
 
 def staircase_bias(study: StudyConfig | None = None, *, threshold_ms: float = 15.0,
@@ -50,16 +76,13 @@ def staircase_bias(study: StudyConfig | None = None, *, threshold_ms: float = 15
     cfgs = [dataclasses.replace(c, n_reversals=n_reversals) if n_reversals else c
             for c in study.staircases]
     rng = np.random.default_rng(seed)
+    p_correct = grid_observer(threshold_ms, slope, lapse=lapse, function=function)
     t0 = time.perf_counter()
     est = np.zeros((runs, len(cfgs)))
     trials = np.zeros(runs)
     for r in range(runs):
         for k, cfg in enumerate(cfgs):
-            s = Staircase(cfg)
-            while not s.finished:
-                p = float(psychometric(s.level, threshold_ms, slope, function=function,
-                                       lapse=lapse))
-                s.update(bool(rng.random() < p))
+            s = run_staircase(cfg, p_correct, rng)
             est[r, k] = reversal_threshold(s.reversal_levels_ms, last=used).threshold_ms
             trials[r] += s.n_trials
     comb = est.mean(axis=1)

@@ -7,6 +7,7 @@ import hashlib
 import json
 import math
 import re
+import shutil
 import zlib
 from pathlib import Path
 
@@ -27,6 +28,7 @@ from analysis import (
     target_p,
 )
 from analysis.bids import bids_label
+from analysis.validate import ci_coverage
 from protocols import (
     NullPresenter,
     ScriptedObserver,
@@ -73,8 +75,6 @@ def _rewrite_log(folder: Path, edit) -> None:
 
 
 def _copy(src: Path, dst: Path) -> Path:
-    import shutil
-
     shutil.copytree(src, dst)
     return dst
 
@@ -390,9 +390,8 @@ def test_bad_options_name_the_field(kw, field):
 @pytest.mark.slow
 def test_the_default_95_interval_covers_the_true_threshold_92_to_98_percent():
     """Over 500 simulated sessions of the default design (the issue's coverage goal)."""
-    from analysis.validate import ci_coverage
-
-    r = ci_coverage(500, seed=11)
+    # The non-parametric interval is not asserted on: leave out its 1000 refits per dataset.
+    r = ci_coverage(500, seed=11, kinds=("expanded", "parametric"))
     assert 0.92 <= r["coverage_expanded"] <= 0.98, r
     assert abs(r["bias_ms"]) < 0.5
     # the plain percentile interval is the one that falls short: the reason for the default

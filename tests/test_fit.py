@@ -155,7 +155,7 @@ def test_degenerate_data_give_bounded_flagged_estimates(x, y, flag, fn):
         assert "upper bound" in f.flag
 
 
-@settings(max_examples=60, deadline=None)
+@settings(deadline=None)  # examples: the profile's (tests/conftest.py)
 @given(fn=st.sampled_from(FUNCTIONS),
        scale=st.sampled_from([1e-3, 1.0, 1e3, 1e6]),
        data=st.lists(st.tuples(st.integers(0, 60), st.integers(0, 40), st.integers(0, 40)),

@@ -15,6 +15,7 @@ import pytest
 
 from protocols import (
     ConfigError,
+    IntervalResult,
     NullPresenter,
     ScriptedObserver,
     SimulatedObserver,
@@ -28,6 +29,7 @@ from protocols import (
     simulate_study,
 )
 from protocols.schema import COLUMN_NAMES
+from protocols.validate import staircase_bias
 
 RESP = list(np.random.default_rng(8).random(2000) < 0.72)
 STUDY = StudyConfig(seed=42)
@@ -216,8 +218,6 @@ def test_simulated_study_writes_the_real_format(tmp_path):
 
 @pytest.mark.slow
 def test_default_design_recovers_the_707_point_within_1_ms():
-    from protocols.validate import staircase_bias
-
     r = staircase_bias(runs=800, seed=3)
     assert abs(r["bias_ms"]) <= 1.0
     assert all(abs(b) <= 1.2 for b in r["staircase_bias_ms"])
@@ -228,8 +228,6 @@ def test_a_bare_present_interval_callable_is_enough(tmp_path):
 
     def present(info):
         seen.append((info.trial, info.interval, info.latency_ms))
-        from protocols import IntervalResult
-
         return IntervalResult(info.latency_ms, info.latency_ms + 2.0, swim_rms_px=0.1)
 
     res = run_session(STUDY, participant="F", data_dir=tmp_path,
