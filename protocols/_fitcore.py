@@ -263,8 +263,9 @@ def fit_one(code, u, n, k, guess, pt, lo, hi, theta, max_iter):
 
 
 @njit(cache=True)
-def fit_many(code, u, n, k, guess, pt, lo, hi, theta0, max_iter, theta, nll, status):
-    """Fit every row of ``n``/``k`` (B x L), each started from ``theta0``.
+def fit_many(code, u, n, k, guess, pt, lo, hi, theta0, max_iter, theta, nll_out, status):
+    """Fit every row of ``n``/``k`` (B x L), each started from ``theta0``; each row's
+    estimate, NLL and status go to ``theta``, ``nll_out`` and ``status``.
 
     One thread on purpose: a parallel kernel's OpenMP pool does not survive a fork (session
     children, sweep workers), and one fit with its bootstrap is already ~30 ms; sweeps
@@ -274,7 +275,7 @@ def fit_many(code, u, n, k, guess, pt, lo, hi, theta0, max_iter, theta, nll, sta
         for i in range(3):
             theta[r, i] = theta0[i]
         f, _, st = fit_one(code, u, n[r], k[r], guess, pt, lo, hi, theta[r], max_iter)
-        nll[r] = f
+        nll_out[r] = f
         status[r] = st
 
 

@@ -29,10 +29,10 @@ negative log-likelihood
 is minimised over :math:`\theta = (u(t), \ln\beta, \lambda)` inside a box: the threshold within
 the stimulus range, the slope within bounds set by that range, and the lapse rate in
 ``lapse`` (by default free in [0, 0.06]; a number fixes it). The optimiser is Fisher scoring
-with Levenberg-Marquardt damping and an active set for the bounds, compiled with numba, started
-from the best point of a coarse grid. The bounds make every estimate finite: data that never
-constrain the threshold (all correct, all wrong, one level) give the bound it ran into, and a
-flag that says so.
+with Levenberg-Marquardt damping and an active set for the bounds, compiled with numba
+(:mod:`protocols._fitcore`), started from the best point of a coarse grid. The bounds make
+every estimate finite: data that never constrain the threshold (all correct, all wrong, one
+level) give the bound it ran into, and a flag that says so.
 
 Bootstrap
 ---------
