@@ -52,9 +52,10 @@ def _nll(theta, x, n, k, fn, guess, p_t):
     return -float(special.xlogy(k, p).sum() + special.xlogy(n - k, 1 - p).sum())
 
 
-# 40 examples x 12 L-BFGS-B starts; at 75 or more (and under the nightly profile) the
-# derandomized examples include fits that the independent optimiser beats (a known weakness of
-# the fit's multi-start, reported in issue 12's notes).
+# 40 examples x 12 L-BFGS-B starts. Known: at 75 or more (so under the nightly profile) the
+# examples include data where L-BFGS-B beats the fit; its multi-start misses the optimum on
+# about 1 % of such random data sets (e.g. fn="normal", t=30.578956066722693,
+# seed=1558015893, n=176, lapse=(0.0, 0.06): NLL 0.042 worse).
 @settings(max_examples=examples(40), deadline=None)
 @given(fn=st.sampled_from(FUNCTIONS), t=st.floats(3, 60), seed=st.integers(0, 2**31),
        n=st.integers(30, 300), lapse=st.sampled_from([0.0, 0.03, (0.0, 0.06)]))
