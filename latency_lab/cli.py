@@ -1,29 +1,64 @@
 """The ``latency-lab`` command line.
 
-Subcommands are registered by the modules that implement them (``register(subparsers)``).
-Every error reaches the user as one line on stderr:
+Each subcommand is a module of :mod:`latency_lab.commands`, listed in :data:`COMMANDS` with
+its one-line help; its ``add_arguments(parser)`` gives the parser its description, arguments
+and the function that runs it. Only the module of the subcommand being run is imported.
 
-* exit 2: a usage error or bad input (a malformed trace, a bad URL, a missing or busy port);
-* exit 1: a runtime fault (a device that disconnects, a failed write);
+Every error reaches the user as one line on stderr, with the exit code :data:`EXIT_CODES`
+gives it:
+
+* exit 2: a usage error or bad input: a :class:`~latency_lab.errors.CLIError` (with its own
+  code), an argparse error, or a library's own error (``tracker.TrackerError``,
+  ``renderer_sim`` ``RendererError``, ``protocols`` ``ProtocolError``, ``analysis``
+  ``AnalysisError``: a malformed trace, a bad URL, a missing or busy port, a bad config);
+* exit 1: a runtime fault: a tracker that disconnects, a machine that lacks a display or
+  OpenGL (the message says what to install or set), or an OSError of the system's own (a
+  failed write, a full disk), reported as ``error: PATH: strerror``;
+* exit 1: anything else is a bug, reported as ``internal error: TYPE: MESSAGE``; set
+  ``LATENCY_LAB_DEBUG=1`` to see its traceback;
 * exit 130: interrupted with Ctrl-C.
-
-Set ``LATENCY_LAB_DEBUG=1`` to see the traceback of an unexpected error.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import os
 import sys
 import traceback
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 
 from latency_lab._version import __version__
-from latency_lab.errors import CLIError
+from latency_lab.errors import CLIError, one_line
 
-__all__ = ["CLIError", "build_parser", "main"]  # CLIError: re-exported from its old place
+__all__ = ["COMMANDS", "EXIT_CODES", "CLIError", "build_parser", "exit_code", "main"]
 
 PROG = "latency-lab"
+
+#: The subcommands, in the order ``--help`` lists them, with their one-line help. Each is the
+#: module of that name in :mod:`latency_lab.commands`.
+COMMANDS: dict[str, str] = {
+    "demo": "run the main job: a complete simulated study, then its report",
+    "analyze": "trial logs into thresholds, group statistics, figures and a report",
+    "replay": "replay a logged tracker trace through the delay line and the simulator",
+    "session": "run a participant session (live tracker, delay line, JIT display)",
+    "bench": "run the benchmarks and print their figures",
+    "simulate": "run a simulated study into a data directory",
+    "render": "render a mixed-reality scene for an HPO light-field display",
+    "tracker": "tracker devices and traces: emulate, record, inspect",
+}
+
+#: The errors the CLI expects, as ``module:class``, with their exit codes; the first that
+#: matches wins (:func:`exit_code`). The runtime faults come before their libraries' bases.
+EXIT_CODES: tuple[tuple[str, int], ...] = (
+    ("tracker._errors:DisconnectedError", 1),  # the device went away while reading
+    ("renderer_sim._errors:SetupError", 1),  # no display, no OpenGL, a missing extra
+    ("tracker._errors:TrackerError", 2),
+    ("renderer_sim._errors:RendererError", 2),
+    ("protocols._errors:ProtocolError", 2),
+    ("analysis._errors:AnalysisError", 2),
+    ("builtins:OSError", 1),  # the system's: a failed write, a full disk
+)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -33,18 +68,9 @@ class _Parser(argparse.ArgumentParser):
         raise CLIError(f"{self.prog}: {message} (see '{self.prog} --help')", 2)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    from latency_lab.commands import (
-        analyze,
-        bench,
-        demo,
-        render,
-        replay,
-        session,
-        simulate,
-        tracker,
-    )
-
+def build_parser(commands: Iterable[str] | None = None) -> argparse.ArgumentParser:
+    """The parser; ``commands`` names the subcommands whose arguments it gets (None: all)."""
+    wanted = set(COMMANDS if commands is None else commands)
     parser = _Parser(
         prog=PROG,
         description="Latency-perception experiments on light-field displays.",
@@ -52,48 +78,49 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"{PROG} {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
-    demo.register(sub)
-    analyze.register(sub)
-    replay.register(sub)
-    session.register(sub)
-    bench.register(sub)
-    simulate.register(sub)
-    render.register(sub)
-    tracker.register(sub)
+    for name, help_line in COMMANDS.items():
+        p = sub.add_parser(name, help=help_line)
+        if name in wanted:
+            # Imported here, one command at a time: all of them would load every library
+            # (analysis alone takes seconds, pandas and matplotlib with it) before even
+            # `tracker emulate` could open its pty.
+            importlib.import_module(f"latency_lab.commands.{name}").add_arguments(p)
     return parser
 
 
-def _exit_code(exc: BaseException) -> int | None:
-    """Exit code for an expected error, or None for a bug."""
-    from renderer_sim.mixed_reality.raytrace import GLUnavailable
-    from tracker import DisconnectedError, PortError, TrackerError
+def _command(argv: Sequence[str]) -> str | None:
+    """The subcommand that ``argv`` names: its first word that is not an option."""
+    return next((a for a in argv if not a.startswith("-")), None)
 
+
+def _loaded_class(spec: str) -> type | None:
+    """The class ``module:name`` if its module is imported already, else None.
+
+    An exception can only be an instance of a class that exists, so classifying one needs no
+    import: the CLI does not load a library just to find out that an error is not its own.
+    """
+    module, _, name = spec.partition(":")
+    cls = getattr(sys.modules.get(module), name, None)
+    return cls if isinstance(cls, type) else None
+
+
+def exit_code(exc: BaseException) -> int | None:
+    """The exit code of an expected error (see the module notes), or None for a bug."""
     if isinstance(exc, CLIError):
         return exc.code
-    if isinstance(exc, GLUnavailable):  # names the Debian packages to install
-        return 1
-    if isinstance(exc, DisconnectedError):
-        return 1
-    if isinstance(exc, PortError | ValueError | FileNotFoundError | FileExistsError |
-                  IsADirectoryError | NotADirectoryError | PermissionError):
-        return 2
-    if isinstance(exc, TrackerError | OSError):
-        return 1
+    for spec, code in EXIT_CODES:
+        cls = _loaded_class(spec)
+        if cls is not None and isinstance(exc, cls):
+            return code
     return None
-
-
-def _message(exc: BaseException) -> str:
-    if isinstance(exc, OSError) and exc.filename and exc.strerror:
-        return f"{exc.filename}: {exc.strerror}"
-    msg = str(exc).strip().splitlines()
-    return msg[0] if msg else type(exc).__name__
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; returns the exit status."""
+    args_in = list(sys.argv[1:] if argv is None else argv)
     try:
-        parser = build_parser()
-        args = parser.parse_args(argv)
+        parser = build_parser([c for c in [_command(args_in)] if c in COMMANDS])
+        args = parser.parse_args(args_in)
         return int(args.func(args) or 0)
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted", file=sys.stderr)
@@ -103,12 +130,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BrokenPipeError:
         return 1
     except Exception as exc:
-        code = _exit_code(exc)
+        code = exit_code(exc)
         if code is None:
             if os.environ.get("LATENCY_LAB_DEBUG"):
                 traceback.print_exc()
-            print(f"{PROG}: internal error: {type(exc).__name__}: {_message(exc)} "
+            print(f"{PROG}: internal error: {type(exc).__name__}: {one_line(exc)} "
                   "(set LATENCY_LAB_DEBUG=1 for the traceback)", file=sys.stderr)
             return 1
-        print(f"{PROG}: error: {_message(exc)}", file=sys.stderr)
+        print(f"{PROG}: error: {one_line(exc)}", file=sys.stderr)
         return code

@@ -21,14 +21,33 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import cache
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from matplotlib.figure import Figure
 
-__all__ = ["EyeTrack", "SimulatedDisplay", "default_renderer", "frame_strip",
-           "interval_timelines"]
+from latency_lab._version import __version__
+from protocols import IntervalInfo, IntervalResult
+from renderer_sim import (
+    FrameResult,
+    JITRenderer,
+    LightField,
+    PoseTimeline,
+    RenderConfig,
+    intensity_rmse,
+    synthetic_lightfield,
+)
+from tracker import DelayLine, Rig, Samples, TraceWriter, open_source
+
+__all__ = ["EyeTrack", "SimulatedDisplay", "default_lightfield", "default_renderer", "drawn",
+           "frame_strip", "interval_timelines", "write_interval_trace"]
+
+#: Called after each simulated interval with ``(info, delayed, truth, metrics)``.
+IntervalHook = Callable[[IntervalInfo, PoseTimeline, PoseTimeline, dict[str, np.ndarray]], Any]
 
 
 @dataclass
@@ -51,16 +70,14 @@ class EyeTrack:
     t_ns: np.ndarray
     left_m: np.ndarray
     right_m: np.ndarray
-    samples: Any
-    rig: Any
+    samples: Samples
+    rig: Rig
     rate_hz: float
     url: str
 
     @classmethod
     def from_source(cls, url: str, *, duration_s: float | None = None) -> EyeTrack:
         """Read a finite tracker source (``synthetic://...&duration_s=``, ``replay://``)."""
-        from tracker import open_source
-
         with open_source(url) as src:
             samples = src.read_all()
             rig = src.rig
@@ -81,16 +98,13 @@ class EyeTrack:
 
 
 def interval_timelines(track: EyeTrack, start: int, n: int, latency_ns: int, *,
-                       pre: int) -> tuple[Any, Any, np.ndarray]:
+                       pre: int) -> tuple[PoseTimeline, PoseTimeline, np.ndarray]:
     """The delayed and the true pose timelines of track samples ``start .. start + n - 1``.
 
     Times are shifted so that sample ``start`` is at 0; the delay line is fed from ``pre``
     samples earlier, so that the delayed pose exists from the interval's onset.
     Returns ``(delayed, truth, sample_index)``.
     """
-    from renderer_sim import PoseTimeline
-    from tracker import DelayLine
-
     lo = start - pre
     t = track.t_ns[lo:start + n] - track.t_ns[start]
     poses = np.hstack([track.left_m[lo:start + n], track.right_m[lo:start + n]])
@@ -104,6 +118,36 @@ def interval_timelines(track: EyeTrack, start: int, n: int, latency_ns: int, *,
     delayed = PoseTimeline(q, d.pose[:, :3], d.pose[:, 3:], sample_t_ns=d.sample_t_ns)
     truth = PoseTimeline(q, poses[pre:, :3], poses[pre:, 3:])
     return delayed, truth, np.arange(start, start + n)
+
+
+@cache
+def default_lightfield() -> LightField:
+    """The built-in analytic scene's light field at the paper's size (made once, then shared)."""
+    return synthetic_lightfield()
+
+
+def default_renderer(lightfield: LightField | None = None, **config: Any) -> JITRenderer:
+    """The paper's renderer: VGA at 60 Hz, per-scanline latch, fixed point, mono."""
+    lf = lightfield if lightfield is not None else default_lightfield()
+    return JITRenderer(lf, RenderConfig(**config))
+
+
+def drawn(res: FrameResult) -> np.ndarray:
+    """The image of a frame rendered with its pixels (a metrics-only frame has none)."""
+    if res.image is None:
+        raise ValueError(f"frame {res.frame} was rendered metrics-only and has no image")
+    return res.image
+
+
+def write_interval_trace(path: Path, samples: Samples, left_m: np.ndarray, right_m: np.ndarray,
+                         *, rig: Rig, rate_hz: float, source: str, info: IntervalInfo) -> None:
+    """One interval's tracker trace; its header names the trial, the interval and the latency."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with TraceWriter(path, rig=rig, rate_hz=rate_hz, source=source, overwrite=True,
+                     software_version=__version__,
+                     extra_meta={"trial": info.trial, "interval": info.interval,
+                                 "latency_ms": info.latency_ms}) as w:
+        w.write(samples, left_m, right_m)
 
 
 @dataclass
@@ -125,15 +169,13 @@ class SimulatedDisplay:
     """
 
     track: EyeTrack
-    renderer: Any = None
+    renderer: JITRenderer = field(default_factory=default_renderer)
     seed: int = 0
     save_traces: bool = False
-    on_interval: Any = None
+    on_interval: IntervalHook | None = None
     display_info: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if self.renderer is None:
-            self.renderer = default_renderer()
         self._rng = np.random.default_rng([self.seed, 31])
         m = self.renderer.config.mode
         host = self.renderer.config.host
@@ -152,9 +194,7 @@ class SimulatedDisplay:
     def wait_continue(self, kind: str) -> None:
         return None
 
-    def present_interval(self, info: Any) -> Any:
-        from protocols import IntervalResult
-
+    def present_interval(self, info: IntervalInfo) -> IntervalResult:
         rate = self.track.rate_hz
         n = round(info.duration_s * rate)
         lat_ns = round(info.latency_ms * 1e6)
@@ -174,60 +214,26 @@ class SimulatedDisplay:
         trace = None
         if self.save_traces:
             trace = info.trace_path
-            self._write_trace(Path(info.session_dir) / trace, idx, info)
+            write_interval_trace(Path(info.session_dir) / trace, self.track.samples[idx],
+                                 self.track.left_m[idx], self.track.right_m[idx],
+                                 rig=self.track.rig, rate_hz=self.track.rate_hz,
+                                 source=self.track.url, info=info)
         if self.on_interval is not None:
             self.on_interval(info, delayed, truth, met)
         return IntervalResult(info.latency_ms, measured, swim, trace,
                               {"frames": n_frames, "latency_max_ms":
                                float(np.max(met["latency_max_ms"]))})
 
-    def _write_trace(self, path: Path, idx: np.ndarray, info: Any) -> None:
-        from tracker import TraceWriter
-
-        path.parent.mkdir(parents=True, exist_ok=True)
-        s = self.track.samples[idx]
-        with TraceWriter(path, rig=self.track.rig, rate_hz=self.track.rate_hz,
-                         source=self.track.url, overwrite=True,
-                         extra_meta={"trial": info.trial, "interval": info.interval,
-                                     "latency_ms": info.latency_ms}) as w:
-            w.write(s, self.track.left_m[idx], self.track.right_m[idx])
-
-
-def default_renderer(lightfield: Any = None, **config: Any) -> Any:
-    """The paper's renderer: VGA at 60 Hz, per-scanline latch, fixed point, mono."""
-    from renderer_sim import JITRenderer, RenderConfig
-
-    lf = lightfield if lightfield is not None else _default_lf()
-    return JITRenderer(lf, RenderConfig(**config))
-
-
-_LF: Any = None
-
-
-def _default_lf() -> Any:
-    global _LF
-    if _LF is None:
-        from renderer_sim import synthetic_lightfield
-
-        _LF = synthetic_lightfield()
-    return _LF
-
 
 def frame_strip(track: EyeTrack, latencies_ms: list[float], path: str | os.PathLike[str], *,
-                renderer: Any = None, at_s: float = 1.0, seed: int = 0) -> dict[str, Any]:
+                renderer: JITRenderer | None = None, at_s: float = 1.0, seed: int = 0
+                ) -> dict[str, Any]:
     """Render one frame per latency from the same head motion and save them side by side.
 
     Each column is a rendered frame (per-scanline viewpoints, the delayed head pose) above
     its difference from the zero-latency ideal frame, so that the image error that latency
     causes while the head moves is visible. Returns the per-latency RMSE and swim.
     """
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    from renderer_sim import intensity_rmse
-
     r = renderer if renderer is not None else default_renderer()
     rate = track.rate_hz
     m = r.config.mode
@@ -245,16 +251,16 @@ def frame_strip(track: EyeTrack, latencies_ms: list[float], path: str | os.PathL
     mask = r.view_mask()
     out: dict[str, Any] = {"frame": f, "latencies_ms": list(latencies_ms), "rmse": [],
                            "swim_px": []}
-    fig, axes = plt.subplots(2, len(latencies_ms), figsize=(3.2 * len(latencies_ms), 5.2),
-                             squeeze=False)
+    fig = Figure(figsize=(3.2 * len(latencies_ms), 5.2))
+    axes = fig.subplots(2, len(latencies_ms), squeeze=False)
     fig.subplots_adjust(left=0.02, right=0.98, top=0.9, bottom=0.02, wspace=0.05,
                         hspace=0.12)
     for j, lat in enumerate(latencies_ms):
         delayed, truth, _ = interval_timelines(track, start, n, round(lat * 1e6), pre=pre)
         res = r.render_frame(delayed, f, truth=truth)
-        img = res.image.astype(np.float64)
+        img = drawn(res).astype(np.float64)
         ideal = r.ideal_image(f, truth)
-        rmse = intensity_rmse(res.image, ideal, mask)
+        rmse = intensity_rmse(drawn(res), ideal, mask)
         out["rmse"].append(rmse)
         out["swim_px"].append(float(res.summary["swim_rms_px"]))
         axes[0, j].imshow(img, cmap="gray", vmin=0, vmax=255, interpolation="nearest")
@@ -269,6 +275,5 @@ def frame_strip(track: EyeTrack, latencies_ms: list[float], path: str | os.PathL
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(p, dpi=80)
-    plt.close(fig)
     out["path"] = str(p)
     return out

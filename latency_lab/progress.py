@@ -14,6 +14,8 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any
 
+from tqdm import tqdm
+
 __all__ = ["DELAY_S", "progress"]
 
 #: Seconds of work before a bar appears.
@@ -27,9 +29,7 @@ def progress(desc: str, *, delay: float = DELAY_S, enabled: bool | None = None
 
     ``enabled=None`` draws only when stderr is a terminal.
     """
-    from tqdm import tqdm
-
-    bars: dict[str, Any] = {}
+    bars: dict[str, tqdm[Any]] = {}
     size = shutil.get_terminal_size()  # falls back to 80x24 where a pty reports 0x0
     disable = (not sys.stderr.isatty()) if enabled is None else not enabled
 

@@ -37,10 +37,21 @@ import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cache
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pandas as pd
+from matplotlib.figure import Figure
+
+from analysis import AnalysisOptions, load_data, session_thresholds
+from latency_lab._version import __version__
+from latency_lab.errors import CLIError
+from latency_lab.pipeline import EyeTrack, SimulatedDisplay, default_renderer
+from protocols import SessionRunner, SimulatedObserver, StudyConfig, draw_participants
+from protocols.simulate import SimulatedParticipant
+from renderer_sim import JITRenderer
 
 __all__ = ["GRID_KEYS", "Design", "parse_grid", "run_participant", "run_sweep"]
 
@@ -64,9 +75,7 @@ class Design:
                 f"used={self.used} slope={self.slope:g} lapse={self.lapse:g} "
                 f"motion={self.motion}")
 
-    def study(self) -> Any:
-        from protocols import StudyConfig
-
+    def study(self) -> StudyConfig:
         base = StudyConfig()
         cfgs = tuple(dataclasses.replace(c, step_sizes_ms=self.steps, n_reversals=self.reversals)
                      for c in base.staircases)
@@ -74,31 +83,31 @@ class Design:
 
 
 def _parse_value(key: str, text: str) -> Any:
-    try:
+    try:  # a ValueError in here, from a conversion or a check, is a bad value
         if key == "steps":
             steps = tuple(float(v) for v in text.split("/"))
             if not steps or any(not s > 0 for s in steps):
                 raise ValueError
             return steps
         if key in ("reversals", "used"):
-            v = int(text)
-            if v < 1:
+            count = int(text)
+            if count < 1:
                 raise ValueError
-            return v
+            return count
         if key == "slope":
-            v = float(text)
-            if not v > 0:
+            slope = float(text)
+            if not slope > 0:
                 raise ValueError
-            return v
+            return slope
         if key == "lapse":
-            v = float(text)
-            if not 0 <= v < 0.5:
+            lapse = float(text)
+            if not 0 <= lapse < 0.5:
                 raise ValueError
-            return v
+            return lapse
     except ValueError:
-        raise ValueError(f"--grid {key}: bad value {text!r}") from None
+        raise CLIError(f"--grid {key}: bad value {text!r}") from None
     if text not in MOTIONS:
-        raise ValueError(f"--grid motion: {text!r} is not one of {', '.join(MOTIONS)}")
+        raise CLIError(f"--grid motion: {text!r} is not one of {', '.join(MOTIONS)}")
     return text
 
 
@@ -109,53 +118,49 @@ def parse_grid(specs: list[str]) -> list[Design]:
         key, eq, vals = spec.partition("=")
         key = key.strip()
         if not eq or key not in GRID_KEYS:
-            raise ValueError(f"--grid {spec!r}: expected NAME=V1,V2,... with NAME one of "
-                             f"{', '.join(GRID_KEYS)}")
+            raise CLIError(f"--grid {spec!r}: expected NAME=V1,V2,... with NAME one of "
+                           f"{', '.join(GRID_KEYS)}")
         if key in axes:
-            raise ValueError(f"--grid {key} is given twice")
+            raise CLIError(f"--grid {key} is given twice")
         values = [_parse_value(key, v.strip()) for v in vals.split(",") if v.strip()]
         if not values:
-            raise ValueError(f"--grid {key}: no values")
+            raise CLIError(f"--grid {key}: no values")
         axes[key] = values
     designs = []
     keys = list(axes)
     for combo in itertools.product(*(axes[k] for k in keys)):
         d = Design(**dict(zip(keys, combo, strict=True)))
         if d.used > d.reversals:
-            raise ValueError(f"--grid: used={d.used} exceeds reversals={d.reversals}")
+            raise CLIError(f"--grid: used={d.used} exceeds reversals={d.reversals}")
         designs.append(d)
     return designs or [Design()]
 
 
-_TRACKS: dict[str, Any] = {}
+@cache
+def _track(motion: str) -> EyeTrack:
+    """The head motion of a design, made once per process (a dask worker reuses it)."""
+    return EyeTrack.from_source(f"synthetic://{motion}?rate_hz=5000&duration_s=30")
 
 
-def _track(motion: str) -> Any:
-    from latency_lab.pipeline import EyeTrack
-
-    if motion not in _TRACKS:
-        _TRACKS[motion] = EyeTrack.from_source(
-            f"synthetic://{motion}?rate_hz=5000&duration_s=30")
-    return _TRACKS[motion]
+@cache
+def _renderer() -> JITRenderer:
+    """The renderer every participant in this process shares."""
+    return default_renderer()
 
 
-def run_participant(design: Design, participant: Any, *, n_boot: int = 1000) -> dict[str, Any]:
+def run_participant(design: Design, participant: SimulatedParticipant, *,
+                    n_boot: int = 1000) -> dict[str, Any]:
     """One simulated session of ``design`` through the whole pipeline, analysed."""
-    from analysis import AnalysisOptions, load_data, session_thresholds
-    from latency_lab.pipeline import SimulatedDisplay, default_renderer
-    from protocols import SessionRunner, SimulatedObserver
-
     t0 = time.perf_counter()
     _one_thread_in_workers()
     study = design.study()
     with tempfile.TemporaryDirectory(prefix="latency-lab-sweep-") as tmp:
-        pres = SimulatedDisplay(_track(design.motion), _renderer(default_renderer),
-                                seed=participant.seed)
+        pres = SimulatedDisplay(_track(design.motion), _renderer(), seed=participant.seed)
         obs = SimulatedObserver(participant.threshold_ms, design.slope, lapse=design.lapse,
                                 seed=participant.seed + 1)
         res = SessionRunner(study, participant=participant.participant, session=1,
                             data_dir=tmp, observer=obs, presenter=pres,
-                            seed=participant.seed * 7 + 1).run()
+                            seed=participant.seed * 7 + 1, software_version=__version__).run()
         sd = load_data(tmp).sessions[0]
         rows, _ = session_thresholds(sd, AnalysisOptions(n_boot=n_boot,
                                                          per_staircase_fits=False))
@@ -176,24 +181,16 @@ def _one_thread_in_workers() -> None:
     """In a dask worker, the compiled kernels use one thread: the cluster parallelises over
     tasks, and kernels spreading over every core would make the workers fight for them."""
     try:
+        # distributed is optional (the [sweep] extra): without it there is no worker.
         from distributed import get_worker
 
         get_worker()
     except (ImportError, ValueError):
         return
+    # numba is optional for the renderer (it falls back to numpy), and only set here.
     import numba
 
     numba.set_num_threads(1)
-
-
-_RENDERER: Any = None
-
-
-def _renderer(make: Callable[[], Any]) -> Any:
-    global _RENDERER
-    if _RENDERER is None:
-        _RENDERER = make()
-    return _RENDERER
 
 
 def _summarise(designs: list[Design], rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -227,14 +224,13 @@ def run_sweep(designs: list[Design], *, participants: int = 12, seed: int = 0,
     Returns ``{"designs": [...], "participants": [...], "seconds", "workers", "scheduler"}``.
     """
     try:
+        # Optional (the [sweep] extra) and heavy: only a sweep needs it.
         from distributed import Client, LocalCluster, as_completed
     except ImportError:  # pragma: no cover - dev installs have it
-        raise ImportError("simulate --grid needs dask.distributed: pip install "
-                          "'latency-lab[sweep]'") from None
-    from protocols import draw_participants
-
+        raise CLIError("simulate --grid needs dask.distributed: pip install "
+                       "'latency-lab[sweep]'", 1) from None
     if participants < 1:
-        raise ValueError("--participants must be >= 1")
+        raise CLIError("--participants must be >= 1")
     people = draw_participants(participants, seed=seed)
     tasks = [(d, p) for d in designs for p in people]
     t0 = time.perf_counter()
@@ -272,8 +268,6 @@ def run_sweep(designs: list[Design], *, participants: int = 12, seed: int = 0,
 
 def write_sweep(res: dict[str, Any], out_dir: str | os.PathLike[str]) -> dict[str, Path]:
     """designs.csv, participants.csv, sweep.json and sweep.png into ``out_dir``."""
-    import pandas as pd
-
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     files = {"designs": out / "designs.csv", "participants": out / "participants.csv",
@@ -287,13 +281,9 @@ def write_sweep(res: dict[str, Any], out_dir: str | os.PathLike[str]) -> dict[st
 
 
 def _figure(designs: list[dict[str, Any]], path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
     n = len(designs)
-    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(10, 0.45 * n + 1.8), sharey=True)
+    fig = Figure(figsize=(10, 0.45 * n + 1.8))
+    ax, ax2 = fig.subplots(1, 2, sharey=True)
     fig.subplots_adjust(left=0.42, right=0.98, top=0.9, bottom=0.12 + 0.3 / max(n, 1),
                         wspace=0.08)
     y = np.arange(n)
@@ -311,4 +301,3 @@ def _figure(designs: list[dict[str, Any]], path: Path) -> None:
     ax2.set_xlabel("ML 95 % CI coverage")
     fig.suptitle("Design sweep: bias, SD and coverage per design", fontsize=9)
     fig.savefig(path, dpi=90)
-    plt.close(fig)

@@ -35,10 +35,17 @@ def test_all_lists_exactly_the_public_names(name):
                                   "protocols.fit", "analysis.load", "analysis.estimates",
                                   "analysis.group", "analysis.figures", "analysis.report",
                                   "analysis.bids", "analysis.validate",
-                                  "latency_lab.progress", "latency_lab.commands.analyze",
-                                  "latency_lab.bench.analysis", "latency_lab.pipeline",
+                                  "latency_lab.progress", "latency_lab.pipeline",
+                                  "latency_lab.sweep", "latency_lab.live", "latency_lab.pump",
+                                  "latency_lab.errors", "latency_lab.cli",
+                                  "latency_lab.commands.analyze", "latency_lab.commands.bench",
+                                  "latency_lab.commands.demo", "latency_lab.commands.render",
                                   "latency_lab.commands.replay", "latency_lab.commands.session",
-                                  "latency_lab.sweep", "renderer_sim.mixed_reality.hpo",
+                                  "latency_lab.commands.simulate",
+                                  "latency_lab.commands.tracker", "latency_lab.bench.analysis",
+                                  "latency_lab.bench.mixed_reality",
+                                  "latency_lab.bench.protocols", "latency_lab.bench.renderer",
+                                  "latency_lab.bench.tracker", "renderer_sim.mixed_reality.hpo",
                                   "renderer_sim.mixed_reality.raytrace",
                                   "renderer_sim.mixed_reality.projection",
                                   "renderer_sim.mixed_reality.mesh",
@@ -49,8 +56,7 @@ def test_all_lists_exactly_the_public_names(name):
                                   "renderer_sim.mixed_reality.environment",
                                   "renderer_sim.mixed_reality.camera",
                                   "renderer_sim.mixed_reality.calibration",
-                                  "renderer_sim.mixed_reality.outputs",
-                                  "latency_lab.commands.render", "latency_lab.bench.mixed_reality"])
+                                  "renderer_sim.mixed_reality.outputs"])
 def test_submodule_all_names_exist(name):
     mod = importlib.import_module(name)
     assert mod.__all__

@@ -10,6 +10,7 @@ from helpers import one_line_error
 
 from latency_lab.cli import main
 from latency_lab.commands.render import parse_modules
+from latency_lab.errors import CLIError
 from renderer_sim.display import read_png
 
 
@@ -158,7 +159,7 @@ def test_parse_modules():
     assert parse_modules("0-2,7,1", 8) == [0, 1, 2, 7]
     assert parse_modules(None, 3) == [0, 1, 2]
     for bad in ("a", "3-1", "1-", ""):
-        with pytest.raises(ValueError, match="--modules"):
+        with pytest.raises(CLIError, match="--modules"):
             parse_modules(bad, 8)
 
 

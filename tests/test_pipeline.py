@@ -74,7 +74,7 @@ def test_frame_strip_shows_error_growing_with_latency(track, tmp_path):
 
 
 def test_text_frames_are_centred_and_wrapped():
-    from latency_lab.commands.session import text_frame
+    from latency_lab.live import text_frame
 
     f = text_frame("Interval 1", 640, 480)
     assert f.shape == (480, 640) and f.dtype == np.uint8
@@ -89,6 +89,7 @@ def test_text_frames_are_centred_and_wrapped():
 
 def test_observer_specs():
     from latency_lab.commands.session import parse_observer
+    from latency_lab.errors import CLIError
     from protocols import KeyboardObserver, QueueKeySource, SimulatedObserver
 
     obs, waits = parse_observer("simulated:threshold=12,slope=2,lapse=0,seed=5")
@@ -98,7 +99,7 @@ def test_observer_specs():
     assert isinstance(kb, KeyboardObserver) and waits
     for bad, msg in (("simulated:threshold=x", "not a number"), ("keyboard:x", "no parameters"),
                      ("telepathy", "choose keyboard")):
-        with pytest.raises(ValueError, match=msg):
+        with pytest.raises(CLIError, match=msg):
             parse_observer(bad)
 
 

@@ -8,6 +8,7 @@ import logging
 import pytest
 
 from latency_lab.cli import main
+from latency_lab.errors import CLIError
 from latency_lab.sweep import Design, parse_grid, run_participant, run_sweep, write_sweep
 from protocols import draw_participants
 
@@ -29,7 +30,7 @@ def test_grid_is_the_cartesian_product():
     (["reversals=6", "used=8"], "exceeds"), (["lapse=0.7"], "bad value"),
 ])
 def test_bad_grids_say_why(spec, msg):
-    with pytest.raises(ValueError, match=msg):
+    with pytest.raises(CLIError, match=msg):
         parse_grid(spec)
 
 

@@ -26,13 +26,20 @@
 from __future__ import annotations
 
 import json
+import os
 import statistics
 import tempfile
 import time
+import warnings
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from analysis import AnalysisOptions, analyze
+from analysis.validate import bootstrap_cost, ci_coverage, simulate_staircases
+from latency_lab.sweep import parse_grid, run_sweep
+from protocols import StudyConfig, fit_psychometric, simulate_study
 
 __all__ = ["bench_bootstrap_cost", "bench_coverage", "bench_fit", "bench_psignifit",
            "bench_report", "bench_sweep_scaling"]
@@ -51,8 +58,7 @@ def _reference() -> dict[str, Any] | None:
 def _psignifit_seconds(fn: str, data: dict[str, Any], repeat: int) -> tuple[float | None, str]:
     """psignifit's time for one fit: live (median of runs) if it is installed, else recorded."""
     try:
-        import warnings
-
+        # Optional, and not a dependency: the figure recorded in the reference file serves.
         import psignifit  # type: ignore[import-not-found]
     except ImportError:
         ref = _reference()
@@ -82,9 +88,6 @@ def _psignifit_seconds(fn: str, data: dict[str, Any], repeat: int) -> tuple[floa
 
 
 def bench_fit(*, quick: bool = False, repeat: int = 5) -> list[dict[str, Any]]:
-    from analysis.validate import simulate_staircases
-    from protocols import StudyConfig, fit_psychometric
-
     study = StudyConfig()
     x, y = simulate_staircases(study, 15.0, 3.5, 0.02, np.random.default_rng(5))
     lv = np.unique(x)
@@ -119,8 +122,6 @@ def bench_fit(*, quick: bool = False, repeat: int = 5) -> list[dict[str, Any]]:
 
 
 def bench_psignifit(*, quick: bool = False, repeat: int = 1) -> list[dict[str, Any]]:
-    from protocols import fit_psychometric
-
     ref = _reference()
     if ref is None:
         return [{"error": f"no reference file {_REF}"}]
@@ -143,8 +144,6 @@ def bench_psignifit(*, quick: bool = False, repeat: int = 1) -> list[dict[str, A
 
 
 def bench_coverage(*, quick: bool = False, repeat: int = 1) -> list[dict[str, Any]]:
-    from analysis.validate import ci_coverage
-
     r = ci_coverage(60 if quick else 500, seed=1)
     r["goal"] = "default (expanded) 95 % interval covers 92-98 %"
     r["goal_met"] = 0.92 <= r["coverage_expanded"] <= 0.98
@@ -152,17 +151,12 @@ def bench_coverage(*, quick: bool = False, repeat: int = 1) -> list[dict[str, An
 
 
 def bench_bootstrap_cost(*, quick: bool = False, repeat: int = 1) -> list[dict[str, Any]]:
-    from analysis.validate import bootstrap_cost
-
     if quick:
         return bootstrap_cost((100, 300), datasets=1, replicates=3, reference=3000)
     return bootstrap_cost()
 
 
 def bench_report(*, quick: bool = False, repeat: int = 1) -> list[dict[str, Any]]:
-    from analysis import AnalysisOptions, analyze
-    from protocols import simulate_study
-
     n = 3 if quick else 12
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
@@ -185,10 +179,6 @@ def bench_report(*, quick: bool = False, repeat: int = 1) -> list[dict[str, Any]
 
 def bench_sweep_scaling(*, quick: bool = False, repeat: int = 1) -> list[dict[str, Any]]:
     """The same sweep on a LocalCluster of 1, 2, ... workers (up to the CPUs)."""
-    import os
-
-    from latency_lab.sweep import parse_grid, run_sweep
-
     designs = parse_grid(["reversals=6", "used=4"] if quick else [])
     n = 4 if quick else 8
     rows = []

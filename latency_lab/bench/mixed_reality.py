@@ -34,26 +34,51 @@ from __future__ import annotations
 import math
 import statistics
 import time
+from collections.abc import Callable
 from dataclasses import replace
-from typing import Any
+from functools import partial
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from renderer_sim.mixed_reality import (
+    MRScene,
+    ReferenceTracer,
+    Renderer,
+    get_display,
+    load_scene,
+    scene_names,
+)
+from renderer_sim.mixed_reality.colour import psnr
+from renderer_sim.mixed_reality.gl import GLUnavailable, create_context
+from renderer_sim.mixed_reality.projection import edge_error_px
+from renderer_sim.mixed_reality.raster import SKIPS
+from renderer_sim.mixed_reality.scene import BUILTIN_SCENES, parse_scene
+
+if TYPE_CHECKING:  # moderngl is optional (the [render] extra); the GL code imports it itself
+    import moderngl
+
 __all__ = ["bench_features", "bench_large", "bench_skips", "bench_tessellation"]
+
+Row = dict[str, Any]
 
 LEVELS = (math.inf, 0.08, 0.04, 0.02, 0.01, 0.005)
 
 
-def _gl():
-    from renderer_sim.mixed_reality.raytrace import GLUnavailable, create_context
-
+def _on_gl(rows: Callable[[moderngl.Context], list[Row]]) -> list[Row]:
+    """``rows(ctx)`` on a new headless GL context, released after; where this machine has no
+    OpenGL, one row that says why the benchmark was skipped."""
     try:
-        return create_context()
+        ctx = create_context()
     except GLUnavailable as e:
-        return str(e)
+        return [{"skipped": str(e)}]
+    try:
+        return rows(ctx)
+    finally:
+        ctx.release()
 
 
-def _time_modules(r, modules, repeat: int) -> tuple[float, np.ndarray]:
+def _time_modules(r: Renderer, modules: list[int], repeat: int) -> tuple[float, np.ndarray]:
     """Median seconds per module (each module timed ``repeat`` times), and the images."""
     r.render_module(modules[0])  # warm up: first-use compilation in the driver
     per, images = [], []
@@ -68,9 +93,7 @@ def _time_modules(r, modules, repeat: int) -> tuple[float, np.ndarray]:
     return statistics.median(per), np.stack(images)
 
 
-def _geometric_error(r, modules) -> float:
-    from renderer_sim.mixed_reality.projection import edge_error_px
-
+def _geometric_error(r: Renderer, modules: list[int]) -> float:
     worst = 0.0
     for obj in r.objects:
         m = obj.mesh  # as the renderer tessellated it
@@ -83,123 +106,103 @@ def _geometric_error(r, modules) -> float:
     return worst
 
 
-def bench_tessellation(*, quick: bool = False, repeat: int = 3) -> list[dict[str, Any]]:
-    from renderer_sim.mixed_reality.colour import psnr
-    from renderer_sim.mixed_reality.hpo import get_display
-    from renderer_sim.mixed_reality.raster import Renderer
-    from renderer_sim.mixed_reality.reference import ReferenceTracer
-    from renderer_sim.mixed_reality.scene import load_scene, scene_names
+def _features(r: Renderer) -> str:
+    return "+".join(k for k, v in r.scene.features().items() if v) or "plain"
 
-    ctx = _gl()
-    if isinstance(ctx, str):
-        return [{"skipped": ctx}]
+
+def bench_tessellation(*, quick: bool = False, repeat: int = 3) -> list[Row]:
+    return _on_gl(partial(_tessellation, quick=quick, repeat=repeat))
+
+
+def _tessellation(ctx: moderngl.Context, *, quick: bool, repeat: int) -> list[Row]:
     display = get_display("small")
     modules = [0, 15] if quick else [0, 5, 10, 15]
     levels = (math.inf, 0.04, 0.01) if quick else LEVELS
     rows = []
-    try:
-        for name in scene_names():
-            scene = load_scene(name)
-            ref = ReferenceTracer(scene, display)
+    for name in scene_names():
+        scene = load_scene(name)
+        ref = ReferenceTracer(scene, display)
+        try:
             t0 = time.perf_counter()
             refs = np.stack([ref.module_image(display, k) for k in modules])
             ref_s = (time.perf_counter() - t0) / len(modules)
+        finally:
             ref.close()
-            default = ref.scene.tessellation_m
-            for level in sorted(set(levels) | {default}, reverse=True):
-                with Renderer(scene, display, ctx=ctx, tessellation_m=level) as r:
-                    sec, imgs = _time_modules(r, modules, max(1, repeat))
-                    rows.append({
-                        "scene": name,
-                        "tessellation": None if math.isinf(level) else level,
-                        "default": bool(level == default),
-                        "triangles": r.stats.triangles, "seconds": sec,
-                        "psnr_db": psnr(imgs, refs),
-                        "geometric_error_px": _geometric_error(r, modules),
-                        "reference_seconds": ref_s, "modules": modules,
-                        "features": "+".join(k for k, v in r.scene.features().items() if v)
-                        or "plain"})
-    finally:
-        ctx.release()
+        default = ref.scene.tessellation_m  # the scene as fitted to the display
+        for level in sorted(set(levels) | {default}, reverse=True):
+            with Renderer(scene, display, ctx=ctx, tessellation_m=level) as r:
+                sec, imgs = _time_modules(r, modules, max(1, repeat))
+                rows.append({
+                    "scene": name,
+                    "tessellation": None if math.isinf(level) else level,
+                    "default": bool(level == default),
+                    "triangles": r.stats.triangles, "seconds": sec,
+                    "psnr_db": psnr(imgs, refs),
+                    "geometric_error_px": _geometric_error(r, modules),
+                    "reference_seconds": ref_s, "modules": modules,
+                    "features": _features(r)})
     return rows
 
 
-def bench_features(*, quick: bool = False, repeat: int = 3) -> list[dict[str, Any]]:
-    from renderer_sim.mixed_reality.hpo import get_display
-    from renderer_sim.mixed_reality.raster import Renderer
-    from renderer_sim.mixed_reality.scene import load_scene, scene_names
+def bench_features(*, quick: bool = False, repeat: int = 3) -> list[Row]:
+    return _on_gl(partial(_feature_rows, repeat=repeat))
 
-    ctx = _gl()
-    if isinstance(ctx, str):
-        return [{"skipped": ctx}]
+
+def _feature_rows(ctx: moderngl.Context, *, repeat: int) -> list[Row]:
     display = get_display("small")
     rows = []
-    try:
-        for name in scene_names():
-            with Renderer(load_scene(name), display, ctx=ctx) as r:
+    for name in scene_names():
+        with Renderer(load_scene(name), display, ctx=ctx) as r:
+            r.render()
+            ts = []
+            for _ in range(max(1, repeat)):
+                t0 = time.perf_counter()
                 r.render()
-                ts = []
-                for _ in range(max(1, repeat)):
-                    t0 = time.perf_counter()
-                    r.render()
-                    ts.append(time.perf_counter() - t0)
-                sec = statistics.median(ts)
-                rows.append({
-                    "scene": name, "features": "+".join(
-                        k for k, v in r.scene.features().items() if v) or "plain",
-                    "variants": sorted(r.stats.programs), "seconds": sec,
-                    "module_pixels_per_s": display.pixels / sec,
-                    "renderer": ctx.info.get("GL_RENDERER", "?")})
-    finally:
-        ctx.release()
+                ts.append(time.perf_counter() - t0)
+            sec = statistics.median(ts)
+            rows.append({
+                "scene": name, "features": _features(r),
+                "variants": sorted(r.stats.programs), "seconds": sec,
+                "module_pixels_per_s": display.pixels / sec,
+                "renderer": ctx.info.get("GL_RENDERER", "?")})
     return rows
 
 
-def bench_large(*, quick: bool = False, repeat: int = 3) -> list[dict[str, Any]]:
-    from renderer_sim.mixed_reality.colour import psnr
-    from renderer_sim.mixed_reality.hpo import get_display
-    from renderer_sim.mixed_reality.raster import Renderer
-    from renderer_sim.mixed_reality.reference import ReferenceTracer
-    from renderer_sim.mixed_reality.scene import load_scene, scene_names
+def bench_large(*, quick: bool = False, repeat: int = 3) -> list[Row]:
+    return _on_gl(partial(_large, quick=quick, repeat=repeat))
 
-    ctx = _gl()
-    if isinstance(ctx, str):
-        return [{"skipped": ctx}]
+
+def _large(ctx: moderngl.Context, *, quick: bool, repeat: int) -> list[Row]:
     display = get_display("large")
     modules = list(range(0, display.n_modules, 10)) if quick else None
     n = display.n_modules if modules is None else len(modules)
     check = [0, display.n_modules // 2, display.n_modules - 1]
     rows = []
-    try:
-        for name in (["museum-case"] if quick else scene_names()):
-            scene = load_scene(name)
-            with Renderer(scene, display, ctx=ctx) as r:
-                r.render(modules=[0])
-                ts = []
-                for i in range(max(1, repeat if not quick else 1)):
-                    t0 = time.perf_counter()
-                    r.render(t_s=(i + 1) / 30, modules=modules)
-                    ts.append(time.perf_counter() - t0)
-                sec = statistics.median(ts)
-                imgs = r.render(modules=check)
-                ref = ReferenceTracer(scene, display)
-                refs = np.stack([ref.module_image(display, k) for k in check])
-                ref.close()
-                rows.append({
-                    "scene": name, "modules": n, "seconds": sec,
-                    "display_fps": n / display.n_modules / sec,
-                    "module_pixels_per_s": n * display.module_w * display.module_h / sec,
-                    "psnr_db": psnr(imgs, refs), "tessellation": r.tessellation_m,
-                    "default": True, "scene_scale": r.scale,
-                    "renderer": ctx.info.get("GL_RENDERER", "?")})
-    finally:
-        ctx.release()
+    for name in (["museum-case"] if quick else scene_names()):
+        scene = load_scene(name)
+        with Renderer(scene, display, ctx=ctx) as r:
+            r.render(modules=[0])
+            ts = []
+            for i in range(max(1, repeat if not quick else 1)):
+                t0 = time.perf_counter()
+                r.render(t_s=(i + 1) / 30, modules=modules)
+                ts.append(time.perf_counter() - t0)
+            sec = statistics.median(ts)
+            imgs = r.render(modules=check)
+            ref = ReferenceTracer(scene, display)
+            refs = np.stack([ref.module_image(display, k) for k in check])
+            ref.close()
+            rows.append({
+                "scene": name, "modules": n, "seconds": sec,
+                "display_fps": n / display.n_modules / sec,
+                "module_pixels_per_s": n * display.module_w * display.module_h / sec,
+                "psnr_db": psnr(imgs, refs), "tessellation": r.tessellation_m,
+                "default": True, "scene_scale": r.scale,
+                "renderer": ctx.info.get("GL_RENDERER", "?")})
     return rows
 
 
-def _offaxis_plain():
-    from renderer_sim.mixed_reality.scene import BUILTIN_SCENES, parse_scene
-
+def _offaxis_plain() -> MRScene:
     d = BUILTIN_SCENES["plain"]
     objs = [dict(o, position=[o["position"][0] + 0.09, *o["position"][1:]])
             for o in d["objects"][1:]]
@@ -207,48 +210,43 @@ def _offaxis_plain():
                        source="plain, moved off axis")
 
 
-def bench_skips(*, quick: bool = False, repeat: int = 3) -> list[dict[str, Any]]:
-    from renderer_sim.mixed_reality.hpo import get_display
-    from renderer_sim.mixed_reality.raster import SKIPS, Renderer
-    from renderer_sim.mixed_reality.scene import load_scene, scene_names
+def bench_skips(*, quick: bool = False, repeat: int = 3) -> list[Row]:
+    return _on_gl(partial(_skips, quick=quick, repeat=repeat))
 
-    ctx = _gl()
-    if isinstance(ctx, str):
-        return [{"skipped": ctx}]
+
+def _skips(ctx: moderngl.Context, *, quick: bool, repeat: int) -> list[Row]:
     display = get_display("small")
     scenes = [(n, load_scene(n)) for n in scene_names()] + [("plain-offaxis",
                                                              _offaxis_plain())]
-    configs = [("none", ())] + [(s, (s,)) for s in SKIPS] + [("all", SKIPS)]
+    configs: list[tuple[str, tuple[str, ...]]] = ([("none", ())] + [(s, (s,)) for s in SKIPS]
+                                                  + [("all", SKIPS)])
     reps = max(3, repeat) if quick else max(7, repeat)
     rows = []
-    try:
-        for name, scene in scenes:
-            rs = [Renderer(replace(scene), display, ctx=ctx, skip=set(s)) for _, s in configs]
-            try:
-                imgs = [r.render() for r in rs]  # warm-up, and the images to compare
-                times: list[list[float]] = [[] for _ in rs]
-                for i in range(reps):  # round robin, so that drifts hit every config alike
-                    for j, r in enumerate(rs):
-                        t0 = time.perf_counter()
-                        r.render(t_s=(i + 1) / 30)  # a new camera frame each time
-                        times[j].append(time.perf_counter() - t0)
-                base = statistics.median(times[0])
-                for (label, _), r, img, ts in zip(configs, rs, imgs, times, strict=True):
-                    frames = reps + 1
-                    st = r.stats
-                    sec = statistics.median(ts)
-                    rows.append({
-                        "scene": name, "skips": label, "seconds": sec,
-                        "speedup_vs_none": base / sec,
-                        "max_diff_vs_none": int(np.abs(img.astype(np.int16) - imgs[0]).max()),
-                        "triangles": st.triangles,
-                        "shadow_passes_per_frame": st.shadow_passes / frames,
-                        "draws_skipped_per_frame": st.draws_skipped / frames,
-                        "triangles_culled_per_frame": st.triangles_culled / frames,
-                        "camera_uploads_per_frame": st.camera_uploads / frames})
-            finally:
-                for r in rs:
-                    r.release()
-    finally:
-        ctx.release()
+    for name, scene in scenes:
+        rs = [Renderer(replace(scene), display, ctx=ctx, skip=set(s)) for _, s in configs]
+        try:
+            imgs = [r.render() for r in rs]  # warm-up, and the images to compare
+            times: list[list[float]] = [[] for _ in rs]
+            for i in range(reps):  # round robin, so that drifts hit every config alike
+                for j, r in enumerate(rs):
+                    t0 = time.perf_counter()
+                    r.render(t_s=(i + 1) / 30)  # a new camera frame each time
+                    times[j].append(time.perf_counter() - t0)
+            base = statistics.median(times[0])
+            for (label, _), r, img, ts in zip(configs, rs, imgs, times, strict=True):
+                frames = reps + 1
+                st = r.stats
+                sec = statistics.median(ts)
+                rows.append({
+                    "scene": name, "skips": label, "seconds": sec,
+                    "speedup_vs_none": base / sec,
+                    "max_diff_vs_none": int(np.abs(img.astype(np.int16) - imgs[0]).max()),
+                    "triangles": st.triangles,
+                    "shadow_passes_per_frame": st.shadow_passes / frames,
+                    "draws_skipped_per_frame": st.draws_skipped / frames,
+                    "triangles_culled_per_frame": st.triangles_culled / frames,
+                    "camera_uploads_per_frame": st.camera_uploads / frames})
+        finally:
+            for r in rs:
+                r.release()
     return rows

@@ -29,19 +29,31 @@ from __future__ import annotations
 
 import statistics
 import time
-from typing import Any
+from collections.abc import Callable
+from functools import partial
+from typing import Any, Literal
 
 import numpy as np
+
+from latency_lab.pipeline import drawn
+from renderer_sim import (
+    JITRenderer,
+    PoseTimeline,
+    RenderConfig,
+    intensity_rmse,
+    synthetic_lightfield,
+)
 
 __all__ = ["renderer_rows", "sway_timeline"]
 
 IPD_M = 0.063
 
+Stereo = Literal["line", "field"] | None
+Kernel = Literal["numba", "numpy"]
 
-def sway_timeline(seconds: float, *, z_m: float = 0.5, rate_hz: int = 5000) -> Any:
+
+def sway_timeline(seconds: float, *, z_m: float = 0.5, rate_hz: int = 5000) -> PoseTimeline:
     """Eye poses of a sinusoidal sway sampled at ``rate_hz`` (exact integer ns)."""
-    from renderer_sim import PoseTimeline
-
     n = int(seconds * rate_hz) + 1
     k = np.arange(n, dtype=np.int64)
     t = k * 1_000_000_000 // rate_hz
@@ -51,7 +63,7 @@ def sway_timeline(seconds: float, *, z_m: float = 0.5, rate_hz: int = 5000) -> A
     return PoseTimeline(t, c - half, c + half)
 
 
-def _timed(fn: Any, repeat: int) -> float:
+def _timed(fn: Callable[[], Any], repeat: int) -> float:
     times = []
     for _ in range(repeat):
         t0 = time.perf_counter()
@@ -62,8 +74,6 @@ def _timed(fn: Any, repeat: int) -> float:
 
 def renderer_rows(*, quick: bool = False, repeat: int = 3) -> list[dict[str, Any]]:
     """All renderer rows (see the module docstring)."""
-    from renderer_sim import JITRenderer, RenderConfig, intensity_rmse, synthetic_lightfield
-
     lf = synthetic_lightfield()  # 128 x 512 x 512, the paper's size
     frames_fast = 30 if quick else 240
     frames_slow = 2 if quick else 6
@@ -86,22 +96,22 @@ def renderer_rows(*, quick: bool = False, repeat: int = 3) -> list[dict[str, Any
         rows.append(r)
         return r
 
-    truth_cache: dict[str | None, list[np.ndarray]] = {}
+    truth_cache: dict[Stereo, list[np.ndarray]] = {}
 
-    def truth(stereo: str | None) -> list[np.ndarray]:
+    def truth(stereo: Stereo) -> list[np.ndarray]:
         if stereo not in truth_cache:
             r = JITRenderer(lf, RenderConfig(policy="pixel", stereo=stereo))
-            truth_cache[stereo] = [r.render_frame(tl, f).image.copy() for f in err_frames]
+            truth_cache[stereo] = [drawn(r.render_frame(tl, f)).copy() for f in err_frames]
         return truth_cache[stereo]
 
-    def err_vs(ref: list[np.ndarray], r: Any) -> tuple[float, list[np.ndarray]]:
-        imgs = [r.render_frame(tl, f).image.copy() for f in err_frames]
+    def err_vs(ref: list[np.ndarray], r: JITRenderer) -> tuple[float, list[np.ndarray]]:
+        imgs = [drawn(r.render_frame(tl, f)).copy() for f in err_frames]
         mask = r.view_mask()
         e = float(np.sqrt(np.mean([intensity_rmse(a, b.astype(np.float64), mask) ** 2
                                    for a, b in zip(imgs, ref, strict=True)])))
         return e, imgs
 
-    def time_frames(r: Any, n: int, start: int = 100) -> float:
+    def time_frames(r: JITRenderer, n: int, start: int = 100) -> float:
         for f in range(start - 5, start):  # warm: compile, allocate, start threads
             r.render_frame(tl, f)
 
@@ -112,9 +122,11 @@ def renderer_rows(*, quick: bool = False, repeat: int = 3) -> list[dict[str, Any
         return _timed(go, repeat)
 
     # -- kernels: numba against the numpy reference, mono and stereo
-    for stereo, name in ((None, "mono"), ("line", "stereo")):
+    stereos: tuple[tuple[Stereo, str], ...] = ((None, "mono"), ("line", "stereo"))
+    for stereo, name in stereos:
         imgs = {}
-        for kernel, n in (("numba", frames_fast), ("numpy", frames_slow)):
+        kernels: tuple[tuple[Kernel, int], ...] = (("numba", frames_fast), ("numpy", frames_slow))
+        for kernel, n in kernels:
             r = JITRenderer(lf, RenderConfig(stereo=stereo, kernel=kernel))
             wall = time_frames(r, n)
             e, imgs[kernel] = err_vs(truth(stereo), r)
@@ -125,12 +137,13 @@ def renderer_rows(*, quick: bool = False, repeat: int = 3) -> list[dict[str, Any
         rows[-1]["bitexact_vs_numpy"] = exact
 
     # -- metrics only: the fused loop and its numpy reference
-    for kernel, n, label in (("numba", metric_frames, "metrics-only"),
-                             ("numpy", metric_frames_np, "numpy")):
+    metric_runs: tuple[tuple[Kernel, int, str], ...] = (
+        ("numba", metric_frames, "metrics-only"), ("numpy", metric_frames_np, "numpy"))
+    for kernel, n, label in metric_runs:
         r = JITRenderer(lf, RenderConfig(kernel=kernel))
         r.metrics(tl, range(10, 20))
         fr = range(100, 100 + n)
-        wall = _timed(lambda r=r, fr=fr: r.metrics(tl, fr), repeat)
+        wall = _timed(partial(r.metrics, tl, fr), repeat)
         m = r.metrics(tl, fr)
         row("metrics", "mono", "scanline", label, wall, n,
             float(np.sqrt(np.mean(m["s_err_rms"] ** 2))), "view RMS vs true eye",
@@ -155,7 +168,7 @@ def renderer_rows(*, quick: bool = False, repeat: int = 3) -> list[dict[str, Any
         wall = time_frames(r, frames_fast)
         errs = []
         for f in err_frames:
-            img = r.render_frame(tl, f).image
+            img = drawn(r.render_frame(tl, f))
             errs.append(intensity_rmse(img, r.ideal_image(f, tl), r.view_mask()))
         row("blend", "mono", "scanline", "numba", wall, frames_fast,
             float(np.sqrt(np.mean(np.square(errs)))), "grey RMSE vs exact ideal image",

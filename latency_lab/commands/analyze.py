@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import argparse
 import math
-from typing import Any
 
-__all__ = ["parse_lapse", "register"]
+from analysis import PAPER, AnalysisOptions, AnalysisResult, analyze
+from latency_lab.errors import CLIError, user_path
+from latency_lab.progress import progress
+
+__all__ = ["add_arguments", "parse_lapse", "print_group"]
 
 
 def parse_lapse(text: str) -> float | tuple[float, float]:
@@ -20,18 +23,16 @@ def parse_lapse(text: str) -> float | tuple[float, float]:
             return (lo, hi)
         return float(t)
     except ValueError:
-        raise ValueError(f"--lapse {text!r}: expected 'free', LO:HI or a number") from None
+        raise CLIError(f"--lapse {text!r}: expected 'free', LO:HI or a number") from None
 
 
-def register(sub: Any) -> None:
-    p = sub.add_parser(
-        "analyze", help="trial logs into thresholds, group statistics, figures and a report",
-        description="Read every session in DATA_DIR (sub-<id>/ses-<n>/), estimate each "
-                    "session's thresholds (reversal averages and a maximum-likelihood fit "
-                    "with bootstrap confidence intervals), summarise the group and the "
-                    "learning across sessions, and write thresholds.csv, summary.csv, "
-                    "learning.csv, summary.json, figures/, report.md, a self-contained "
-                    "report.html and a BIDS-style export into REPORT_DIR.")
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.description = ("Read every session in DATA_DIR (sub-<id>/ses-<n>/), estimate each "
+                     "session's thresholds (reversal averages and a maximum-likelihood fit "
+                     "with bootstrap confidence intervals), summarise the group and the "
+                     "learning across sessions, and write thresholds.csv, summary.csv, "
+                     "learning.csv, summary.json, figures/, report.md, a self-contained "
+                     "report.html and a BIDS-style export into REPORT_DIR.")
     p.add_argument("data_dir", metavar="DATA_DIR")
     p.add_argument("--out", required=True, metavar="REPORT_DIR")
     p.add_argument("--function", choices=("weibull", "logistic", "normal"), default="weibull",
@@ -62,10 +63,8 @@ def register(sub: Any) -> None:
     p.set_defaults(func=_cmd)
 
 
-def print_group(res: Any) -> None:
+def print_group(res: AnalysisResult) -> None:
     """The group table beside the paper's result."""
-    from analysis import PAPER
-
     rows = res.summary[res.summary["session"] == "all"]
     if rows.empty:
         rows = res.summary
@@ -82,9 +81,6 @@ def print_group(res: Any) -> None:
 
 
 def _cmd(args: argparse.Namespace) -> int:
-    from analysis import AnalysisOptions, analyze
-    from latency_lab.progress import progress
-
     lapse = parse_lapse(args.lapse)
     opts = AnalysisOptions(
         reversals=args.reversals, skip=args.skip, function=args.function, lapse=lapse,
@@ -92,7 +88,7 @@ def _cmd(args: argparse.Namespace) -> int:
         ci_kind="nonparametric" if args.ci == "nonparametric" else "parametric",
         expanded=args.ci == "expanded", per_staircase_fits=not args.no_per_staircase,
         seed=args.seed)
-    with progress("analyze") as cb:
+    with progress("analyze") as cb, user_path(args.data_dir, args.out):
         res = analyze(args.data_dir, args.out, opts, progress=cb,
                       figures=not args.no_figures, bids=not args.no_bids)
     if args.json:

@@ -24,23 +24,36 @@ from __future__ import annotations
 import argparse
 import shutil
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
-__all__ = ["register", "run_demo", "run_tracker_demo"]
+from analysis import AnalysisOptions, analyze
+from latency_lab._version import __version__
+from latency_lab.commands.analyze import print_group
+from latency_lab.errors import CLIError, user_path
+from latency_lab.pipeline import EyeTrack, SimulatedDisplay, default_renderer, frame_strip
+from latency_lab.progress import progress
+from protocols import draw_participants, simulate_study
+from protocols.simulate import SimulatedParticipant
+from tracker import DelayLine, Frames, Sway, SyntheticSource, TraceWriter, open_source, stream
+from tracker.motion import eyes_from_head
+from tracker.unwrap import CounterUnwrapper
+
+__all__ = ["add_arguments", "run_demo", "run_tracker_demo"]
 
 MARKER = ".latency-lab-demo"
 
+Echo = Callable[[str], Any]
 
-def register(sub: Any) -> None:
-    p = sub.add_parser(
-        "demo", help="run the main job: a complete simulated study, then its report",
-        description="A complete simulated study on embedded defaults: tracker pipeline "
-                    "checks, 12 simulated participants (thresholds drawn like the paper's) "
-                    "with the delay line and the JIT simulator in the loop, a frame strip, "
-                    "and the analysis report. Nothing to configure.")
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.description = ("A complete simulated study on embedded defaults: tracker pipeline "
+                     "checks, 12 simulated participants (thresholds drawn like the paper's) "
+                     "with the delay line and the JIT simulator in the loop, a frame strip, "
+                     "and the analysis report. Nothing to configure.")
     p.add_argument("--out", metavar="DIR", default="latency-lab-demo",
                    help="where to write data/ and report/ (default ./latency-lab-demo)")
     p.add_argument("--participants", type=int, default=12, metavar="N")
@@ -51,8 +64,6 @@ def register(sub: Any) -> None:
 
 
 def _cmd(args: argparse.Namespace) -> int:
-    from latency_lab.errors import CLIError
-
     if not 1 <= args.participants <= 500:
         raise CLIError("demo: --participants must be in [1, 500]")
     res = run_demo(args.out, participants=args.participants, seed=args.seed,
@@ -62,32 +73,27 @@ def _cmd(args: argparse.Namespace) -> int:
 
 def _prepare(out: Path, force: bool) -> None:
     if out.exists() and not out.is_dir():
-        raise FileExistsError(f"{out}: exists and is not a directory")
+        raise CLIError(f"{out}: exists and is not a directory")
     if out.is_dir() and any(out.iterdir()):
         if (out / MARKER).exists():
             for sub in ("data", "report"):
                 if (out / sub).exists():
                     shutil.rmtree(out / sub)
         elif not force:
-            raise FileExistsError(f"{out}: not empty and not written by a demo; choose another "
-                                  f"--out or give --force")
+            raise CLIError(f"{out}: not empty and not written by a demo; choose another "
+                           f"--out or give --force")
     out.mkdir(parents=True, exist_ok=True)
     (out / MARKER).write_text("written by latency-lab demo; rerunning the demo replaces "
                               "data/ and report/\n")
 
 
 def run_demo(out_dir: str | Path = "latency-lab-demo", *, participants: int = 12,
-             seed: int = 1, force: bool = False, echo: Any = print) -> dict[str, Any]:
+             seed: int = 1, force: bool = False, echo: Echo = print) -> dict[str, Any]:
     """Run the whole demo (see the module notes); returns its figures and paths."""
-    from analysis import AnalysisOptions, analyze
-    from latency_lab.commands.analyze import print_group
-    from latency_lab.pipeline import SimulatedDisplay, default_renderer, frame_strip
-    from latency_lab.progress import progress
-    from protocols import draw_participants, simulate_study
-
     t_all = time.perf_counter()
     out = Path(out_dir)
-    _prepare(out, force)
+    with user_path(out):
+        _prepare(out, force)
     data, report = out / "data", out / "report"
 
     echo("latency-lab demo: a simulated latency-threshold study, end to end")
@@ -103,7 +109,7 @@ def run_demo(out_dir: str | Path = "latency-lab-demo", *, participants: int = 12
     people = draw_participants(participants, seed=seed)
     count = {"intervals": 0}
 
-    def factory(p: Any, s: int) -> SimulatedDisplay:
+    def factory(p: SimulatedParticipant, s: int) -> SimulatedDisplay:
         def tally(*_: Any) -> None:
             count["intervals"] += 1
 
@@ -111,7 +117,8 @@ def run_demo(out_dir: str | Path = "latency-lab-demo", *, participants: int = 12
 
     with progress("demo") as cb:
         results = simulate_study(data, participants=people, presenter_factory=factory,
-                                 seed=seed, progress=lambda d, n: cb(d, n, "sessions"))
+                                 seed=seed, progress=lambda d, n: cb(d, n, "sessions"),
+                                 software_version=__version__)
     t_study = time.perf_counter() - t0
     trials = sum(r.n_trials for r in results)
     echo(f"      {trials} trials, {count['intervals']} intervals rendered in {t_study:.1f} s; "
@@ -149,20 +156,15 @@ def run_tracker_demo(
     latency_ms: float = 15.0,
     seed: int = 1,
     out_dir: str | None = None,
-    echo: Any = print,
+    echo: Echo = print,
 ) -> dict[str, Any]:
     """Run the demo pipeline; return its figures (``ok`` is False if a check failed)."""
-    from tracker import DelayLine, Sway, TraceWriter, open_source, stream
-    from tracker.framing import Frames
-    from tracker.motion import eyes_from_head
-    from tracker.unwrap import CounterUnwrapper
-
     checks: list[tuple[str, bool]] = []
     url = f"synthetic://sway?amplitude_m=0.15&freq_hz=0.5&rate_hz=5000&duration_s={duration_s:g}"
 
     # 1. Synthetic sway through inverse kinematics to quantised counts.
     t0 = time.perf_counter()
-    src = open_source(url)
+    src = cast(SyntheticSource, open_source(url))  # a synthetic:// URL
     samples = src.read_all()
     t_ik = time.perf_counter() - t0
     n = len(samples)
@@ -208,7 +210,7 @@ def run_tracker_demo(
     checks.append(("encoder quantisation error below 0.5 mm", float(err_mm.max()) < 0.5))
     echo(f"  3 kinematics eye position error vs. the ideal path (encoder quantisation): "
          f"median {np.median(err_mm):.3f} mm, max {err_mm.max():.3f} mm")
-    motion: Sway = src.motion
+    motion = cast(Sway, src.motion)  # synthetic://sway
     echo(f"               peak lateral speed {motion.peak_speed_mps:.2f} m/s")
 
     # 4. The delay line: per-scanline queries of a 640x480 @ 60 Hz raster (31.778 us lines).
@@ -232,7 +234,8 @@ def run_tracker_demo(
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         path = out / "sway.trace.csv"
-        with TraceWriter(path, rig=rig, rate_hz=src.rate_hz, source=url, overwrite=True) as w:
+        with TraceWriter(path, rig=rig, rate_hz=src.rate_hz, source=url, overwrite=True,
+                         software_version=__version__) as w:
             w.write(samples[intact], left, right)
         echo(f"  5 trace      {path} ({len(intact)} samples)")
 
@@ -241,8 +244,6 @@ def run_tracker_demo(
         if not c:
             echo(f"  CHECK FAILED: {name}")
     echo("      tracker: all checks passed" if ok else "      tracker: some checks FAILED")
-    from latency_lab.pipeline import EyeTrack
-
     track = EyeTrack(t_ns, left, right, samples[intact], rig, float(src.rate_hz), url)
     return {"ok": ok, "samples": n, "frames_recovered": len(frames),
             "frames_damaged": int(damaged.size), "eye_error_max_mm": float(err_mm.max()),

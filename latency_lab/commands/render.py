@@ -13,19 +13,33 @@ import math
 import os
 import time
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
-__all__ = ["parse_modules", "register"]
+from labio import write_atomic
+from latency_lab.errors import CLIError, user_path
+from renderer_sim.images import encode_png
+from renderer_sim.lightfield import LightFieldGeometry
+from renderer_sim.mixed_reality import ReferenceTracer, Renderer, get_display, load_scene
+from renderer_sim.mixed_reality import scene_names as builtin_scenes
+from renderer_sim.mixed_reality.calibration import Calibration
+from renderer_sim.mixed_reality.camera import open_camera
+from renderer_sim.mixed_reality.colour import psnr
+from renderer_sim.mixed_reality.outputs import (
+    observer_view,
+    quilt_name,
+    save_lightfield,
+    write_module_images,
+)
+from renderer_sim.mixed_reality.outputs import quilt as make_quilt
+
+__all__ = ["add_arguments", "parse_modules"]
 
 
-def register(sub: Any) -> None:
-    p = sub.add_parser(
-        "render", help="render a mixed-reality scene for an HPO light-field display",
-        description="Render a mixed-reality scene (a built-in name or a .toml/.json scene "
-                    "file) into one image per optical module of an HPO display, on OpenGL "
-                    "through headless EGL.")
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.description = ("Render a mixed-reality scene (a built-in name or a .toml/.json scene "
+                     "file) into one image per optical module of an HPO display, on OpenGL "
+                     "through headless EGL.")
     p.add_argument("scene", nargs="?", help="a built-in scene (see --list-scenes) or a file")
     p.add_argument("--list-scenes", action="store_true",
                    help="print the built-in scenes' names, one per line, and exit")
@@ -76,11 +90,11 @@ def parse_modules(spec: str | None, n: int) -> list[int]:
             else:
                 out.append(int(part))
         except ValueError:
-            raise ValueError(f"--modules: {part!r} is not a module number or range "
-                             f"(e.g. 0-3,8)") from None
+            raise CLIError(f"--modules: {part!r} is not a module number or range "
+                           f"(e.g. 0-3,8)") from None
     bad = [k for k in out if not 0 <= k < n]
     if bad:
-        raise ValueError(f"--modules: module {bad[0]} is outside 0-{n - 1}")
+        raise CLIError(f"--modules: module {bad[0]} is outside 0-{n - 1}")
     return sorted(set(out))
 
 
@@ -88,26 +102,22 @@ def _size(spec: str, what: str) -> tuple[int, int]:
     try:
         a, b = (int(x) for x in spec.lower().split("x"))
     except ValueError:
-        raise ValueError(f"{what}: expected AxB, got {spec!r}") from None
+        raise CLIError(f"{what}: expected AxB, got {spec!r}") from None
     if a < 1 or b < 1:
-        raise ValueError(f"{what}: sizes must be >= 1, got {spec!r}")
+        raise CLIError(f"{what}: sizes must be >= 1, got {spec!r}")
     return a, b
 
 
 def _cmd(args: argparse.Namespace) -> int:
-    from latency_lab.errors import CLIError
-    from renderer_sim.mixed_reality.scene import load_scene, scene_names
-
     if args.list_scenes:
-        print("\n".join(scene_names()))
+        print("\n".join(builtin_scenes()))
         return 0
     if not args.scene or not args.out:
         raise CLIError("render: give a SCENE and --out DIR (or --list-scenes)")
-    from renderer_sim.mixed_reality.hpo import get_display
-
     display = get_display(args.display)
     modules = parse_modules(args.modules, display.n_modules)
-    scene = load_scene(args.scene)
+    with user_path(args.scene):
+        scene = load_scene(args.scene)
     views = []
     if args.views:
         try:
@@ -130,27 +140,14 @@ def _cmd(args: argparse.Namespace) -> int:
         raise CLIError(f"render: a {args.quilt} quilt holds fewer than {args.lightfield} views")
     camera = None
     if args.camera:
-        from renderer_sim.mixed_reality.camera import open_camera
-
-        camera = open_camera(args.camera)
+        with user_path(args.camera):  # video:PATH
+            camera = open_camera(args.camera)
     calibration = None
-    if args.calibration:
-        from renderer_sim.mixed_reality.calibration import Calibration
-
-        calibration = (Calibration.synthetic(display) if args.calibration == "synthetic"
-                       else Calibration.load(args.calibration))
-    from renderer_sim.mixed_reality.outputs import (
-        observer_view,
-        quilt_name,
-        save_lightfield,
-        write_atomic,
-        write_module_images,
-    )
-    from renderer_sim.mixed_reality.outputs import (
-        quilt as make_quilt,
-    )
-    from renderer_sim.mixed_reality.raster import Renderer
-
+    if args.calibration == "synthetic":
+        calibration = Calibration.synthetic(display)
+    elif args.calibration:
+        with user_path(args.calibration):
+            calibration = Calibration.load(args.calibration)
     t0 = time.perf_counter()
     try:
         with Renderer(scene, display, tessellation_m=args.tessellation, camera=camera,
@@ -159,8 +156,6 @@ def _cmd(args: argparse.Namespace) -> int:
             seconds = time.perf_counter() - t0
             lf = None
             if args.lightfield:
-                from renderer_sim.lightfield import LightFieldGeometry
-
                 pitch = display.screen_w_m / lf_w
                 zone = display.full_view_zone_m() or display.viewing_zone_m()
                 spacing = (zone[1] - zone[0]) / (args.lightfield - 1)
@@ -168,7 +163,7 @@ def _cmd(args: argparse.Namespace) -> int:
                     n_views=args.lightfield, width_px=lf_w, height_px=lf_h,
                     pixel_pitch_m=pitch, capture_z_m=display.observer_d_m,
                     camera_spacing_m=spacing, capture_x0_m=zone[0])
-                xs = [geom.camera_x_m(k) for k in range(args.lightfield)]
+                xs = [float(geom.camera_x_m(k)) for k in range(args.lightfield)]
                 lf = (r.render_views(xs, capture_z_m=display.observer_d_m, width=lf_w,
                                      height=lf_h, pixel_pitch_m=pitch,
                                      capture_y_m=display.observer_h_m, t_s=args.time), geom)
@@ -176,9 +171,6 @@ def _cmd(args: argparse.Namespace) -> int:
             scale = r.scale
         psnrs = None
         if args.reference:
-            from renderer_sim.mixed_reality.colour import psnr
-            from renderer_sim.mixed_reality.reference import ReferenceTracer
-
             tracer = ReferenceTracer(scene, display, camera=camera)
             try:
                 refs = [tracer.module_image(display, k, args.time) for k in modules]
@@ -193,33 +185,32 @@ def _cmd(args: argparse.Namespace) -> int:
              "tessellation_m": args.tessellation, "camera_time_s": args.time,
              "calibration": args.calibration, "stats": stats,
              "psnr_db_vs_reference": psnrs}
-    os.makedirs(args.out, exist_ok=True)
-    write_module_images(args.out, list(images), display=display, extra=extra,
-                        modules=modules)
-    from renderer_sim.display import encode_png
-
-    written = [f"{len(modules)} module images"]
-    if views:
-        for x in views:
-            img = observer_view(display, images, x)
-            write_atomic(Path(args.out) / f"view_{x:+.4f}.png", encode_png(img))
-        written.append(f"{len(views)} observer view{'s' if len(views) != 1 else ''}")
-    if lf is not None:
-        data, geom = lf
-        save_lightfield(args.out, data, geom)
-        written.append(f"a {geom.n_views}-view light field")
-        if quilt:
-            q = make_quilt(data, *quilt)
-            write_atomic(Path(args.out) / quilt_name("quilt", quilt[0], quilt[1], lf_w / lf_h),
-                         encode_png(q))
-            written.append("a quilt")
-    if psnrs is not None:
-        width = len(str(display.n_modules - 1))
-        for k, img in zip(modules, refs, strict=True):
-            write_atomic(Path(args.out) / f"reference_{k:0{max(3, width)}d}.png",
-                         encode_png(img))
-        written.append(f"references (PSNR {min(psnrs):.1f} dB at worst, median "
-                       f"{float(np.median(psnrs)):.1f} dB)")
+    with user_path(args.out):  # every file goes under --out
+        os.makedirs(args.out, exist_ok=True)
+        write_module_images(args.out, list(images), display=display, extra=extra,
+                            modules=modules)
+        written = [f"{len(modules)} module images"]
+        if views:
+            for x in views:
+                img = observer_view(display, images, x)
+                write_atomic(Path(args.out) / f"view_{x:+.4f}.png", encode_png(img))
+            written.append(f"{len(views)} observer view{'s' if len(views) != 1 else ''}")
+        if lf is not None:
+            data, geom = lf
+            save_lightfield(args.out, data, geom)
+            written.append(f"a {geom.n_views}-view light field")
+            if quilt:
+                q = make_quilt(data, *quilt)
+                write_atomic(Path(args.out) / quilt_name("quilt", quilt[0], quilt[1], lf_w / lf_h),
+                             encode_png(q))
+                written.append("a quilt")
+        if psnrs is not None:
+            width = len(str(display.n_modules - 1))
+            for k, img in zip(modules, refs, strict=True):
+                write_atomic(Path(args.out) / f"reference_{k:0{max(3, width)}d}.png",
+                             encode_png(img))
+            written.append(f"references (PSNR {min(psnrs):.1f} dB at worst, median "
+                           f"{float(np.median(psnrs)):.1f} dB)")
     print(f"render: {scene.name} on the {display.name} display: {', '.join(written)} "
           f"({stats['modules_skipped']} modules saw nothing) in {seconds:.2f} s -> {args.out}")
     return 0

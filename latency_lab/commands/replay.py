@@ -27,14 +27,24 @@ from __future__ import annotations
 
 import argparse
 import csv
+import io
+import json
 import os
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO, Literal
 
 import numpy as np
+from matplotlib.figure import Figure
 
-__all__ = ["METRIC_COLUMNS", "register", "replay"]
+from labio import write_atomic
+from latency_lab.errors import CLIError, user_path
+from latency_lab.pipeline import default_lightfield, drawn
+from renderer_sim import JITRenderer, LineLog, PoseTimeline, RenderConfig, parse_policy
+from renderer_sim.display import PngSequenceWriter, VideoWriter
+from tracker import DelayLine, read_trace
+
+__all__ = ["METRIC_COLUMNS", "add_arguments", "replay"]
 
 METRIC_COLUMNS = ("frame", "t_s", "latency_mean_ms", "latency_max_ms", "s_err_rms",
                   "s_err_max", "swim_rms_px", "swim_max_px", "flagged_lines")
@@ -42,12 +52,10 @@ LINE_COLUMNS = ("frame", "line", "eye", "latch_t_ns", "sample_t_ns", "latency_fi
                 "latency_last_ms", "s_err_rms", "s_err_max", "swim_px", "flags")
 
 
-def register(sub: Any) -> None:
-    p = sub.add_parser(
-        "replay", help="replay a logged tracker trace through the delay line and the simulator",
-        description="Replay a tracker trace (tracker record, or a session's traces/) through "
-                    "the delay line at --latency-ms and the JIT light-field renderer "
-                    "simulator; write per-frame metrics, plots and optionally the frames.")
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.description = ("Replay a tracker trace (tracker record, or a session's traces/) through "
+                     "the delay line at --latency-ms and the JIT light-field renderer "
+                     "simulator; write per-frame metrics, plots and optionally the frames.")
     p.add_argument("trace", metavar="TRACE")
     p.add_argument("--latency-ms", type=float, required=True, metavar="L",
                    help="latency injected by the delay line")
@@ -68,14 +76,16 @@ def register(sub: Any) -> None:
 
 
 def _write_csv(path: Path, cols: tuple[str, ...], rows: dict[str, np.ndarray]) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", newline="", encoding="utf-8") as fh:
-        w = csv.writer(fh)
+    def write(fh: BinaryIO) -> None:
+        text = io.TextIOWrapper(fh, encoding="utf-8", newline="")
+        w = csv.writer(text)
         w.writerow(cols)
-        n = len(rows[cols[0]])
-        for i in range(n):
+        for i in range(len(rows[cols[0]])):
             w.writerow([_cell(rows[c][i]) for c in cols])
-    os.replace(tmp, path)
+        text.flush()
+        text.detach()  # the binary file stays open for write_atomic to sync and rename
+
+    write_atomic(path, write)
 
 
 def _cell(v: Any) -> str:
@@ -87,24 +97,23 @@ def _cell(v: Any) -> str:
 def replay(trace: str | os.PathLike[str], latency_ms: float, *, update: str = "scanline",
            duration_s: float | None = None, out_dir: str | os.PathLike[str] = "replay-out",
            save_frames: bool = False, video: str | None = None, per_line: bool = False,
-           stereo: str | None = None, plots: bool = True) -> dict[str, Any]:
+           stereo: Literal["line", "field"] | None = None, plots: bool = True
+           ) -> dict[str, Any]:
     """Replay ``trace`` at ``latency_ms`` (see the module notes); returns the summary."""
-    from renderer_sim import JITRenderer, PoseTimeline, RenderConfig, synthetic_lightfield
-    from tracker import DelayLine, read_trace
-
     if not (np.isfinite(latency_ms) and 0 <= latency_ms <= 1000):
-        raise ValueError(f"--latency-ms must be in [0, 1000], got {latency_ms!r}")
+        raise CLIError(f"--latency-ms must be in [0, 1000], got {latency_ms!r}")
     if duration_s is not None and not duration_s > 0:
-        raise ValueError(f"--duration must be > 0, got {duration_s!r}")
-    tr = read_trace(trace, allow_truncated=True)
+        raise CLIError(f"--duration must be > 0, got {duration_s!r}")
+    with user_path(trace):
+        tr = read_trace(trace, allow_truncated=True)
     t = np.asarray(tr.samples.t_ns, np.int64)
     if t.size < 2:
-        raise ValueError(f"{trace}: the trace holds fewer than 2 samples")
+        raise CLIError(f"{trace}: the trace holds fewer than 2 samples")
     t = t - t[0]
     keep = slice(None) if duration_s is None else t <= round(duration_s * 1e9)
     t, left, right = t[keep], tr.left[keep], tr.right[keep]
     if np.any(np.diff(t) <= 0):
-        raise ValueError(f"{trace}: sample times must increase")
+        raise CLIError(f"{trace}: sample times must increase")
     cfg = RenderConfig(policy=update, stereo=stereo)  # the policy string is checked here
     lat_ns = round(latency_ms * 1e6)
     dl = DelayLine(6, lat_ns, max_latency_ns=lat_ns + 1)
@@ -112,34 +121,31 @@ def replay(trace: str | os.PathLike[str], latency_ms: float, *, update: str = "s
     # The simulated raster starts once the delayed pose exists.
     q = t[t >= t[0] + lat_ns]
     if q.size < 2:
-        raise ValueError(f"{trace}: the trace is shorter than the latency")
+        raise CLIError(f"{trace}: the trace is shorter than the latency")
     d = dl.query(q)
     cfg_host = cfg.host
     # The raster starts once the host loop has latched a delayed pose.
     t0 = int(q[0]) + cfg_host.delay_ns + cfg_host.period_ns
     delayed = PoseTimeline(q - t0, d.pose[:, :3], d.pose[:, 3:], sample_t_ns=d.sample_t_ns - t0)
     truth = PoseTimeline(q - t0, d.true_pose[:, :3], d.true_pose[:, 3:])
-    lf = synthetic_lightfield()
-    r = JITRenderer(lf, cfg)
+    r = JITRenderer(default_lightfield(), cfg)
     m = cfg.mode
     n_frames = int(m.ns_to_ticks(int(delayed.t_ns[-1]))) // m.frame_ticks
     if n_frames < 1:
-        raise ValueError(f"{trace}: less than one frame of poses after the latency")
+        raise CLIError(f"{trace}: less than one frame of poses after the latency")
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    sinks: list[Any] = []
-    if save_frames:
-        from renderer_sim.display import PngSequenceWriter
-
-        sinks.append(PngSequenceWriter(out / "frames"))
+    sinks: list[PngSequenceWriter | VideoWriter] = []
+    with user_path(out):
+        out.mkdir(parents=True, exist_ok=True)
+        if save_frames:
+            sinks.append(PngSequenceWriter(out / "frames"))
     if video:
-        from renderer_sim.display import VideoWriter
-
-        sinks.append(VideoWriter(video, fps=m.refresh_hz))
+        with user_path(video):
+            sinks.append(VideoWriter(video, fps=m.refresh_hz))
     lines: dict[str, list[np.ndarray]] = {c: [] for c in LINE_COLUMNS}
     mid = n_frames // 2
-    mid_log = None
-    per_frame = bool(sinks or per_line or cfg.policy.kind == "pixel")
+    mid_log: LineLog | None = None
+    per_frame = bool(sinks or per_line or parse_policy(cfg.policy).kind == "pixel")
     # Load (or compile) the kernels before the clock starts: the factor is the simulator's.
     w0 = time.perf_counter()
     if per_frame:
@@ -154,7 +160,7 @@ def replay(trace: str | os.PathLike[str], latency_ms: float, *, update: str = "s
             for f in range(n_frames):
                 res = r.render_frame(delayed, f, truth=truth, metrics_only=not sinks)
                 for s in sinks:
-                    s.write(res.image)
+                    s.write(drawn(res))
                 rows["frame"].append(f)
                 for c in METRIC_COLUMNS[2:]:
                     rows[c].append(res.summary[c])
@@ -207,15 +213,11 @@ def replay(trace: str | os.PathLike[str], latency_ms: float, *, update: str = "s
     }
 
 
-def _plots(out: Path, log: Any, met: dict[str, np.ndarray], latency_ms: float, policy: str,
-           mode: str) -> dict[str, Path]:
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
+def _plots(out: Path, log: LineLog, met: dict[str, np.ndarray], latency_ms: float,
+           policy: str, mode: str) -> dict[str, Path]:
     files = {}
-    fig, ax = plt.subplots(figsize=(6.5, 3.4))
+    fig = Figure(figsize=(6.5, 3.4))
+    ax = fig.subplots()
     fig.subplots_adjust(left=0.11, right=0.98, top=0.9, bottom=0.14)
     ax.plot(log.line, log.latency_first_ns / 1e6, lw=1, label="first pixel of the line")
     ax.plot(log.line, log.latency_last_ns / 1e6, lw=1, label="last pixel of the line")
@@ -226,9 +228,9 @@ def _plots(out: Path, log: Any, met: dict[str, np.ndarray], latency_ms: float, p
     ax.legend(fontsize=7)
     p = out / "latency_across_frame.png"
     fig.savefig(p, dpi=90)
-    plt.close(fig)
     files["latency_plot"] = p
-    fig, ax = plt.subplots(figsize=(6.5, 3.4))
+    fig = Figure(figsize=(6.5, 3.4))
+    ax = fig.subplots()
     fig.subplots_adjust(left=0.11, right=0.89, top=0.9, bottom=0.14)
     ax.plot(met["t_s"], met["swim_rms_px"], lw=1, color="C0")
     ax.set_xlabel("time (s)")
@@ -239,14 +241,11 @@ def _plots(out: Path, log: Any, met: dict[str, np.ndarray], latency_ms: float, p
     ax.set_title(f"Registration error over time ({policy}, {latency_ms:g} ms)", fontsize=9)
     p = out / "registration_error.png"
     fig.savefig(p, dpi=90)
-    plt.close(fig)
     files["error_plot"] = p
     return files
 
 
 def _cmd(args: argparse.Namespace) -> int:
-    import json
-
     res = replay(args.trace, args.latency_ms, update=args.update, duration_s=args.duration,
                  out_dir=args.out, save_frames=args.save_frames, video=args.video,
                  per_line=args.per_line, stereo=args.stereo)

@@ -8,15 +8,19 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["register"]
+from latency_lab._version import __version__
+from latency_lab.errors import CLIError, user_path
+from latency_lab.progress import progress
+from latency_lab.sweep import parse_grid, run_sweep, write_sweep
+from protocols import StudyConfig, draw_participants, load_study, simulate_study
+
+__all__ = ["add_arguments"]
 
 
-def register(sub: Any) -> None:
-    p = sub.add_parser(
-        "simulate", help="run a simulated study into a data directory",
-        description="Run N simulated participants (thresholds drawn like the paper's: mean "
-                    "15.0 ms, SD 3.1 ms) through the real session code; the data directory "
-                    "has the same format as real sessions.")
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.description = ("Run N simulated participants (thresholds drawn like the paper's: mean "
+                     "15.0 ms, SD 3.1 ms) through the real session code; the data directory "
+                     "has the same format as real sessions.")
     p.add_argument("--out", required=True, metavar="DIR",
                    help="data directory to write (with --grid: the sweep's results)")
     p.add_argument("--grid", action="append", metavar="NAME=V1,V2,...",
@@ -45,31 +49,33 @@ def register(sub: Any) -> None:
 
 
 def _cmd(args: argparse.Namespace) -> int:
-    from latency_lab.errors import CLIError
-    from protocols import StudyConfig, draw_participants, load_study, simulate_study
-
     if args.participants < 1 or args.sessions < 1:
         raise CLIError("simulate: --participants and --sessions must be >= 1")
     if args.grid:
         return _sweep(args)
     if args.workers is not None or args.scheduler:
         raise CLIError("simulate: --workers and --scheduler go with --grid")
-    study = load_study(args.config) if args.config else StudyConfig()
+    study = StudyConfig()
+    if args.config:
+        with user_path(args.config):
+            study = load_study(args.config)
     people = draw_participants(args.participants, mean_ms=args.mean_ms, sd_ms=args.sd_ms,
                                slope=args.slope, lapse=args.lapse, seed=args.seed)
-    res = simulate_study(args.out, study, participants=people, sessions=args.sessions,
-                         learning_ms_per_session=args.learning_ms, seed=args.seed)
-    rows = []
+    with user_path(args.out):  # every file the study writes is under --out
+        res = simulate_study(args.out, study, participants=people, sessions=args.sessions,
+                             learning_ms_per_session=args.learning_ms, seed=args.seed,
+                             software_version=__version__)
+    rows: list[dict[str, Any]] = []
     k = 0
     for p in people:
         for s in range(1, args.sessions + 1):
-            r = res[k]
+            run = res[k]
             k += 1
             rows.append({"participant": p.participant, "session": s,
                          "true_threshold_ms": round(max(1.0, p.threshold_ms
                                                        - args.learning_ms * (s - 1)), 3),
-                         "estimate_ms": round(float(np.mean(r.thresholds_ms)), 3),
-                         "trials": r.n_trials, "folder": str(r.folder)})
+                         "estimate_ms": round(float(np.mean(run.thresholds_ms)), 3),
+                         "trials": run.n_trials, "folder": str(run.folder)})
     est = np.array([r["estimate_ms"] for r in rows if r["session"] == 1])
     group = {"n": int(est.size), "mean_ms": float(est.mean()),
              "sd_ms": float(est.std(ddof=1)) if est.size > 1 else 0.0,
@@ -89,10 +95,6 @@ def _cmd(args: argparse.Namespace) -> int:
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    from latency_lab.errors import CLIError
-    from latency_lab.progress import progress
-    from latency_lab.sweep import parse_grid, run_sweep, write_sweep
-
     if args.workers is not None and args.workers < 1:
         raise CLIError("simulate: --workers must be >= 1")
     designs = parse_grid(args.grid)
@@ -100,7 +102,8 @@ def _sweep(args: argparse.Namespace) -> int:
         res = run_sweep(designs, participants=args.participants, seed=args.seed,
                         scheduler=args.scheduler, workers=args.workers,
                         n_boot=args.bootstrap, progress=cb)
-    files = write_sweep(res, args.out)
+    with user_path(args.out):
+        files = write_sweep(res, args.out)
     if args.json:
         print(json.dumps({"designs": res["designs"], "seconds": res["seconds"],
                           "workers": res["workers"]}))

@@ -6,17 +6,22 @@ import argparse
 import json
 import signal
 import sys
+from types import FrameType
 from typing import Any
 from urllib.parse import parse_qsl, urlencode, urlsplit, urlunsplit
 
-from latency_lab.errors import CLIError
+import numpy as np
 
-__all__ = ["register"]
+from latency_lab._version import __version__
+from latency_lab.errors import CLIError, user_path
+from tracker import DisconnectedError, TraceWriter, open_source, read_trace, summarize_trace
+from tracker.emulator import Emulator, Faults, PtyPort, SerialPort, open_pty
+
+__all__ = ["add_arguments"]
 
 
-def register(sub: Any) -> None:
-    p = sub.add_parser("tracker", help="tracker devices and traces: emulate, record, inspect",
-                       description="Tracker devices and traces.")
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.description = "Tracker devices and traces."
     tsub = p.add_subparsers(dest="tracker_command", metavar="SUBCOMMAND")
     tsub.required = True
 
@@ -93,9 +98,6 @@ def _motion_url(motion: str, rate: float) -> str:
 
 
 def _emulate(args: argparse.Namespace) -> int:
-    from tracker import open_source
-    from tracker.emulator import Emulator, Faults, SerialPort, open_pty
-
     if args.rate <= 0:
         raise CLIError("tracker emulate: --rate must be positive")
     if args.duration is not None and args.duration <= 0:
@@ -113,14 +115,22 @@ def _emulate(args: argparse.Namespace) -> int:
     baud = args.baud or (2_000_000 if args.protocol == "stream" else 115200)
     if baud <= 0:
         raise CLIError("tracker emulate: --baud must be positive")
-    motion = open_source(_motion_url(args.motion, args.rate))
-    port = open_pty(args.link) if args.pty else SerialPort(args.url, baud)
+    with user_path(args.motion):
+        motion = open_source(_motion_url(args.motion, args.rate))
+    port: PtyPort | SerialPort
+    if not args.pty:
+        port = SerialPort(args.url, baud)
+    elif args.link:
+        with user_path(args.link):  # the link's folder may be missing or not writable
+            port = open_pty(args.link)
+    else:
+        port = open_pty()
     if args.pty:
         print(port.path, flush=True)
 
     stop = {"now": False}
 
-    def _on_signal(signum: int, frame: Any) -> None:
+    def _on_signal(signum: int, frame: FrameType | None) -> None:
         stop["now"] = True
         raise KeyboardInterrupt
 
@@ -143,21 +153,24 @@ def _emulate(args: argparse.Namespace) -> int:
 
 # --------------------------------------------------------------------------- record
 def _record(args: argparse.Namespace) -> int:
-    import numpy as np
-
-    from tracker import DisconnectedError, TraceWriter, open_source
-
     if not args.duration > 0:
         raise CLIError("tracker record: --duration must be positive")
     src = open_source(args.source)
     limit_ns = int(args.duration * 1e9)
     t_first: int | None = None
     ended = "duration"
-    writer = TraceWriter(args.out, rig=src.rig, rate_hz=src.rate_hz, source=args.source,
-                         overwrite=args.overwrite,
-                         extra_meta={"device": getattr(src, "device_info", None) or None,
-                                     "timestamp_resolution_ns": src.timestamp_resolution_ns})
-    err: Exception | None = None
+    try:
+        with user_path(args.out):
+            writer = TraceWriter(args.out, rig=src.rig, rate_hz=src.rate_hz,
+                                 source=args.source, overwrite=args.overwrite,
+                                 software_version=__version__,
+                                 extra_meta={"device": getattr(src, "device_info", None) or None,
+                                             "timestamp_resolution_ns":
+                                             src.timestamp_resolution_ns})
+    except BaseException:
+        src.close()  # a port left open would stay busy
+        raise
+    err: BaseException | None = None
     try:
         while True:
             s = src.read(timeout_s=0.05)
@@ -193,9 +206,8 @@ def _record(args: argparse.Namespace) -> int:
 
 # --------------------------------------------------------------------------- inspect
 def _inspect(args: argparse.Namespace) -> int:
-    from tracker import read_trace, summarize_trace
-
-    trace = read_trace(args.file, allow_truncated=args.allow_truncated)
+    with user_path(args.file):
+        trace = read_trace(args.file, allow_truncated=args.allow_truncated)
     s = summarize_trace(trace)
     if args.json:
         print(json.dumps(s, indent=2))
