@@ -38,6 +38,7 @@ import numpy as np
 
 from analysis import AnalysisOptions, analyze
 from analysis.validate import bootstrap_cost, ci_coverage, simulate_staircases
+from latency_lab._version import __version__
 from latency_lab.sweep import parse_grid, run_sweep
 from protocols import StudyConfig, fit_psychometric, simulate_study
 
@@ -160,7 +161,8 @@ def bench_report(*, quick: bool = False, repeat: int = 1) -> list[dict[str, Any]
     n = 3 if quick else 12
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        simulate_study(Path(tmp) / "data", participants=None, n=n, seed=2)
+        simulate_study(Path(tmp) / "data", participants=None, n=n, seed=2,
+                       software_version=__version__)
         t_sim = time.perf_counter() - t0
         t0 = time.perf_counter()
         res = analyze(Path(tmp) / "data", Path(tmp) / "report",
