@@ -12,7 +12,7 @@ import pytest
 import serial
 from helpers import write_synthetic_trace
 
-from tracker import DisconnectedError, PortError, SerialSource, TrackerError, open_source
+from tracker import DisconnectedError, PortError, SerialSource, TrackerError, open_source, stream
 from tracker.emulator import Emulator, Faults, SerialPort, open_pty
 from tracker.motion import eyes_from_head
 
@@ -231,3 +231,26 @@ def test_hci_with_injected_marker_bytes_counts_damage_and_keeps_good_packets(emu
     assert len(s) < summ["frames_sent"]
     # Good packets are continuous in time: device ticks never go backwards.
     assert np.all(np.diff(s.device_t_ns) >= 0)
+
+
+def test_a_read_sleeps_in_the_port_and_wakes_on_data():
+    pty = open_pty()
+    try:
+        src = SerialSource(pty.path, protocol="stream", timeout_s=30.0)
+        t0, c0 = time.monotonic(), time.process_time()
+        assert len(src.read(timeout_s=1.0)) == 0
+        wall, cpu = time.monotonic() - t0, time.process_time() - c0
+        assert wall >= 1.0
+        # Blocked in the port, not polling: the old 0.2 ms sleep loop spent ~15 % of a core.
+        assert cpu < 0.05, cpu
+        frame = stream.encode_frame(0, 0, [1, 2, 3, 4, 5])
+        timer = threading.Timer(0.2, pty.write, (frame,))
+        timer.start()
+        t0 = time.monotonic()
+        s = src.read(timeout_s=10.0)
+        assert len(s) == 1 and s.seq.tolist() == [0]
+        assert time.monotonic() - t0 < 5.0  # woken by the frame, not by the timeout
+        timer.join()
+        src.close()
+    finally:
+        pty.close(drain_s=0)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import binascii
 import itertools
 
 import numpy as np
@@ -190,6 +191,28 @@ def test_crc_rows_match_scalar(rows: np.ndarray) -> None:
     got = crc16_ccitt_rows(rows)
     assert got.dtype == np.uint16
     assert got.tolist() == [crc_bitwise(r.tobytes()) for r in rows]
+
+
+def test_crc_hqx_is_the_frame_crc_variant() -> None:
+    """binascii.crc_hqx from 0xFFFF is CRC-16/CCITT-FALSE: the catalogue's check value, the
+    bit-by-bit definition, and the byte layout of a hand-built frame all agree with it."""
+    assert binascii.crc_hqx(b"123456789", 0xFFFF) == 0x29B1  # the "check" of CCITT-FALSE
+    assert binascii.crc_hqx(b"", 0xFFFF) == 0xFFFF
+    rng = np.random.default_rng(7)
+    for n in (1, 2, 3, 31, 64):
+        data = rng.integers(0, 256, n, dtype=np.uint8).tobytes()
+        assert binascii.crc_hqx(data, 0xFFFF) == crc_bitwise(data) == crc16_ccitt(data)
+    f = encode_frame(7, 123456, [1, 2, 3])
+    assert int.from_bytes(f[-2:], "little") == binascii.crc_hqx(f[2:-2], 0xFFFF)
+
+
+@SETTINGS
+@given(hnp.arrays(np.uint8, st.tuples(st.integers(1, 24), st.integers(0, 60))))
+def test_crc_rows_match_crc_hqx(rows: np.ndarray) -> None:
+    """The vectorised row CRC against the standard library's, row by row (odd and even
+    lengths, the empty row included)."""
+    assert crc16_ccitt_rows(rows).tolist() == [binascii.crc_hqx(r.tobytes(), 0xFFFF)
+                                               for r in rows]
 
 
 def test_crc_rows_rejects_1d() -> None:

@@ -151,3 +151,17 @@ def test_writer_refuses_to_overwrite_and_checks_input(tmp_path, rig):
     with pytest.raises(ValueError, match="increase"):
         w.write(s, np.zeros((2, 3)), np.zeros((2, 3)))
     w.close()
+
+
+def test_header_software_version_is_given_or_the_installed_one(tmp_path, rig):
+    import importlib.metadata
+
+    given_path = tmp_path / "given.trace.csv"
+    with TraceWriter(given_path, rig=rig, rate_hz=1, source="x", software_version="9.8.7"):
+        pass
+    assert read_trace(given_path).meta["software_version"] == "9.8.7"
+    default_path = tmp_path / "default.trace.csv"
+    with TraceWriter(default_path, rig=rig, rate_hz=1, source="x"):
+        pass
+    assert (read_trace(default_path).meta["software_version"]
+            == importlib.metadata.version("latency-lab"))
