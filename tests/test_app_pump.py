@@ -47,6 +47,14 @@ def _on_host_clock(s: Samples, t0_ns: int) -> Samples:
     return Samples(t, t, t, np.asarray(s.seq), np.asarray(s.counts))
 
 
+def _started(recorded, t0_ns: int = 1_000_000_000):
+    """A pump feeding its delay line, a fake clock, and the samples on the host clock."""
+    samples, rig = recorded
+    pump = PosePump(rig)
+    pump.begin()
+    return pump, FakeClock(), _on_host_clock(samples, t0_ns), rig
+
+
 def _feed(pump: PosePump, clock: FakeClock, s: Samples, batch: int = 20) -> None:
     """Deliver ``s`` in batches, each read when its last sample is due."""
     for i in range(0, len(s), batch):
@@ -56,11 +64,7 @@ def _feed(pump: PosePump, clock: FakeClock, s: Samples, batch: int = 20) -> None
 
 
 def test_delayed_poses_are_the_samples_latency_earlier(recorded):
-    samples, rig = recorded
-    clock = FakeClock()
-    s = _on_host_clock(samples, 5_000_000_000)
-    pump = PosePump(rig)
-    pump.begin()
+    pump, clock, s, rig = _started(recorded, 5_000_000_000)
     lat = 15_000_000
     pump.set_latency(lat, now_ns=int(s.t_ns[0]) - 1)
     _feed(pump, clock, s)
@@ -100,11 +104,7 @@ def test_before_begin_only_the_arrival_is_kept(recorded):
 
 
 def test_the_trace_capture_keeps_the_interval_from_its_onset(recorded):
-    samples, rig = recorded
-    clock = FakeClock()
-    s = _on_host_clock(samples, 1_000_000_000)
-    pump = PosePump(rig)
-    pump.begin()
+    pump, clock, s, rig = _started(recorded)
     onset = int(s.t_ns[300]) + 1  # the interval starts between two samples
     pump.start_capture(onset)
     _feed(pump, clock, s[np.arange(250, 800)])  # from before the onset (the ISI) on
@@ -119,11 +119,7 @@ def test_the_trace_capture_keeps_the_interval_from_its_onset(recorded):
 
 
 def test_a_dropout_then_a_reconnect_that_repeats_samples(recorded):
-    samples, rig = recorded
-    clock = FakeClock()
-    s = _on_host_clock(samples, 1_000_000_000)
-    pump = PosePump(rig)
-    pump.begin()
+    pump, clock, s, _ = _started(recorded)
     pump.start_capture(int(s.t_ns[0]))
     _feed(pump, clock, s[np.arange(0, 500)])
     # The device goes silent: the silence grows with the clock, nothing else changes.
@@ -143,11 +139,7 @@ def test_a_dropout_then_a_reconnect_that_repeats_samples(recorded):
 
 
 def test_latency_changes_apply_after_the_newest_sample(recorded):
-    samples, rig = recorded
-    clock = FakeClock()
-    s = _on_host_clock(samples, 1_000_000_000)
-    pump = PosePump(rig)
-    pump.begin()
+    pump, clock, s, _ = _started(recorded)
     _feed(pump, clock, s[np.arange(0, 200)])
     pump.set_latency(20 * PERIOD_NS, now_ns=clock() - 10 * PERIOD_NS)  # now is in the past
     _feed(pump, clock, s[np.arange(200, 400)])
