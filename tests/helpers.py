@@ -2,11 +2,20 @@
 
 from __future__ import annotations
 
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+
+import pytest
+
+from tracker import TraceWriter, open_source
+
 
 def write_synthetic_trace(path, url):
     """Record a finite synthetic source into a trace file; returns the samples written."""
-    from tracker import TraceWriter, open_source
-
     src = open_source(url)
     s = src.read_all()
     left, right, _ = src.rig.eyes_from_counts(s.counts)
@@ -19,9 +28,6 @@ class Emulator:
     """``latency-lab tracker emulate --pty ...`` in a child process; ``path`` is its device."""
 
     def __init__(self, *args: str):
-        import subprocess
-        import sys
-
         cmd = [sys.executable, "-m", "latency_lab", "tracker", "emulate", "--pty", *args]
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                      text=True)
@@ -30,8 +36,6 @@ class Emulator:
 
     def summary(self, timeout=30):
         """Wait for the emulator to end; its JSON summary (the last line of stdout)."""
-        import json
-
         out, err = self.proc.communicate(timeout=timeout)
         assert self.proc.returncode == 0, err
         return json.loads(out.strip().splitlines()[-1])["emulator"]
@@ -45,8 +49,6 @@ class Emulator:
 
 # --------------------------------------------------------------------------- X11
 def display_in_use(n: int) -> bool:
-    import os
-
     return os.path.exists(f"/tmp/.X11-unix/X{n}") or os.path.exists(f"/tmp/.X{n}-lock")
 
 
@@ -56,13 +58,6 @@ def start_xvfb(log):
     Xvfb must be installed (``apt-get install xvfb``): without it the window tests fail, they
     do not skip.
     """
-    import os
-    import shutil
-    import subprocess
-    import time
-
-    import pytest
-
     exe = shutil.which("Xvfb")
     if exe is None:
         pytest.fail("Xvfb is not installed; the window tests need it: apt-get install xvfb",
@@ -87,11 +82,6 @@ def start_xvfb(log):
 
 def xdotool(*args: str, timeout: float = 10) -> str:
     """Run xdotool (``apt-get install xdotool``); its stdout, or AssertionError on failure."""
-    import shutil
-    import subprocess
-
-    import pytest
-
     exe = shutil.which("xdotool")
     if exe is None:
         pytest.fail("xdotool is not installed; the key tests need it: apt-get install xdotool",
@@ -105,8 +95,6 @@ def xdotool(*args: str, timeout: float = 10) -> str:
 
 def find_window(title: str, timeout: float = 20) -> str:
     """The X id of the window titled ``title``, once it is mapped and takes the focus."""
-    import time
-
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         try:
@@ -128,7 +116,7 @@ def find_window(title: str, timeout: float = 20) -> str:
 def one_line_error(capsys, code, args, *needles):
     """Run the CLI's ``main(args)``: it must exit with ``code`` and print exactly one line on
     stderr, no traceback, holding every one of ``needles``. Returns that line."""
-    from latency_lab.cli import main
+    from latency_lab.cli import main  # the whole app: only the CLI tests pay for it
 
     assert main(args) == code
     err = capsys.readouterr().err

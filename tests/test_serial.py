@@ -12,7 +12,15 @@ import pytest
 import serial
 from helpers import write_synthetic_trace
 
-from tracker import DisconnectedError, PortError, SerialSource, TrackerError, open_source, stream
+from tracker import (
+    DisconnectedError,
+    PortError,
+    Samples,
+    SerialSource,
+    TrackerError,
+    open_source,
+    stream,
+)
 from tracker.emulator import Emulator, Faults, SerialPort, open_pty
 from tracker.motion import eyes_from_head
 
@@ -28,8 +36,6 @@ def _read_until_disconnect(src, limit_s=30):
             s = src.read(timeout_s=0.2)
             if len(s):
                 parts.append(s)
-    from tracker import Samples
-
     return Samples.concat(parts, src.n_joints)
 
 
@@ -122,8 +128,6 @@ def test_stream_over_pyserial_loop_url():
         if len(s):
             parts.append(s)
     th.join()
-    from tracker import Samples
-
     s = Samples.concat(parts, 5)
     assert len(s) == emu.stats.frames_sent == 1000
     ref = open_source("synthetic://random?seed=4&rate_hz=2000&duration_s=0.5").read_all()

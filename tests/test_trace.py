@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import importlib.metadata
+
 import numpy as np
 import pytest
 
@@ -154,8 +156,6 @@ def test_writer_refuses_to_overwrite_and_checks_input(tmp_path, rig):
 
 
 def test_header_software_version_is_given_or_the_installed_one(tmp_path, rig):
-    import importlib.metadata
-
     given_path = tmp_path / "given.trace.csv"
     with TraceWriter(given_path, rig=rig, rate_hz=1, source="x", software_version="9.8.7"):
         pass
