@@ -21,6 +21,7 @@ __all__ = [
     "as_float_array",
     "check_int",
     "check_int_array",
+    "check_interval",
     "check_length",
     "float_rows",
     "float_scalar",
@@ -104,6 +105,18 @@ def int_tuple(where: str, value: Any) -> tuple[int, ...]:
 
 
 # ------------------------------------------------------------------------------ reals
+def check_interval(
+    value: float, name: str, lo: float, hi: float, unit: str = "", *, open_lo: bool = False
+) -> None:
+    """Raise unless ``lo <= value <= hi`` (``lo < value`` with ``open_lo``); the message
+    shows the interval, e.g. ``freq_hz must be in (0, 20] Hz, got -1``."""
+    above = lo < value if open_lo else lo <= value
+    if not (above and value <= hi):
+        left = "(" if open_lo else "["
+        units = f" {unit}" if unit else ""
+        raise TrackerInputError(f"{name} must be in {left}{lo:g}, {hi:g}]{units}, got {value}")
+
+
 def float_scalar(where: str, value: Any) -> float:
     """``value`` as a finite float."""
     if not is_real(value) or not math.isfinite(float(value)):

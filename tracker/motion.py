@@ -33,6 +33,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from tracker._checks import check_interval
 from tracker._errors import TrackerInputError
 
 __all__ = ["MOTION_MODELS", "MinJerk", "Motion", "RandomSway", "Still", "Sway", "eyes_from_head"]
@@ -130,10 +131,8 @@ class Sway(Motion):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if not 0 <= self.amplitude_m <= 1.0:
-            raise TrackerInputError(f"amplitude_m must be in [0, 1] m, got {self.amplitude_m}")
-        if not 0 < self.freq_hz <= 20:
-            raise TrackerInputError(f"freq_hz must be in (0, 20] Hz, got {self.freq_hz}")
+        check_interval(self.amplitude_m, "amplitude_m", 0, 1, "m")
+        check_interval(self.freq_hz, "freq_hz", 0, 20, "Hz", open_lo=True)
 
     def lateral(self, t_ns: np.ndarray) -> np.ndarray:
         return self.amplitude_m * np.sin(_phase(t_ns, self.freq_hz) + np.deg2rad(self.phase_deg))
@@ -155,12 +154,9 @@ class MinJerk(Motion):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if not 0 <= self.amplitude_m <= 1.0:
-            raise TrackerInputError(f"amplitude_m must be in [0, 1] m, got {self.amplitude_m}")
-        if not 0.01 <= self.move_s <= 60:
-            raise TrackerInputError(f"move_s must be in [0.01, 60] s, got {self.move_s}")
-        if not 0 <= self.dwell_s <= 60:
-            raise TrackerInputError(f"dwell_s must be in [0, 60] s, got {self.dwell_s}")
+        check_interval(self.amplitude_m, "amplitude_m", 0, 1, "m")
+        check_interval(self.move_s, "move_s", 0.01, 60, "s")
+        check_interval(self.dwell_s, "dwell_s", 0, 60, "s")
 
     def lateral(self, t_ns: np.ndarray) -> np.ndarray:
         t_ns = np.asarray(t_ns, dtype=np.int64)
@@ -192,15 +188,13 @@ class RandomSway(Motion):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if not 0 <= self.amplitude_m <= 1.0:
-            raise TrackerInputError(f"amplitude_m must be in [0, 1] m, got {self.amplitude_m}")
+        check_interval(self.amplitude_m, "amplitude_m", 0, 1, "m")
         if not 0 < self.band_lo_hz < self.band_hi_hz <= 20:
             raise TrackerInputError(
                 "band_lo_hz and band_hi_hz must satisfy 0 < band_lo_hz < band_hi_hz <= 20, "
                 f"got {self.band_lo_hz} and {self.band_hi_hz}"
             )
-        if not 1 <= self.components <= 1000:
-            raise TrackerInputError(f"components must be in [1, 1000], got {self.components}")
+        check_interval(self.components, "components", 1, 1000)
 
     def _spectrum(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         rng = np.random.default_rng(self.seed)
