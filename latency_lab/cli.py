@@ -16,6 +16,8 @@ gives it:
   failed write, a full disk), reported as ``error: PATH: strerror``;
 * exit 1: anything else is a bug, reported as ``internal error: TYPE: MESSAGE``; set
   ``LATENCY_LAB_DEBUG=1`` to see its traceback;
+* exit 1: a dependency that is not installed (:data:`DEPENDENCIES`): the line names the
+  package and the command that installs it;
 * exit 130: interrupted with Ctrl-C.
 """
 
@@ -31,7 +33,16 @@ from collections.abc import Iterable, Sequence
 from latency_lab._version import __version__
 from latency_lab.errors import CLIError, one_line
 
-__all__ = ["COMMANDS", "EXIT_CODES", "CLIError", "build_parser", "exit_code", "main"]
+__all__ = [
+    "COMMANDS",
+    "DEPENDENCIES",
+    "EXIT_CODES",
+    "CLIError",
+    "build_parser",
+    "exit_code",
+    "main",
+    "missing_dependency",
+]
 
 PROG = "latency-lab"
 
@@ -59,6 +70,28 @@ EXIT_CODES: tuple[tuple[str, int], ...] = (
     ("analysis._errors:AnalysisError", 2),
     ("builtins:OSError", 1),  # the system's: a failed write, a full disk
 )
+
+
+#: Packages that the project depends on, with the line that installs each: an import of one
+#: that fails is a set-up fault (exit 1, with that line), not a bug.
+DEPENDENCIES: dict[str, str] = {
+    **dict.fromkeys(("numpy", "serial", "scipy", "numba", "pandas", "matplotlib", "tqdm", "PIL"),
+                    "pip install latency-lab (./latency-lab installs it into .venv)"),
+    **dict.fromkeys(("moderngl", "trimesh"), "pip install 'latency-lab[render]'"),
+    "pyglet": "pip install 'latency-lab[window]'",
+    **dict.fromkeys(("imageio", "imageio_ffmpeg"), "pip install 'latency-lab[video]'"),
+    **dict.fromkeys(("dask", "distributed"), "pip install 'latency-lab[sweep]'"),
+    "cv2": "pip install 'latency-lab[webcam]'",
+}
+
+
+def missing_dependency(exc: BaseException) -> str | None:
+    """The one-line message for an import of a dependency that is not installed, else None."""
+    if not isinstance(exc, ModuleNotFoundError) or not exc.name:
+        return None
+    root = exc.name.partition(".")[0]
+    hint = DEPENDENCIES.get(root)
+    return None if hint is None else f"{root} is not installed: {hint}"
 
 
 class _Parser(argparse.ArgumentParser):
@@ -130,6 +163,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BrokenPipeError:
         return 1
     except Exception as exc:
+        missing = missing_dependency(exc)
+        if missing is not None:
+            print(f"{PROG}: error: {missing}", file=sys.stderr)
+            return 1
         code = exit_code(exc)
         if code is None:
             if os.environ.get("LATENCY_LAB_DEBUG"):

@@ -143,3 +143,27 @@ def test_the_full_parser_has_every_subcommand(capsys):
         with pytest.raises(SystemExit):
             parser.parse_args([name, "--help"])
         assert "usage: latency-lab " + name in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(("name", "hint"), [
+    ("pandas", "pip install latency-lab"),
+    ("moderngl", "pip install 'latency-lab[render]'"),
+    ("distributed.client", "pip install 'latency-lab[sweep]'"),
+])
+def test_a_dependency_that_is_not_installed_is_a_set_up_error_with_its_install_line(
+        capsys, monkeypatch, name, hint):
+    def missing(*args, **kw):
+        raise ModuleNotFoundError(f"No module named {name!r}", name=name)
+
+    monkeypatch.setattr("latency_lab.commands.tracker.read_trace", missing)
+    line = one_line_error(capsys, 1, ["tracker", "inspect", "x.csv"], "error:", hint)
+    assert "internal error" not in line and name.partition(".")[0] in line
+
+
+def test_a_missing_module_that_is_not_a_dependency_is_still_a_bug(capsys, monkeypatch):
+    def typo(*args, **kw):
+        raise ModuleNotFoundError("No module named 'trackr'", name="trackr")
+
+    monkeypatch.setattr("latency_lab.commands.tracker.read_trace", typo)
+    one_line_error(capsys, 1, ["tracker", "inspect", "x.csv"], "internal error",
+                   "ModuleNotFoundError")
