@@ -1,4 +1,4 @@
-"""The Immersion MicroScribe HCI protocol: packet layout, encoders and a vectorised parser.
+"""The Immersion MicroScribe HCI protocol: packets, their parser, configuration, the handshake.
 
 This follows chapter 4 of Immersion's MicroScribe-3D SDK manual.
 

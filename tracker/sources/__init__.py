@@ -33,7 +33,7 @@ host time) and :mod:`tracker.sources.factory` (:func:`open_source`). Every publi
 these modules is importable from ``tracker.sources``.
 """
 
-from tracker.sources.base import Source
+from tracker.sources.base import Clock, Source
 from tracker.sources.clock import ClockMapper
 from tracker.sources.factory import open_source
 from tracker.sources.replay import ReplaySource
@@ -44,6 +44,7 @@ from tracker.sources.url import PYSERIAL_SCHEMES, SCHEMES, parse_source_url
 __all__ = [
     "PYSERIAL_SCHEMES",
     "SCHEMES",
+    "Clock",
     "ClockMapper",
     "ReplaySource",
     "SerialSource",
