@@ -308,7 +308,18 @@ class LivePresenter:
 
     # -- baseline -------------------------------------------------------------------------
     def measure_baseline(self, seconds: float = 1.0) -> dict[str, Any]:
-        """Run the loop for ``seconds`` and measure what the real display adds (module notes)."""
+        """Run the loop for ``seconds`` and measure what the real display adds (module notes).
+
+        One frame is drawn first and not counted: it compiles the kernels (seconds on a busy
+        machine), which is start-up, not the display's latency.
+        """
+        warm_until = self.clock() + int(max(seconds, 10.0) * 1e9)
+        while self.clock() < warm_until:
+            self._pump()
+            if len(self.pump.buffer) and self.live.step(
+                    self.pump.buffer, now_ns=self.clock() - RENDER_MARGIN_NS) is not None:
+                break
+            self.sleep(0.001)
         end = self.clock() + int(seconds * 1e9)
         lag, present, gpu, render = [], [], [], []
         while self.clock() < end:

@@ -112,9 +112,11 @@ def test_inspect_truncated_trace(trace_file, tmp_path, capsys):
 
 @pytest.mark.serial
 def test_record_from_emulated_device_over_pty_and_disconnect_keeps_data(tmp_path, emulator):
-    path = emulator("--protocol", "stream", "--disconnect-after", "1.0").path
+    # Two seconds at 5 kHz before the device goes away: the recorder has 1.4 s to start (a
+    # loaded machine's CLI start-up) and still catch more than 3000 frames.
+    emu = emulator("--protocol", "stream", "--disconnect-after", "2.0")
     out = tmp_path / "dev.trace.csv"
-    r = run("tracker", "record", "--source", f"serial://{path}?protocol=stream",
+    r = run("tracker", "record", "--source", f"serial://{emu.path}?protocol=stream",
             "--duration", "10", "--out", str(out))
     assert r.returncode == 1, r.stderr
     err = [ln for ln in r.stderr.splitlines() if ln.startswith("latency-lab:")]
@@ -123,7 +125,10 @@ def test_record_from_emulated_device_over_pty_and_disconnect_keeps_data(tmp_path
 
     tr = read_trace(out)
     assert tr.complete and tr.end["stats"]["ended"].startswith("disconnected")
-    assert 3000 < len(tr.samples) <= 5001
+    assert tr.end["stats"]["frames_lost"] == 0
+    stats = emu.summary()
+    assert stats["disconnected"]
+    assert 3000 < len(tr.samples) <= min(stats["frames_sent"], 10001)
 
 
 def test_demo_runs_the_study_and_writes_data_and_report(capsys, tmp_path):
