@@ -98,8 +98,17 @@ def test_tessellation_leaves_small_triangles_alone_and_checks_its_argument():
     for bad in (0.0, -1.0, math.nan):
         with pytest.raises(ValueError, match="maximum edge length"):
             tessellate(s, bad)
-    with pytest.raises(ValueError, match="more than"):
-        tessellate(plane(100.0, 100.0), 1e-3)
+    with pytest.raises(ValueError, match=r"more than 8000000 triangles \(at least 2.31e\+10\)"):
+        tessellate(plane(100.0, 100.0), 1e-3)  # refused from the estimate, at once
+
+
+def test_tessellation_stops_at_the_limit_where_the_estimate_was_not_enough(monkeypatch):
+    import renderer_sim.mixed_reality.mesh as mesh_module
+
+    s = sphere(0.5, 24, 12)  # area ~3.1 m^2: at least ~725 triangles of edge 0.1 m
+    monkeypatch.setattr(mesh_module, "MAX_TRIANGLES", 1000)
+    with pytest.raises(ValueError, match=r"more than 1000 triangles; use a longer"):
+        tessellate(s, 0.1)
 
 
 def test_tangents_are_unit_orthogonal_and_follow_u():

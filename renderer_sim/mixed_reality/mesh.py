@@ -367,6 +367,18 @@ def tessellate(mesh: Mesh, max_edge: float | None, *, flat_tol: float | None = N
     if not (math.isfinite(max_edge) and max_edge > 0):
         raise RendererInputError(f"the maximum edge length must be > 0, got {max_edge!r}")
     p, n, uv, f = mesh.positions, mesh.normals, mesh.uvs, mesh.faces
+    if flat_tol is None:
+        # An estimate first, so that an impossible request fails at once rather than after
+        # minutes of splitting: a triangle with no edge over max_edge has at most the area of
+        # the equilateral one, so the result has at least area / that many triangles.
+        c = p[f]
+        area = 0.5 * float(np.linalg.norm(np.cross(c[:, 1] - c[:, 0], c[:, 2] - c[:, 0]),
+                                          axis=1).sum())
+        at_least = area / (math.sqrt(3) / 4 * max_edge**2)
+        if at_least > MAX_TRIANGLES:
+            raise RendererInputError(
+                f"tessellating to {max_edge} m would make more than {MAX_TRIANGLES} triangles "
+                f"(at least {at_least:.3g}); use a longer maximum edge")
     for _ in range(200):
         corners = p[f]
         length = np.linalg.norm(corners - np.roll(corners, -1, axis=1), axis=2)  # (F, 3)
