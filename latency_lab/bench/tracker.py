@@ -12,7 +12,12 @@
     against frames received in the steady state (from 1 s on; before the host reads, the
     device's frames overrun the pty as a UART's would, and that loss is reported apart), and
     the jitter of their arrival: the delay of each frame beyond the fastest one
-    (``recv_t_ns - t_ns``) and the interval between reads.
+    (``recv_t_ns - t_ns``) and the interval between reads, and the reader's CPU time while
+    it streams (``reader_cpu_pct``, percent of one core).
+``tracker.pty_idle``
+    The serial source waiting on a real pseudo-terminal that sends nothing, for 5 s (1 s with
+    ``--quick``), in reads of 0.5 s: the CPU it burns while the link is silent
+    (``reader_cpu_pct``; a source that polls spins here, one that blocks in the port sleeps).
 """
 
 from __future__ import annotations
@@ -28,8 +33,15 @@ from typing import Any
 import numpy as np
 
 from tracker import DisconnectedError, Frames, Samples, SerialSource, hci, stream
+from tracker.emulator import open_pty
 
-__all__ = ["TRACKER_RATE_HZ", "bench_hci_parse", "bench_pty_stream", "bench_stream_parse"]
+__all__ = [
+    "TRACKER_RATE_HZ",
+    "bench_hci_parse",
+    "bench_pty_idle",
+    "bench_pty_stream",
+    "bench_stream_parse",
+]
 
 TRACKER_RATE_HZ = 5000
 
@@ -185,6 +197,7 @@ def bench_pty_stream(*, quick: bool = False, repeat: int = 1) -> list[dict[str, 
             raise RuntimeError(f"emulator printed no device path: {proc.stderr.read()}")
         src = SerialSource(path, protocol="stream", baud=2_000_000, timeout_s=3.0)
         parts = []
+        cpu0, wall0 = time.process_time(), time.monotonic()
         try:
             while True:
                 s = src.read(timeout_s=0.5)
@@ -192,6 +205,7 @@ def bench_pty_stream(*, quick: bool = False, repeat: int = 1) -> list[dict[str, 
                     parts.append(s)
         except DisconnectedError:
             pass
+        cpu_s, wall_s = time.process_time() - cpu0, time.monotonic() - wall0
         stats = src.stats
         src.close()
         out_s, _err_s = proc.communicate(timeout=30)
@@ -230,4 +244,29 @@ def bench_pty_stream(*, quick: bool = False, repeat: int = 1) -> list[dict[str, 
         "read_interval_us_p50": round(float(np.percentile(gaps_us, 50)), 1),
         "read_interval_us_p99": round(float(np.percentile(gaps_us, 99)), 1),
         "frames_per_read_mean": round(len(ss) / max(1, reads.size), 2),
+        "reader_cpu_pct": round(100 * cpu_s / max(wall_s, 1e-9), 1),
+    }]
+
+
+def bench_pty_idle(*, quick: bool = False, repeat: int = 1) -> list[dict[str, Any]]:
+    """The serial source's CPU while a real pty stays silent (see the module notes)."""
+    window_s = 1.0 if quick else 5.0
+    pty = open_pty()
+    try:
+        src = SerialSource(pty.path, protocol="stream", baud=2_000_000, timeout_s=60.0)
+        try:
+            samples = 0
+            cpu0, wall0 = time.process_time(), time.monotonic()
+            while time.monotonic() - wall0 < window_s:
+                samples += len(src.read(timeout_s=0.5))
+            cpu_s, wall_s = time.process_time() - cpu0, time.monotonic() - wall0
+        finally:
+            src.close()
+    finally:
+        pty.close(drain_s=0)
+    return [{
+        "window_s": round(wall_s, 3),
+        "samples": samples,
+        "reader_cpu_s": round(cpu_s, 4),
+        "reader_cpu_pct": round(100 * cpu_s / wall_s, 2),
     }]

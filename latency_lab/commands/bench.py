@@ -21,7 +21,7 @@ Benchmarks (:data:`BENCHMARKS`; each module documents its rows)
     with psignifit (goal within 1 ms), interval coverage over simulated datasets (goal
     92-98 %), run time against CI error per bootstrap count, a whole report, and a sweep on
     1, 2, ... dask workers (:mod:`latency_lab.bench.analysis`).
-``tracker.stream_parse``, ``tracker.hci_parse``, ``tracker.pty_stream``
+``tracker.stream_parse``, ``tracker.hci_parse``, ``tracker.pty_stream``, ``tracker.pty_idle``
     The two parsers on a damaged buffer of 10^6 frames, and the emulator streaming at 5 kHz
     over a real pseudo-terminal to the serial source (:mod:`latency_lab.bench.tracker`).
 ``mixed_reality.*``
@@ -203,6 +203,7 @@ BENCHMARKS: dict[str, Benchmark] = {
     "tracker.stream_parse": bench_tracker.bench_stream_parse,
     "tracker.hci_parse": bench_tracker.bench_hci_parse,
     "tracker.pty_stream": bench_tracker.bench_pty_stream,
+    "tracker.pty_idle": bench_tracker.bench_pty_idle,
     "mixed_reality.tessellation": _at_most(3, bench_mr.bench_tessellation),
     "mixed_reality.features": _at_most(3, bench_mr.bench_features),
     "mixed_reality.large": _at_most(3, bench_mr.bench_large),
