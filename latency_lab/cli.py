@@ -75,8 +75,9 @@ EXIT_CODES: tuple[tuple[str, int], ...] = (
 #: Packages that the project depends on, with the line that installs each: an import of one
 #: that fails is a set-up fault (exit 1, with that line), not a bug.
 DEPENDENCIES: dict[str, str] = {
-    **dict.fromkeys(("numpy", "serial", "scipy", "numba", "pandas", "matplotlib", "tqdm", "PIL"),
+    **dict.fromkeys(("numpy", "serial", "scipy", "numba", "tqdm", "PIL"),
                     "pip install latency-lab (./latency-lab installs it into .venv)"),
+    **dict.fromkeys(("pandas", "matplotlib"), "pip install 'latency-lab[analysis]'"),
     **dict.fromkeys(("moderngl", "trimesh"), "pip install 'latency-lab[render]'"),
     "pyglet": "pip install 'latency-lab[window]'",
     **dict.fromkeys(("imageio", "imageio_ffmpeg"), "pip install 'latency-lab[video]'"),

@@ -28,7 +28,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from matplotlib.figure import Figure
 
 from latency_lab._version import __version__
 from protocols import IntervalInfo, IntervalResult
@@ -251,6 +250,10 @@ def frame_strip(track: EyeTrack, latencies_ms: list[float], path: str | os.PathL
     mask = r.view_mask()
     out: dict[str, Any] = {"frame": f, "latencies_ms": list(latencies_ms), "rmse": [],
                            "swim_px": []}
+    # matplotlib (the analysis extra) only for this figure: a live session, which imports this
+    # module for its traces and light field, must run without it.
+    from matplotlib.figure import Figure
+
     fig = Figure(figsize=(3.2 * len(latencies_ms), 5.2))
     axes = fig.subplots(2, len(latencies_ms), squeeze=False)
     fig.subplots_adjust(left=0.02, right=0.98, top=0.9, bottom=0.02, wspace=0.05,

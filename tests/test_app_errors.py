@@ -146,7 +146,8 @@ def test_the_full_parser_has_every_subcommand(capsys):
 
 
 @pytest.mark.parametrize(("name", "hint"), [
-    ("pandas", "pip install latency-lab"),
+    ("pandas", "pip install 'latency-lab[analysis]'"),
+    ("numba", "pip install latency-lab"),
     ("moderngl", "pip install 'latency-lab[render]'"),
     ("distributed.client", "pip install 'latency-lab[sweep]'"),
 ])
