@@ -186,7 +186,7 @@ def test_reconnect_to_a_restarted_device_through_a_stable_link(emulator, tmp_pat
     th.join()
     assert src.reconnects == 1
     assert got > 6000  # data from both devices
-    assert os.path.islink(link)
+    assert not os.path.lexists(link)  # each emulator removed its own link when it ended
 
 
 def test_hci_handshake_timeout_when_nothing_answers():

@@ -24,6 +24,7 @@ import array
 import contextlib
 import fcntl
 import os
+import stat
 import termios
 import time
 import tty
@@ -124,8 +125,10 @@ class PtyPort:
     UART's bytes are lost when the receiver overruns.
     """
 
-    def __init__(self, master_fd: int, slave_fd: int, path: str):
+    def __init__(self, master_fd: int, slave_fd: int, path: str, link: str | None = None):
         self.master_fd, self.slave_fd, self.path = master_fd, slave_fd, path
+        #: The symlink to the device that :func:`open_pty` made, removed again by :meth:`close`.
+        self.link = link
         self.overrun = 0
         self._closed = False
 
@@ -158,13 +161,24 @@ class PtyPort:
         """Wait up to ``drain_s`` for the host to read what was sent, then close."""
         if self._closed:
             return
-        t_end = time.monotonic() + drain_s
-        while self.pending_to_host() and time.monotonic() < t_end:
-            sleep(0.005)
-        self._closed = True
-        for fd in (self.master_fd, self.slave_fd):
-            with contextlib.suppress(OSError):
-                os.close(fd)
+        try:
+            t_end = time.monotonic() + drain_s
+            while self.pending_to_host() and time.monotonic() < t_end:
+                sleep(0.005)
+        finally:  # an interrupted drain still removes the link and closes
+            self._closed = True
+            self.remove_link()
+            for fd in (self.master_fd, self.slave_fd):
+                with contextlib.suppress(OSError):
+                    os.close(fd)
+
+    def remove_link(self) -> None:
+        """Remove :attr:`link` if it is still the symlink to this device (another emulator
+        may have taken the path over since: its link is left alone)."""
+        link, self.link = self.link, None
+        if link is not None and _points_to(link, self.path):
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(link)
 
 
 def open_pty(link: str | None = None) -> PtyPort:
@@ -172,7 +186,9 @@ def open_pty(link: str | None = None) -> PtyPort:
 
     The symlink gives a stable path across emulator restarts, as udev's
     ``/dev/serial/by-id`` links do for real adapters; a host configured to reconnect
-    reopens it.
+    reopens it. Only an emulator's own link (a symlink to a pty) is replaced; anything else at
+    ``link`` (a file, a folder, a device node) is refused with :class:`TrackerInputError` and
+    left as it was. :meth:`PtyPort.close` removes the link.
     """
     master, slave = os.openpty()
     tty.setraw(slave)  # no echo, no line editing: bytes pass through unchanged
@@ -183,12 +199,70 @@ def open_pty(link: str | None = None) -> PtyPort:
     fcntl.fcntl(master, fcntl.F_SETFL, fl | os.O_NONBLOCK)
     path = os.ttyname(slave)
     if link:
-        tmp = f"{link}.tmp{os.getpid()}"
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        os.symlink(path, tmp)
+        try:
+            _make_link(path, link)
+        except BaseException:
+            for fd in (master, slave):
+                with contextlib.suppress(OSError):
+                    os.close(fd)
+            raise
+    return PtyPort(master, slave, path, link=link or None)
+
+
+def _points_to(link: str, target: str) -> bool:
+    try:
+        return os.path.islink(link) and os.readlink(link) == target
+    except OSError:
+        return False
+
+
+def _emulator_link(link: str, pty_dir: str) -> bool:
+    """Whether ``link`` is a symlink that an emulator made: one to a pseudo-terminal (live or
+    gone, as a killed emulator leaves it)."""
+    try:
+        target = os.readlink(link)
+    except OSError:
+        return False
+    return os.path.dirname(target) == pty_dir
+
+
+def _make_link(path: str, link: str) -> None:
+    """Make ``link`` a symlink to the device ``path``, replacing only an emulator's own link.
+
+    An existing regular file, folder, device node, or a symlink to anything but a
+    pseudo-terminal is refused (:class:`TrackerInputError`): it is not ours to replace.
+    """
+    pty_dir = os.path.dirname(path)
+    if os.path.lexists(link) and not _emulator_link(link, pty_dir):
+        st = os.lstat(link)
+        kind = ("a folder" if stat.S_ISDIR(st.st_mode)
+                else "a device node" if stat.S_ISCHR(st.st_mode) or stat.S_ISBLK(st.st_mode)
+                else "a symlink to " + repr(os.readlink(link)) if stat.S_ISLNK(st.st_mode)
+                else "a file" if stat.S_ISREG(st.st_mode) else "not a symlink")
+        raise TrackerInputError(
+            f"{link}: the device link exists and is {kind}, not an emulator's link to a pty; "
+            "it is left alone: name a new path for the link, or remove it yourself")
+    try:
+        os.symlink(path, link)  # fails if anything appeared at link meanwhile
+        return
+    except FileExistsError:
+        if not _emulator_link(link, pty_dir):
+            raise TrackerInputError(
+                f"{link}: the device link appeared while it was being made and is not an "
+                "emulator's link to a pty; it is left alone: name a new path for the link"
+            ) from None
+    # An emulator's old link (its emulator killed, or still running): replace it atomically.
+    tmp = os.path.join(os.path.dirname(link) or ".",
+                       f".{os.path.basename(link)}.tmp{os.getpid()}")
+    with contextlib.suppress(FileNotFoundError):
+        os.unlink(tmp)
+    os.symlink(path, tmp)
+    try:
         os.replace(tmp, link)
-    return PtyPort(master, slave, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
 
 
 class SerialPort:

@@ -117,16 +117,6 @@ def _emulate(args: argparse.Namespace) -> int:
         raise CLIError("tracker emulate: --baud must be positive")
     with user_path(args.motion):
         motion = open_source(_motion_url(args.motion, args.rate))
-    port: PtyPort | SerialPort
-    if not args.pty:
-        port = SerialPort(args.url, baud)
-    elif args.link:
-        with user_path(args.link):  # the link's folder may be missing or not writable
-            port = open_pty(args.link)
-    else:
-        port = open_pty()
-    if args.pty:
-        print(port.path, flush=True)
 
     stop = {"now": False}
 
@@ -134,20 +124,38 @@ def _emulate(args: argparse.Namespace) -> int:
         stop["now"] = True
         raise KeyboardInterrupt
 
+    # SIGTERM is caught before the link exists, so that it is removed however the run ends.
     old = signal.signal(signal.SIGTERM, _on_signal)
-    emu = Emulator(args.protocol, port, motion, baud=baud, duration_s=args.duration,
-                   faults=faults)
+    try:
+        port: PtyPort | SerialPort
+        if not args.pty:
+            port = SerialPort(args.url, baud)
+        elif args.link:
+            with user_path(args.link):  # the link's folder may be missing or not writable
+                port = open_pty(args.link)
+        else:
+            port = open_pty()
+    except BaseException:
+        signal.signal(signal.SIGTERM, old)
+        raise
+    emu: Emulator | None = None
     code = 0
     try:
+        if args.pty:
+            print(port.path, flush=True)
+        emu = Emulator(args.protocol, port, motion, baud=baud, duration_s=args.duration,
+                       faults=faults)
         emu.run()
     except KeyboardInterrupt:
         code = 0 if stop["now"] else 130
     finally:
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)  # a second SIGTERM: let the close end
+        port.close(drain_s=0.0 if emu is None or emu.stats.disconnected else 1.0)
         signal.signal(signal.SIGTERM, old)
-        port.close(drain_s=0.0 if emu.stats.disconnected else 1.0)
-        summary = {"emulator": {"protocol": args.protocol, "baud": baud, "device": port.path,
-                                **emu.stats.as_dict()}}
-        print(json.dumps(summary), flush=True)
+        if emu is not None:
+            summary = {"emulator": {"protocol": args.protocol, "baud": baud,
+                                    "device": port.path, **emu.stats.as_dict()}}
+            print(json.dumps(summary), flush=True)
     return code
 
 
