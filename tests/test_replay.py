@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import json
 import re
+import subprocess
+import sys
 
 import numpy as np
 import pandas as pd
@@ -84,3 +87,51 @@ def test_bad_traces_name_the_file(tmp_path, capsys):
     assert main(["replay", str(bad), "--latency-ms", "1", "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "bad.trace.csv" in err[0]
+
+
+def _cut(trace, tmp_path):
+    text = trace.read_text()
+    cut = tmp_path / "cut.trace.csv"
+    cut.write_text(text[: text.rindex("#end") - 5])  # inside the last row's last number
+    return cut
+
+
+def test_a_truncated_trace_is_refused_naming_the_flag(trace, tmp_path):
+    cut = _cut(trace, tmp_path)
+    out = tmp_path / "o"
+    proc = subprocess.run([sys.executable, "-m", "latency_lab", "replay", str(cut),
+                           "--latency-ms", "15", "--duration", "0.3", "--out", str(out)],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2, proc.stderr
+    err = proc.stderr.strip().splitlines()
+    assert len(err) == 1 and "Traceback" not in proc.stderr
+    assert str(cut) in err[0] and "truncated last line" in err[0]
+    assert "--allow-truncated" in err[0]
+    assert not out.exists()  # refused before anything was written
+    # With the flag it replays, and says on stderr what was dropped.
+    proc = subprocess.run([sys.executable, "-m", "latency_lab", "replay", str(cut),
+                           "--latency-ms", "15", "--duration", "0.3", "--out", str(out),
+                           "--allow-truncated", "--json"],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    err = proc.stderr.strip().splitlines()
+    assert len(err) == 1 and "warning" in err[0] and str(cut) in err[0]
+    assert "dropped 1 truncated last line" in err[0]
+    assert json.loads(proc.stdout)["warnings"] == [err[0].split("warning: ", 1)[1]]
+    assert (out / "metrics.csv").is_file()
+
+
+def test_a_trace_without_its_end_line_is_replayed_with_a_warning(trace, tmp_path, capsys):
+    text = trace.read_text()
+    cut = tmp_path / "noend.trace.csv"
+    cut.write_text(text[: text.rindex("#end")])  # whole rows, no #end
+    assert main(["replay", str(cut), "--latency-ms", "15", "--duration", "0.3", "--out",
+                 str(tmp_path / "o")]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no #end line" in err[0] and str(cut) in err[0]
+
+
+def test_a_complete_trace_gives_no_warning(trace, tmp_path, capsys):
+    res = replay(trace, 5.0, duration_s=0.3, out_dir=tmp_path / "o", plots=False)
+    assert res["warnings"] == []
+    assert capsys.readouterr().err == ""

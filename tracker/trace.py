@@ -176,6 +176,9 @@ def _parse_json_line(path: str, line: str, lineno: int, prefix: str, field: str)
     except json.JSONDecodeError as e:
         raise TraceFormatError(path, f"{prefix} line is not valid JSON: {e.msg}", line=lineno,
                                field=field) from e
+    except RecursionError:
+        raise TraceFormatError(path, f"{prefix} line nests too deeply to be a header",
+                               line=lineno, field=field) from None
     if not isinstance(obj, dict):
         raise TraceFormatError(path, f"{prefix} line must hold a JSON object", line=lineno,
                                field=field)
@@ -266,7 +269,8 @@ def read_trace(path: str | os.PathLike[str], *, allow_truncated: bool = False) -
         else:
             raise TraceFormatError(p, f"truncated last line ({last.count(',') + 1} of {ncol} "
                                    "fields, no line end): the recording was cut short; pass "
-                                   "allow_truncated to drop it", line=3 + len(body))
+                                   "allow_truncated=True (on the command line "
+                                   "--allow-truncated) to drop it", line=3 + len(body))
 
     for i, line in enumerate(body):
         if line.startswith("#"):

@@ -30,6 +30,7 @@ import csv
 import io
 import json
 import os
+import sys
 import time
 from pathlib import Path
 from typing import Any, BinaryIO, Literal
@@ -72,6 +73,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--stereo", choices=("line", "field"), default=None,
                    help="red/green anaglyph stereo, interlaced per line or per field")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.add_argument("--allow-truncated", action="store_true",
+                   help="replay a trace whose last line was cut off, dropping that line "
+                        "(as tracker inspect does); without it such a trace is refused")
     p.set_defaults(func=_cmd)
 
 
@@ -97,15 +101,26 @@ def _cell(v: Any) -> str:
 def replay(trace: str | os.PathLike[str], latency_ms: float, *, update: str = "scanline",
            duration_s: float | None = None, out_dir: str | os.PathLike[str] = "replay-out",
            save_frames: bool = False, video: str | None = None, per_line: bool = False,
-           stereo: Literal["line", "field"] | None = None, plots: bool = True
-           ) -> dict[str, Any]:
-    """Replay ``trace`` at ``latency_ms`` (see the module notes); returns the summary."""
+           stereo: Literal["line", "field"] | None = None, plots: bool = True,
+           allow_truncated: bool = False) -> dict[str, Any]:
+    """Replay ``trace`` at ``latency_ms`` (see the module notes); returns the summary.
+
+    A trace whose last line was cut off is refused unless ``allow_truncated``; what was cut
+    short (a dropped line, a missing ``#end``) is listed in the summary's ``warnings``.
+    """
     if not (np.isfinite(latency_ms) and 0 <= latency_ms <= 1000):
         raise CLIError(f"--latency-ms must be in [0, 1000], got {latency_ms!r}")
     if duration_s is not None and not duration_s > 0:
         raise CLIError(f"--duration must be > 0, got {duration_s!r}")
     with user_path(trace):
-        tr = read_trace(trace, allow_truncated=True)
+        tr = read_trace(trace, allow_truncated=allow_truncated)
+    warnings: list[str] = []
+    if tr.dropped_lines:
+        warnings.append(f"{trace}: dropped {tr.dropped_lines} truncated last line "
+                        "(--allow-truncated): the recording was cut short")
+    elif not tr.complete:
+        warnings.append(f"{trace}: no #end line: the recording was cut short (its rows are "
+                        "complete and are replayed)")
     t = np.asarray(tr.samples.t_ns, np.int64)
     if t.size < 2:
         raise CLIError(f"{trace}: the trace holds fewer than 2 samples")
@@ -210,6 +225,7 @@ def replay(trace: str | os.PathLike[str], latency_ms: float, *, update: str = "s
         "swim_rms_px": float(np.sqrt(np.mean(np.asarray(met["swim_rms_px"]) ** 2))),
         "s_err_rms": float(np.sqrt(np.mean(np.asarray(met["s_err_rms"]) ** 2))),
         "files": {k: str(v) for k, v in files.items()},
+        "warnings": warnings,
     }
 
 
@@ -248,7 +264,10 @@ def _plots(out: Path, log: LineLog, met: dict[str, np.ndarray], latency_ms: floa
 def _cmd(args: argparse.Namespace) -> int:
     res = replay(args.trace, args.latency_ms, update=args.update, duration_s=args.duration,
                  out_dir=args.out, save_frames=args.save_frames, video=args.video,
-                 per_line=args.per_line, stereo=args.stereo)
+                 per_line=args.per_line, stereo=args.stereo,
+                 allow_truncated=args.allow_truncated)
+    for w in res["warnings"]:
+        print(f"latency-lab replay: warning: {w}", file=sys.stderr)
     if args.json:
         print(json.dumps(res))
         return 0
