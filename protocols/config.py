@@ -190,6 +190,8 @@ class StudyConfig:
 
 
 def _known(path: str, table: str, got: dict[str, Any], allowed: set[str]) -> None:
+    if not isinstance(got, dict):
+        raise ConfigError(f"{path}: [{table}] must be a table, not {type(got).__name__}")
     unknown = sorted(set(got) - allowed)
     if unknown:
         raise ConfigError(f"{path}: unknown key {unknown[0]!r} in [{table}]; allowed: "
@@ -206,6 +208,11 @@ def load_study(path: str | os.PathLike[str]) -> StudyConfig:
         raise ConfigError(f"{p}: no such study file") from None
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"{p}: not valid TOML: {e}") from None
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"{p}: not a UTF-8 text file (byte {e.start})") from None
+    except RecursionError:
+        raise ConfigError(f"{p}: not a study file: its arrays or tables nest too "
+                          "deeply") from None
     return study_from_mapping(raw, source=p)
 
 

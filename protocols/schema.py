@@ -120,10 +120,14 @@ def read_header(folder: str | os.PathLike[str]) -> dict[str, Any]:
         text = p.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise TrialLogError(p, "no session header (session.json)") from None
+    except UnicodeDecodeError as e:
+        raise TrialLogError(p, f"not UTF-8 text (byte {e.start})") from None
     try:
         d = json.loads(text)
     except json.JSONDecodeError as e:
         raise TrialLogError(p, f"not valid JSON: {e.msg}", line=e.lineno) from None
+    except RecursionError:
+        raise TrialLogError(p, "not a session header: its JSON nests too deeply") from None
     if not isinstance(d, dict) or d.get("format") != LOG_FORMAT:
         raise TrialLogError(p, f"not a latency-lab session header (format {LOG_FORMAT!r})")
     if d.get("version") != LOG_VERSION:

@@ -27,6 +27,9 @@ Benchmarks (:data:`BENCHMARKS`; each module documents its rows)
 ``mixed_reality.*``
     ``mixed_reality.tessellation``, ``.features``, ``.large`` and ``.skips``: the
     mixed-reality renderer's speed and accuracy (:mod:`latency_lab.bench.mixed_reality`).
+``fuzz.trace``, ``fuzz.trial_log``, ``fuzz.study``, ``fuzz.scene``
+    The file readers under atheris for a fixed budget: executions, crashes, seconds
+    (:mod:`latency_lab.bench.fuzz`).
 """
 
 from __future__ import annotations
@@ -46,6 +49,7 @@ from matplotlib.figure import Figure
 
 from latency_lab._version import __version__
 from latency_lab.bench import analysis as bench_analysis
+from latency_lab.bench import fuzz as bench_fuzz
 from latency_lab.bench import mixed_reality as bench_mr
 from latency_lab.bench import protocols as bench_protocols
 from latency_lab.bench import renderer as bench_renderer
@@ -208,4 +212,6 @@ BENCHMARKS: dict[str, Benchmark] = {
     "mixed_reality.features": _at_most(3, bench_mr.bench_features),
     "mixed_reality.large": _at_most(3, bench_mr.bench_large),
     "mixed_reality.skips": _at_most(3, bench_mr.bench_skips),
+    # Fuzzing of the file readers, 60 s each (5 s --quick; LATENCY_LAB_FUZZ_SECONDS).
+    **{f"fuzz.{t}": bench_fuzz.bench_rows(t) for t in bench_fuzz.HARNESSES},
 }

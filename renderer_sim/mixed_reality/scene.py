@@ -530,6 +530,9 @@ def load_scene(spec: str | os.PathLike[str]) -> MRScene:
         raise RendererInputError(f"{s}: not valid JSON (line {e.lineno}: {e.msg})") from None
     except UnicodeDecodeError as e:
         raise RendererInputError(f"{s}: not a text file ({e.reason})") from None
+    except RecursionError:
+        raise RendererInputError(f"{s}: not a scene file: its arrays or tables nest too "
+                                 "deeply") from None
     return parse_scene(data, source=s, base_dir=os.path.dirname(os.path.abspath(s)))
 
 
