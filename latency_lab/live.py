@@ -215,6 +215,7 @@ class LivePresenter:
         self.echo = echo
         self.save_traces = save_traces
         self.renderer_config = dict(renderer_config or {})
+        RenderConfig(**self.renderer_config)  # a bad policy fails now, not after the tracker
         self.display_info: dict[str, Any] = {}
         self.notices: list[str] = []
         self._reader: TrackerReader | None = None

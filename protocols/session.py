@@ -12,7 +12,11 @@ latency; the response is correct when it names the latency interval, and the sta
 Crashes and aborts
 ------------------
 An abort (the observer or presenter raises :class:`AbortSession`) ends the session cleanly:
-the header says ``aborted`` and every trial so far is in the log. A crash leaves the header at
+the header says ``aborted`` and every trial so far is in the log. An interruption (a
+``KeyboardInterrupt``: SIGINT, or SIGTERM as the application raises :class:`Interrupted` for
+it) is recorded before it goes on: the header says ``interrupted``, with ``interrupted_by``
+(the signal's name). Either way the header also gets ``ended_utc`` and ``last_trial`` (the
+number of the last trial written to the log, 0 for none). A crash leaves the header at
 ``running``. :func:`resume_session` then rebuilds the exact state from the log: it replays the
 logged responses through freshly seeded staircases and checks that every logged row follows
 (same staircase, level and interval order), so that the levels after the resume are exactly
@@ -23,11 +27,14 @@ earlier line stops the resume with an error naming the line.
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import os
 import platform
+import signal
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -58,15 +65,51 @@ from protocols.schema import (
 )
 
 __all__ = [
+    "Interrupted",
     "IntervalInfo",
     "NullPresenter",
     "Presenter",
     "SessionResult",
     "SessionRunner",
     "as_presenter",
+    "check_session_ids",
     "resume_session",
     "run_session",
 ]
+
+
+class Interrupted(KeyboardInterrupt):
+    """A session interrupted by a signal; ``signal_name`` is recorded in the header.
+
+    A plain ``KeyboardInterrupt`` (Ctrl-C, SIGINT) is recorded as ``SIGINT``; the application
+    raises this one from its SIGTERM handler.
+    """
+
+    def __init__(self, signal_name: str = "SIGINT"):
+        super().__init__(signal_name)
+        self.signal_name = signal_name
+
+
+@contextlib.contextmanager
+def _signals_held() -> Iterator[None]:
+    """SIGINT and SIGTERM wait while the final status is written (a second Ctrl-C must not
+    leave the header at ``running``); a signal that came meanwhile is raised after."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    came: list[int] = []
+    sigs = (signal.SIGINT, signal.SIGTERM)
+    old: dict[int, Any] = {int(s): signal.signal(s, lambda n, f: came.append(n))
+                           for s in sigs}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        for n in came[:1]:
+            h = old[n]
+            if callable(h):
+                h(n, None)
 
 
 @dataclass(frozen=True)
@@ -184,6 +227,18 @@ def _config_difference(a: Any, b: Any, path: str = "") -> str | None:
     return None
 
 
+def check_session_ids(participant: str, session: int) -> None:
+    """Raise :class:`ConfigError` unless the participant ID is letters, digits, ``-`` and ``_``
+    (it names the folder ``sub-<ID>``: nothing like ``../x`` can leave the data folder) and the
+    session is an integer >= 1. Cheap: the application checks them before any long step."""
+    if (not isinstance(participant, str) or not participant
+            or not all(ch.isascii() and (ch.isalnum() or ch in "-_") for ch in participant)):
+        raise ConfigError(f"participant ID {participant!r} must be ASCII letters, digits, - "
+                          "or _ (as analyze reads sub-<ID> folders)")
+    if not isinstance(session, int) or isinstance(session, bool) or session < 1:
+        raise ConfigError(f"session must be an integer >= 1, got {session!r}")
+
+
 class SessionRunner:
     """Runs (or resumes) one session of a study.
 
@@ -210,10 +265,7 @@ class SessionRunner:
                  data_dir: str | os.PathLike[str], observer: Observer, presenter: Presenter,
                  clock: Callable[[], int] = time.monotonic_ns, seed: int | None = None,
                  software_version: str | None = None):
-        if not participant or not all(ch.isalnum() or ch in "-_" for ch in participant):
-            raise ConfigError(f"participant ID {participant!r} must be letters, digits, - or _")
-        if not isinstance(session, int) or session < 1:
-            raise ConfigError(f"session must be an integer >= 1, got {session!r}")
+        check_session_ids(participant, session)
         self.study = study
         self.participant = participant
         self.session = session
@@ -347,17 +399,26 @@ class SessionRunner:
                 self._main_trial()
                 main_done += 1
         except AbortSession as e:
-            self._close()
-            self._set_status("aborted", ended_utc=_utc(), abort_reason=str(e),
-                             summary=self._summary())
+            with _signals_held():
+                self._close()
+                self._set_status("aborted", ended_utc=_utc(), abort_reason=str(e),
+                                 last_trial=self._trial_no, summary=self._summary())
             return SessionResult("aborted", self.folder, self._trial_no, self._thresholds(),
                                  self.notices)
+        except KeyboardInterrupt as e:
+            with _signals_held():
+                self._close()
+                name = getattr(e, "signal_name", "SIGINT")
+                self._set_status("interrupted", ended_utc=_utc(), interrupted_by=name,
+                                 last_trial=self._trial_no, summary=self._summary())
+            raise
         except BaseException:
             self._close()  # the header stays "running": resume_session picks it up
             raise
         self.presenter.show("end", "Thank you: the session is complete.")
         self._close()
-        self._set_status("completed", ended_utc=_utc(), summary=self._summary())
+        self._set_status("completed", ended_utc=_utc(), last_trial=self._trial_no,
+                         summary=self._summary())
         return SessionResult("completed", self.folder, self._trial_no, self._thresholds(),
                              self.notices)
 
@@ -464,8 +525,13 @@ class SessionRunner:
         if not (self.folder / "session.json").exists():
             raise SessionNotFoundError(f"{self.folder}: no session to resume")
         self._rebuild()
+        # How the last run ended goes into its resume entry; the header's end fields are
+        # the next end's.
+        ended: dict[str, Any] = {k: self._header.pop(k) for k in (
+            "ended_utc", "abort_reason", "interrupted_by", "last_trial") if k in self._header}
         self._header.setdefault("resumes", []).append(
-            {"utc": _utc(), "after_trial": self._trial_no, "notices": list(self.notices)})
+            {"utc": _utc(), "after_trial": self._trial_no, "notices": list(self.notices),
+             "previous_status": self._header.get("status"), **ended})
         self._set_status("running")
         self._writer = TrialLogWriter(self.folder)
         return self._loop(first_text="Welcome back. The session continues where it stopped. "

@@ -65,8 +65,8 @@ def _session(*args: str, env: dict | None = None, **kw) -> subprocess.Popen:
                             env=env, **kw)
 
 
-def _run(*args: str, timeout: float = 180, env: dict | None = None):
-    p = _session(*args, env=env)
+def _run(*args: str, timeout: float = 180, env: dict | None = None, **kw):
+    p = _session(*args, env=env, **kw)
     out, err = p.communicate(timeout=timeout)
     return p.returncode, out, err
 
@@ -290,3 +290,82 @@ def test_window_escape_twice_aborts_with_everything_saved_then_resume(short, tmp
     assert got == want
     assert json.loads(json.dumps(read_header(folder)["resumes"]))  # the resume is recorded
     assert load_study(str(tmp_path / "short.toml")).trial.interval_s == 0.3
+
+
+@pytest.mark.parametrize(("sig", "rc"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_a_signal_mid_session_is_recorded_as_interrupted(short, tmp_path, sig, rc):
+    data = tmp_path / "data"
+    args = ("--participant", "I1", "--display", "headless", "--observer",
+            "simulated:threshold=15,seed=2", "--config", str(short), "--data", str(data))
+    folder = data / "sub-I1" / "ses-1"
+    p = _session(*args)
+    deadline = time.monotonic() + 120
+    while len(_rows(folder)) < 3 and time.monotonic() < deadline and p.poll() is None:
+        time.sleep(0.05)
+    assert p.poll() is None, p.communicate()[1]
+    p.send_signal(sig)
+    _out, err = p.communicate(timeout=60)
+    assert p.returncode == rc, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in err, err
+    name = signal.Signals(sig).name
+    assert f"interrupted ({name})" in lines[0] and "--resume" in lines[0]
+    hdr = read_header(folder)
+    rows = read_trial_log(folder).rows
+    assert hdr["status"] == "interrupted" and hdr["interrupted_by"] == name
+    assert hdr["last_trial"] == rows[-1]["trial"] == len(rows) >= 3
+    assert f"after trial {len(rows)}" in lines[0]
+    assert hdr["ended_utc"] >= hdr["started_utc"]
+    # the interrupted session resumes and completes
+    rc2, _out, err = _run(*args, "--resume")
+    assert rc2 == 0, err
+    hdr = read_header(folder)
+    assert hdr["status"] == "completed"
+    assert hdr["resumes"][-1]["previous_status"] == "interrupted"
+    got, want = _uninterrupted_levels(folder)
+    assert got == want
+
+
+@pytest.mark.parametrize(("extra", "needle"), [
+    (["--participant", "../../escape"], "--participant"),
+    (["--participant", "a/b"], "--participant"),
+    (["--session", "0"], "--session"),
+    (["--update", "sometimes"], "--update"),
+    (["--dropout-ms", "0"], "--dropout-ms"),
+    (["--recover-s", "-1"], "--recover-s"),
+    (["--observer", "psychic"], "choose keyboard or simulated"),
+])
+def test_arguments_are_checked_before_anything_opens(tmp_path, extra, needle):
+    # A tracker that cannot open: were the argument checked late, its error would come first
+    # (or, with a working tracker, the 1 s baseline run would).
+    work = tmp_path / "work"
+    (work / "data").mkdir(parents=True)
+    t0 = time.monotonic()
+    rc, out, err = _run("--participant", "P", "--display", "headless", "--data",
+                        str(work / "data"), "--tracker",
+                        "serial:///dev/no-such-tty?protocol=stream", *extra, "--force",
+                        timeout=60)
+    assert rc == 2, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0] and "Traceback" not in err, err
+    assert "no-such-tty" not in err and "baseline" not in out
+    assert time.monotonic() - t0 < 30
+    assert [p.relative_to(tmp_path) for p in tmp_path.rglob("*")] == [
+        Path("work"), Path("work/data")]  # nothing made or moved, inside or outside
+
+
+def test_a_data_folder_in_a_git_work_tree_is_warned_of(tmp_path):
+    repo = tmp_path / "repo"
+    repo.mkdir()
+    subprocess.run(["git", "init", "-q"], cwd=repo, check=True)
+    bad_tracker = ("--tracker", "serial:///dev/no-such-tty?protocol=stream")
+    rc, _out, err = _run("--participant", "P", "--display", "headless", *bad_tracker,
+                         timeout=60, cwd=repo)
+    lines = err.strip().splitlines()
+    assert rc == 2 and len(lines) == 2, err
+    assert "warning" in lines[0] and "git work tree" in lines[0] and str(repo) in lines[0]
+    assert "--data" in lines[0] and "no-such-tty" in lines[1]
+    (repo / ".gitignore").write_text("/data/\n")
+    rc, _out, err = _run("--participant", "P", "--display", "headless", *bad_tracker,
+                         timeout=60, cwd=repo)
+    assert rc == 2 and "warning" not in err and len(err.strip().splitlines()) == 1

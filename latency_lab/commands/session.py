@@ -10,16 +10,23 @@ session folder (refused if it exists, unless ``--resume`` or ``--force``).
 from __future__ import annotations
 
 import argparse
+import math
+import os
 import shutil
+import signal
+import subprocess
 import sys
 import time
 from collections.abc import Callable
+from pathlib import Path
+from types import FrameType
 from typing import Any
 
 from latency_lab._version import __version__
 from latency_lab.errors import CLIError, user_path
 from latency_lab.live import LivePresenter
 from protocols import (
+    ConfigError,
     KeyboardObserver,
     QueueKeySource,
     SessionRunner,
@@ -31,9 +38,11 @@ from protocols import (
     session_dir,
 )
 from protocols.observers import KeySource
+from protocols.session import Interrupted, check_session_ids
+from renderer_sim import RenderConfig, RendererError
 from renderer_sim.display import Window
 
-__all__ = ["DEFAULT_TRACKER", "add_arguments", "parse_observer"]
+__all__ = ["DEFAULT_TRACKER", "add_arguments", "git_exposure", "parse_observer"]
 
 DEFAULT_TRACKER = "synthetic://sway?amplitude_m=0.15&freq_hz=0.5&rate_hz=5000"
 
@@ -84,7 +93,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="keyboard (default) or simulated[:threshold=15,slope=3.5,lapse=0.02,"
                         "seed=0]")
     p.add_argument("--display", choices=("window", "headless"), default="window")
-    p.add_argument("--data", default="data", metavar="DIR", help="data directory (./data)")
+    p.add_argument("--data", default="data", metavar="DIR",
+                   help="data directory (default ./data, relative to where the command runs; "
+                        "a warning is printed when it lies inside a git work tree that does "
+                        "not ignore it, as participant data could be committed by accident)")
     p.add_argument("--resume", action="store_true", help="continue a crashed or aborted session")
     p.add_argument("--force", action="store_true",
                    help="start over: the existing session folder is kept, renamed aside")
@@ -96,9 +108,86 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.set_defaults(func=_cmd)
 
 
+def git_exposure(folder: str | os.PathLike[str]) -> Path | None:
+    """The git work tree that holds ``folder`` without ignoring it, else None.
+
+    The nearest folder above it (or itself) with a ``.git`` is the work tree; ``git
+    check-ignore`` says whether its ignore rules cover ``folder``. Without git, or where git
+    cannot say, a folder inside a work tree counts as exposed.
+    """
+    path = Path(os.path.abspath(folder))
+    root = next((d for d in (path, *path.parents) if (d / ".git").exists()), None)
+    if root is None:
+        return None
+    git = shutil.which("git")
+    if git is not None:
+        try:
+            # The trailing slash: a rule like "/data/" matches only folders, and the data
+            # folder may not exist yet.
+            rc = subprocess.run([git, "-C", str(root), "check-ignore", "-q", "--",
+                                 str(path.relative_to(root)) + "/"],
+                                stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                stderr=subprocess.DEVNULL, timeout=10).returncode
+        except (OSError, subprocess.SubprocessError):
+            rc = 128
+        if rc == 0:
+            return None
+    return root
+
+
+def _check_early(args: argparse.Namespace) -> None:
+    """Every argument that can be checked without opening anything, before the window, the
+    tracker and the baseline run."""
+    try:
+        check_session_ids(args.participant, args.session)
+    except ConfigError as exc:
+        flag = "--participant" if "participant" in str(exc) else "--session"
+        raise CLIError(f"session {flag}: {exc}") from None
+    if not (math.isfinite(args.dropout_ms) and args.dropout_ms > 0):
+        raise CLIError(f"session --dropout-ms must be a positive number, got {args.dropout_ms}")
+    if not (math.isfinite(args.recover_s) and args.recover_s >= 0):
+        raise CLIError(f"session --recover-s must be a number >= 0, got {args.recover_s}")
+    try:
+        RenderConfig(policy=args.update)
+    except RendererError as exc:
+        raise CLIError(f"session --update: {exc}") from None
+    parse_observer(args.observer)  # a bad spec fails before anything opens
+    if os.path.exists(args.data) and not os.path.isdir(args.data):
+        raise CLIError(f"session --data {args.data}: not a folder; name the data folder")
+
+
+def _interrupted(signum: int, frame: FrameType | None) -> None:
+    raise Interrupted(signal.Signals(signum).name)
+
+
 def _cmd(args: argparse.Namespace) -> int:
     if args.resume and args.force:
         raise CLIError("session: give --resume or --force, not both")
+    _check_early(args)
+    # SIGTERM ends the session as Ctrl-C does: recorded in session.json as interrupted.
+    old = signal.signal(signal.SIGTERM, _interrupted)
+    try:
+        return _session(args)
+    except KeyboardInterrupt as exc:
+        how = getattr(exc, "signal_name", "SIGINT")
+        folder = session_dir(args.data, args.participant, args.session)
+        try:
+            hdr = read_header(folder)
+        except Exception:
+            hdr = {}
+        if hdr.get("status") == "interrupted":
+            print(f"latency-lab: the session was interrupted ({how}) after trial "
+                  f"{hdr.get('last_trial', 0)}; everything so far is saved in {folder}: "
+                  "continue with --resume", file=sys.stderr)
+        else:
+            print(f"latency-lab: interrupted ({how}) before the session began; nothing was "
+                  "recorded", file=sys.stderr)
+        return 128 + int(getattr(signal, how, signal.SIGINT))
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+def _session(args: argparse.Namespace) -> int:
     study = StudyConfig()
     if args.config:
         with user_path(args.config):
@@ -115,6 +204,12 @@ def _cmd(args: argparse.Namespace) -> int:
         with user_path(folder):
             shutil.move(str(folder), str(aside))
         print(f"the old session was moved aside to {aside}", file=sys.stderr)
+    root = git_exposure(args.data)
+    if root is not None:
+        print(f"latency-lab session: warning: the data folder {args.data} is inside the git "
+              f"work tree {root}, which does not ignore it: participant data could be "
+              "committed by accident; add it to that .gitignore or choose --data outside",
+              file=sys.stderr)
     window = None
     keys = None
     if args.display == "window":
@@ -122,7 +217,6 @@ def _cmd(args: argparse.Namespace) -> int:
                         fullscreen=args.fullscreen)
         keys = QueueKeySource()
     try:
-        parse_observer(args.observer)  # a bad spec fails before anything opens
         pres = LivePresenter(args.tracker, window=window, keys=keys,
                              wait_for_keys=args.observer == "keyboard" and window is not None,
                              dropout_ms=args.dropout_ms, recover_s=args.recover_s,
