@@ -7,7 +7,9 @@ A session lives in ``DATA_DIR/sub-<participant>/ses-<session>/``:
 ``session.json``
     The session header: format and version, participant, session, the full study config and
     its hash, software version, seeds, display mode, host, start and end times, status
-    (``running``, ``completed`` or ``aborted``). Rewritten atomically (write, fsync, rename).
+    (``running``, ``completed``, ``aborted``, or ``interrupted`` by a signal, named in
+    ``interrupted_by``), ``ended_utc`` and ``last_trial`` (the last trial in the log) once it
+    ended, and ``resumes``. Rewritten atomically (write, fsync, rename).
 ``trials.csv``
     The trial log: a header line, then one row per trial, appended, each row flushed and
     fsynced before the next trial starts. Columns are listed in :data:`TRIAL_COLUMNS` (units
