@@ -48,7 +48,8 @@ from labio import fsync_dir, write_text_atomic
 from latency_lab._version import __version__
 from latency_lab.errors import BAD_PATH_ERRORS, CLIError, one_line
 
-__all__ = ["FORMAT", "MANIFEST", "SESSION_HEADER", "OutputFolder", "command_arguments",
+__all__ = ["FORMAT", "MANIFEST", "MAX_FOLDERS_CHECKED", "SESSION_HEADER", "OutputFolder",
+           "TooManyFolders", "command_arguments",
            "data_tree_above",
            "data_tree_at_or_below", "read_manifest", "refuse_data_tree", "utc_stamp"]
 
@@ -105,12 +106,24 @@ def data_tree_above(path: str | os.PathLike[str]) -> tuple[Path, Path] | None:
     return None
 
 
-def data_tree_at_or_below(path: str | os.PathLike[str],
-                          own: frozenset[str] = frozenset()) -> Path | None:
+#: The most folders :func:`data_tree_at_or_below` looks through (``--out ~`` must not walk
+#: a whole home folder); past it, a foreign folder is not moved aside.
+MAX_FOLDERS_CHECKED = 20000
+
+
+class TooManyFolders(Exception):
+    """:func:`data_tree_at_or_below` gave up after ``limit`` folders."""
+
+
+def data_tree_at_or_below(path: str | os.PathLike[str], own: frozenset[str] = frozenset(),
+                          *, limit: int = MAX_FOLDERS_CHECKED) -> Path | None:
     """A session header (``sub-*/ses-*/session.json``) at or below ``path``, except those
-    whose path relative to ``path`` is in ``own`` (a command's own, simulated, output)."""
+    whose path relative to ``path`` is in ``own`` (a command's own, simulated, output).
+    Raises :class:`TooManyFolders` past ``limit`` folders."""
     root = Path(path)
-    for dirpath, dirnames, filenames in os.walk(root):
+    for n, (dirpath, dirnames, filenames) in enumerate(os.walk(root)):
+        if n >= limit:
+            raise TooManyFolders(limit)
         dirnames.sort()
         d = Path(dirpath)
         if (SESSION_HEADER in filenames and d.name.startswith("ses-")
@@ -237,18 +250,17 @@ class OutputFolder:
             raise CLIError(f"{self.requested}: {one_line(exc)}") from None
         if not entries:
             return _State("empty")
-        found = {f["path"] for f in _files(p)}
         m = read_manifest(p)
         if m is None:
             if self.legacy is not None and self.legacy(p):
-                return _State("own", own_files=frozenset(found))
+                return _State("own", own_files=frozenset(f["path"] for f in _files(p)))
             why = ("its " + MANIFEST + " is not readable" if (p / MANIFEST).exists()
                    else "it has no " + MANIFEST)
             return _State("foreign", why)
         if m.get("command") != self.command:
             return _State("foreign", f"it is the output of latency-lab {m.get('command')}")
         listed = {str(f.get("path")) for f in m.get("files", []) if isinstance(f, dict)}
-        extra = sorted(found - listed)
+        extra = sorted({f["path"] for f in _files(p)} - listed)
         if extra:
             more = f" and {len(extra) - 1} more" if len(extra) > 1 else ""
             return _State("foreign", f"it holds {extra[0]}{more}, which the earlier "
@@ -267,7 +279,16 @@ class OutputFolder:
         refuse_data_tree(req, self.command, what=self.flag, remedy=self.tree_remedy)
         state = self._classify()
         if state.kind in ("own", "foreign"):
-            header = data_tree_at_or_below(p, state.own_files)
+            try:
+                header = data_tree_at_or_below(p, state.own_files)
+            except TooManyFolders:
+                if state.kind == "foreign" and not self.force:
+                    header = None  # refused below as foreign, whatever it holds
+                else:
+                    raise CLIError(f"{req}: holds more than {MAX_FOLDERS_CHECKED} folders, "
+                                   f"too many to check for participant data; latency-lab "
+                                   f"{self.command} will not replace or move it: choose "
+                                   f"another {self.flag}") from None
             if header is not None:
                 rel = header.relative_to(p)
                 raise CLIError(f"{req}: holds participant data ({req / rel}); latency-lab "

@@ -242,3 +242,14 @@ def test_an_older_versions_output_can_count_as_own(tmp_path):
     _refused(out, "demo", "no latency-lab-output.json")
     _write(out, "demo", legacy=lambda p: (p / ".marker").exists())
     assert _tree(out).keys() == {"a.txt", MANIFEST}
+
+
+def test_a_huge_foreign_folder_is_not_walked_through(tmp_path, monkeypatch):
+    monkeypatch.setattr(outdir, "MAX_FOLDERS_CHECKED", 5)
+    monkeypatch.setattr(outdir.data_tree_at_or_below, "__kwdefaults__", {"limit": 5})
+    big = tmp_path / "home"
+    for k in range(10):
+        (big / f"d{k}").mkdir(parents=True)
+    _refused(big, "render", "not empty", "--force")
+    _refused(big, "render", "more than 5 folders", "--out", force=True)
+    assert len(list(big.iterdir())) == 10
