@@ -30,6 +30,7 @@ from renderer_sim._errors import (
     RendererFileNotFoundError,
     RendererInputError,
 )
+from renderer_sim.mixed_reality.limits import MAX_TRIANGLES, check_triangles
 
 if TYPE_CHECKING:
     import trimesh
@@ -37,7 +38,7 @@ if TYPE_CHECKING:
 __all__ = ["PRIMITIVES", "Mesh", "box", "cylinder", "load_mesh_file", "make_primitive", "plane",
            "sphere", "tessellate", "torus"]
 
-MAX_TRIANGLES = 8_000_000
+# MAX_TRIANGLES (the most triangles a mesh may have) lives in .limits; importable from here.
 
 
 @dataclass(frozen=True, eq=False)
@@ -221,6 +222,8 @@ def sphere(radius: float = 0.5, segments: int = 48, rings: int = 24) -> Mesh:
     """A UV sphere centred on the origin (poles on y)."""
     if segments < 3 or rings < 2:
         raise RendererInputError("a sphere needs segments >= 3 and rings >= 2")
+    check_triangles(f"a sphere of {segments} segments x {rings} rings", 2 * segments * rings,
+                    "use fewer segments or rings")
     u = np.linspace(0.0, 1.0, segments + 1)
     v = np.linspace(0.0, 1.0, rings + 1)
     uu, vv = np.meshgrid(u, v)
@@ -239,6 +242,7 @@ def cylinder(radius: float = 0.5, height: float = 1.0, segments: int = 48) -> Me
     """A capped cylinder along y, centred on the origin."""
     if segments < 3:
         raise RendererInputError("a cylinder needs segments >= 3")
+    check_triangles(f"a cylinder of {segments} segments", 4 * segments, "use fewer segments")
     a = np.linspace(0.0, 2 * np.pi, segments + 1)
     ring = np.column_stack([np.sin(a), np.zeros_like(a), np.cos(a)])
     side_p = np.concatenate([ring * radius + [0, -height / 2, 0], ring * radius +
@@ -268,6 +272,8 @@ def torus(major: float = 0.35, minor: float = 0.15, segments: int = 48,
     """A torus around the y axis."""
     if segments < 3 or tubes < 3:
         raise RendererInputError("a torus needs segments >= 3 and tubes >= 3")
+    check_triangles(f"a torus of {segments} segments x {tubes} tubes", 2 * segments * tubes,
+                    "use fewer segments or tubes")
     u = np.linspace(0.0, 1.0, segments + 1)
     v = np.linspace(0.0, 1.0, tubes + 1)
     uu, vv = np.meshgrid(u, v)

@@ -1,6 +1,7 @@
 """What the HPO renderer writes: module images, observer views, quilts and light fields.
 
-* :func:`observer_view` -- what an eye on the observer line sees of the module images.
+* :func:`observer_view` -- what an eye on the observer line sees of the module images;
+  :func:`check_eye` -- whether it sees the whole screen, part of it, or nothing.
 * :func:`quilt` and :func:`quilt_name` -- views tiled as a Looking Glass quilt.
 * :func:`write_module_images` -- ``module_000.png``, ... and a ``manifest.json``.
 * :func:`save_lightfield` and :func:`load_lightfield` -- a
@@ -37,6 +38,7 @@ __all__ = [
     "LIGHTFIELD_FORMAT",
     "LIGHTFIELD_VERSION",
     "MANIFEST_FORMAT",
+    "check_eye",
     "load_lightfield",
     "observer_view",
     "quilt",
@@ -141,6 +143,36 @@ def observer_view(display: HPODisplay, module_images: Any, eye_x: float, *,
         c = cols[ks == m]
         out[:, c] = imgs[int(m)][:, c]
     return out
+
+
+def _zone_text(zone: tuple[float, float] | None) -> str:
+    return "none" if zone is None else f"x = {zone[0]:.3g} to {zone[1]:.3g} m"
+
+
+def check_eye(display: HPODisplay, eye_x: float) -> str | None:
+    """Whether an eye at ``x = eye_x`` on the observer line sees the display's screen.
+
+    Returns None where it sees every column (within
+    :meth:`~renderer_sim.mixed_reality.hpo.HPODisplay.full_view_zone_m`), a one-line warning
+    naming the zone where it sees only part of the screen (the rest of its view is
+    background); raises :class:`~renderer_sim.RendererInputError`, naming the zone, where it
+    sees nothing at all (its view would be all background).
+    """
+    x = float(eye_x)
+    _k, seen = display.eye_view(x)
+    full = display.full_view_zone_m()
+    lo, hi = display.viewing_zone_m()
+    f = display.footprint_m()
+    if not seen.any():
+        raise RendererInputError(
+            f"an eye at x = {x:g} m sees nothing of the {display.name!r} display (an all-black "
+            f"view): it sees the whole screen from {_zone_text(full)}, part of it from "
+            f"{_zone_text((lo - f, hi + f))}")
+    if not seen.all():
+        return (f"an eye at x = {x:g} m sees {100 * seen.mean():.0f} % of the "
+                f"{display.name!r} display's screen (the rest is black): the whole screen is "
+                f"seen from {_zone_text(full)}")
+    return None
 
 
 # ----------------------------------------------------------------------------------- quilt

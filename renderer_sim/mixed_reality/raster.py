@@ -72,6 +72,13 @@ from renderer_sim.mixed_reality.gl import (
     write_uniform_arrays,
 )
 from renderer_sim.mixed_reality.hpo import HPODisplay
+from renderer_sim.mixed_reality.limits import (
+    DEFAULT_MAX_BYTES,
+    check_bytes,
+    check_gl_size,
+    lightfield_bytes,
+    view_framebuffer_bytes,
+)
 from renderer_sim.mixed_reality.mesh import Mesh, tessellate
 from renderer_sim.mixed_reality.scene import Material, MRScene, SceneObject, normal_map_image
 from renderer_sim.mixed_reality.shaders import ProgramSources, Variant, light_uniforms
@@ -111,6 +118,12 @@ class RenderStats:
 
     def as_dict(self) -> dict[str, Any]:
         return dict(self.__dict__)
+
+
+def _check_time(t_s: float) -> None:
+    """A frame time must be a finite number of seconds >= 0 (into the camera feed)."""
+    if not (isinstance(t_s, int | float | np.floating) and math.isfinite(t_s) and t_s >= 0):
+        raise RendererInputError(f"the frame time must be finite and >= 0 seconds, got {t_s!r}")
 
 
 class _Object:
@@ -214,6 +227,9 @@ class Renderer:
     def _setup(self, calibration: Calibration | None) -> None:
         ctx, sc, d = self.ctx, self.scene, self.display
         bind_default_framebuffer(ctx)  # a shared context may have a released one bound
+        # Before any texture: sizes past the GL's limits give an incomplete framebuffer.
+        check_gl_size(f"display {d.name!r}: a module image", d.module_w, d.module_h, ctx.info)
+        check_gl_size(f"display {d.name!r}: the ray table", d.module_w, d.n_modules, ctx.info)
         f = sc.features()
         self.features = f
         all_on = "variants" not in self.skips
@@ -380,6 +396,17 @@ class Renderer:
             names = self._member_names[prog.glo] = frozenset(prog)
         return names
 
+    def check_views(self, n_views: int, width: int, height: int, *,
+                    max_bytes: float | None = DEFAULT_MAX_BYTES) -> int:
+        """Check a :meth:`render_views` call before making it: the views' size against the
+        GL's largest framebuffer, and their memory (the views and the framebuffer) against
+        ``max_bytes`` (None: no limit). Returns the estimate in bytes; raises
+        :class:`~renderer_sim.mixed_reality.limits.ResourceLimitError`."""
+        check_gl_size("a light-field view", width, height, self.ctx.info)
+        return check_bytes(f"{n_views} views of {width}x{height}",
+                           {"views": lightfield_bytes(n_views, width, height),
+                            "framebuffer": view_framebuffer_bytes(width, height)}, max_bytes)
+
     def _check(self, what: str) -> None:
         err = self.ctx.error
         if err != "GL_NO_ERROR":
@@ -530,6 +557,7 @@ class Renderer:
         d = self.display
         if not 0 <= int(module) < d.n_modules:
             raise RendererInputError(f"module must be in [0, {d.n_modules}), got {module!r}")
+        _check_time(t_s)
         t0 = time.perf_counter()
         if "shadow_cache" not in self.skips:
             self.shadows.valid = False
@@ -563,14 +591,21 @@ class Renderer:
 
     def render_views(self, xs: Iterable[float], *, capture_z_m: float, width: int, height: int,
                      pixel_pitch_m: float, capture_y_m: float = 0.0,
-                     t_s: float = 0.0) -> np.ndarray:
+                     t_s: float = 0.0,
+                     max_bytes: float | None = DEFAULT_MAX_BYTES) -> np.ndarray:
         """Pinhole views for a 1-axis light field: a camera at each ``(x, capture_y_m,
         capture_z_m)`` with a sheared frustum through a ``width`` x ``height`` window of
         ``pixel_pitch_m`` pixels centred on the screen (the focal plane). (N, H, W, 3) uint8.
+
+        Checked first by :meth:`check_views` (the GL's largest framebuffer, and
+        ``max_bytes`` of memory, default 4 GiB; None: no limit).
         """
         if not capture_z_m > self.hi[2]:
             raise RendererInputError(f"the capture line (z = {capture_z_m}) must be in front "
                                      f"of the scene (which reaches z = {self.hi[2]:.4g})")
+        xs = [float(x) for x in xs]
+        _check_time(t_s)
+        self.check_views(len(xs), width, height, max_bytes=max_bytes)
         ctx = self.ctx
         tex = ctx.texture((width, height), 4)
         rb = ctx.depth_renderbuffer((width, height))
@@ -579,14 +614,14 @@ class Renderer:
             self._render_shadows()
             self._upload_camera(t_s)
             sw, sh = width * pixel_pitch_m, height * pixel_pitch_m
-            out = []
-            for x in xs:
-                c = np.array([float(x), float(capture_y_m), float(capture_z_m)])
+            out = np.empty((len(xs), height, width, 3), dtype=np.uint8)  # one copy, no stack
+            for i, x in enumerate(xs):
+                c = np.array([x, float(capture_y_m), float(capture_z_m)])
                 ab = self._depth_ab(c[2] - self.hi[2], c[2] - self.lo[2], front_is_far=False)
                 self._draw(c, True, 0, fbo, (width, height), (-sw / 2, -sh / 2), (sw, sh), ab)
-                out.append(read_rgb8(fbo, width, height))
+                out[i] = read_rgb8(fbo, width, height)
             self._check("light-field views")
-            return np.stack(out)
+            return out
         finally:
             self.fbo.use()  # not the framebuffer about to go (moderngl re-binds it later)
             for o in (fbo, rb, tex):
