@@ -4,20 +4,27 @@
 ffmpeg binary, padding odd sizes for chroma-subsampled formats rather than rescaling;
 :func:`read_video_frames` decodes a file frame by frame, as RGB. imageio-ffmpeg is optional
 (``pip install 'latency-lab[video]'``) and imported only when one of them is used.
+
+ffmpeg's own messages never reach the terminal: both keep them in a temporary file, and a
+failure is one :class:`VideoError` line that names the file and ends with ffmpeg's last
+message.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import subprocess
 import tempfile
-from collections.abc import Generator, Iterator, Sequence
+from collections.abc import Iterator, Sequence
+from fractions import Fraction
 from pathlib import Path
 from typing import IO
 
 import numpy as np
 
 from renderer_sim._errors import (
+    RendererError,
     RendererFileExistsError,
     RendererFileNotFoundError,
     RendererInputError,
@@ -25,7 +32,21 @@ from renderer_sim._errors import (
 from renderer_sim._optional import VIDEO_HINT, require
 from renderer_sim.frames import check_frame
 
-__all__ = ["VideoWriter", "read_video_frames"]
+__all__ = ["VideoError", "VideoWriter", "read_video_frames"]
+
+
+class VideoError(RendererError, OSError):
+    """ffmpeg could not write or read a video: one line naming the file, ending with
+    ffmpeg's last message (its other messages are not shown)."""
+
+
+def _last_message(err: IO[bytes]) -> str:
+    """The last line ffmpeg wrote to ``err`` (a temporary file), or ''."""
+    err.flush()
+    err.seek(0)
+    lines = [ln.strip() for ln in err.read().decode(errors="replace").splitlines()]
+    lines = [ln for ln in lines if ln]
+    return lines[-1][:300] if lines else ""
 
 # Chroma subsampling of common output pixel formats: the frame size must be a multiple of
 # these (width, height) for the encoder to accept it.
@@ -66,6 +87,8 @@ class VideoWriter:
         If an argument is invalid.
     RendererFileNotFoundError
         If the folder of ``path`` does not exist.
+    RendererInputError
+        If no file can be made in that folder (checked here, before any frame).
     MissingDependencyError
         If imageio-ffmpeg is not installed.
 
@@ -87,7 +110,8 @@ class VideoWriter:
     back as RGB are exactly the frames written (grey ones as R = G = B).
 
     The file is written when the first frame arrives; closing a writer that got no frame
-    writes no file. ffmpeg's messages go to the process's stderr.
+    writes no file. ffmpeg's messages are kept off the process's stderr: where ffmpeg fails,
+    :meth:`write` or :meth:`close` raises a :class:`VideoError` ending with its last message.
     """
 
     def __init__(self, path: str | os.PathLike[str], *, fps: float, codec: str = "libx264",
@@ -118,12 +142,14 @@ class VideoWriter:
         if not self.path.parent.is_dir():
             raise RendererFileNotFoundError(
                 f"{self.path.parent} is not a folder (for {self.path})")
+        _check_writable(self.path)
         self.fps = float(fps)
         self.codec = codec
         self.quality = quality
         self.pix_fmt_out = pix_fmt_out
         self.output_params = list(output_params)
-        self._gen: Generator[None, np.ndarray | None, None] | None = None
+        self._proc: subprocess.Popen[bytes] | None = None
+        self._err: IO[bytes] | None = None
         self._shape: tuple[int, ...] | None = None
         self._padded: tuple[int, int] | None = None
         self._count = 0
@@ -139,19 +165,42 @@ class VideoWriter:
         """``(width, height)`` of the frames in the file, pixels; None before the first."""
         return self._padded
 
-    def _start(self, frame: np.ndarray) -> Generator[None, np.ndarray | None, None]:
-        """Start ffmpeg for frames like ``frame``; returns imageio-ffmpeg's frame generator."""
+    def _start(self, frame: np.ndarray) -> subprocess.Popen[bytes]:
+        """Start ffmpeg for frames like ``frame``, raw frames on its stdin and its messages
+        in a temporary file (the command line imageio-ffmpeg's ``write_frames`` makes)."""
         h, w = frame.shape[:2]
         bw, bh = _CHROMA_BLOCK.get(self.pix_fmt_out, (1, 1))
         self._padded = (-(-w // bw) * bw, -(-h // bh) * bh)
         self._shape = frame.shape
-        gen = self._ffmpeg.write_frames(
-            str(self.path), self._padded, pix_fmt_in="gray" if frame.ndim == 2 else "rgb24",
-            pix_fmt_out=self.pix_fmt_out, fps=self.fps, quality=self.quality,
-            codec=self.codec, macro_block_size=1, output_params=list(self.output_params),
-            ffmpeg_log_level="error")
-        gen.send(None)  # starts ffmpeg
-        return gen
+        quality: list[str] = []
+        if self.quality is not None:
+            q = 1 - self.quality / 10.0
+            quality = (["-crf", str(int(q * 51))] if self.codec == "libx264"
+                       else ["-qscale:v", str(int(q * 30) + 1)])
+        cmd = [self._ffmpeg.get_ffmpeg_exe(), "-y", "-v", "error", "-f", "rawvideo",
+               "-vcodec", "rawvideo", "-s", f"{self._padded[0]}x{self._padded[1]}",
+               "-pix_fmt", "gray" if frame.ndim == 2 else "rgb24",
+               "-r", str(Fraction(self.fps).limit_denominator()), "-i", "-", "-an",
+               "-vcodec", self.codec, "-pix_fmt", self.pix_fmt_out, *quality,
+               *self.output_params, str(self.path)]
+        self._err = tempfile.TemporaryFile()  # noqa: SIM115 - open until close()
+        # Its own process group, as imageio-ffmpeg does: a Ctrl-C reaches this process, which
+        # then closes the file properly, rather than ffmpeg in the middle of a frame.
+        return subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
+                                stderr=self._err, start_new_session=True)
+
+    def _failed(self, what: str) -> VideoError:
+        """The error for an ffmpeg that stopped: waits for it, ends with its last message."""
+        code = None
+        if self._proc is not None:
+            try:
+                code = self._proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self._proc.kill()
+                code = self._proc.wait()
+        msg = _last_message(self._err) if self._err is not None else ""
+        return VideoError(f"{self.path}: ffmpeg {what}: "
+                          f"{msg or f'exit status {code}'}")
 
     def write(self, frame: np.ndarray) -> None:
         """Encode the next frame.
@@ -168,8 +217,8 @@ class VideoWriter:
         if self._closed:
             raise RuntimeError("VideoWriter is closed")
         frame = check_frame(frame)
-        if self._gen is None:
-            self._gen = self._start(frame)
+        if self._proc is None:
+            self._proc = self._start(frame)
         elif frame.shape != self._shape:
             raise RendererInputError(f"frame must keep the video's shape {self._shape}, got "
                                      f"{frame.shape}")
@@ -180,7 +229,12 @@ class VideoWriter:
             padded = np.zeros((ph, pw, *frame.shape[2:]), dtype=np.uint8)
             padded[:h, :w] = frame
             frame = padded
-        self._gen.send(frame)
+        assert self._proc.stdin is not None
+        try:
+            self._proc.stdin.write(np.ascontiguousarray(frame).tobytes())
+        except OSError:  # a broken pipe: ffmpeg has exited
+            self._closed = True
+            raise self._failed("stopped") from None
         self._count += 1
 
     def close(self) -> None:
@@ -188,18 +242,38 @@ class VideoWriter:
 
         Raises
         ------
-        OSError
-            If frames were written but ffmpeg left no file.
+        VideoError
+            An ``OSError``, if frames were written but ffmpeg failed or left no file.
         """
         if self._closed:
+            self._release()
             return
         self._closed = True
-        if self._gen is not None:
-            gen, self._gen = self._gen, None
-            gen.close()  # waits for ffmpeg to exit
+        if self._proc is None:
+            return
+        try:
+            assert self._proc.stdin is not None
+            with contextlib.suppress(OSError):  # ffmpeg has gone already: its status says why
+                self._proc.stdin.close()
+            if self._proc.wait() != 0:
+                raise self._failed("could not write it")
             if not self.path.exists() or self.path.stat().st_size == 0:
-                raise OSError(f"ffmpeg wrote no video to {self.path}; see its messages on "
-                              "stderr")
+                raise self._failed("wrote no video")
+        finally:
+            self._release()
+
+    def _release(self) -> None:
+        if self._proc is not None:
+            if self._proc.poll() is None:
+                self._proc.kill()
+            if self._proc.stdin is not None and not self._proc.stdin.closed:
+                with contextlib.suppress(OSError):
+                    self._proc.stdin.close()
+            self._proc.wait()
+            self._proc = None
+        if self._err is not None:
+            self._err.close()
+            self._err = None
 
     def __enter__(self) -> VideoWriter:
         return self
@@ -226,8 +300,8 @@ def read_video_frames(path: str | os.PathLike[str]) -> Iterator[np.ndarray]:
     ------
     RendererFileNotFoundError
         If ``path`` does not exist.
-    OSError
-        If ffmpeg cannot decode the file (with ffmpeg's message).
+    VideoError
+        An ``OSError``: if ffmpeg cannot decode the file (ending with ffmpeg's message).
 
     Notes
     -----
@@ -256,9 +330,21 @@ def read_video_frames(path: str | os.PathLike[str]) -> Iterator[np.ndarray]:
                 proc.kill()  # the caller stopped early
         if proc.wait() != 0:
             err.seek(0)
-            message = err.read().decode(errors="replace").strip().splitlines()
-            raise OSError(f"{path}: ffmpeg could not decode it: "
-                          f"{message[-1] if message else f'exit status {proc.returncode}'}")
+            message = _last_message(err)
+            raise VideoError(f"{path}: ffmpeg could not decode it: "
+                             f"{message or f'exit status {proc.returncode}'}")
+
+
+def _check_writable(path: Path) -> None:
+    """Make (and remove) an empty file next to ``path``, so that a folder where no file can
+    be made is refused at once, not by ffmpeg after the frames (``/proc``, read-only)."""
+    try:
+        fd, probe = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".probe")
+    except (FileNotFoundError, PermissionError, NotADirectoryError, IsADirectoryError) as e:
+        raise RendererInputError(f"{path}: cannot write a video there ({e.strerror}); choose "
+                                 f"a writable folder") from None
+    os.close(fd)
+    os.unlink(probe)
 
 
 def _read_ppm(stream: IO[bytes], path: Path) -> np.ndarray | None:
