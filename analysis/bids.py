@@ -3,7 +3,10 @@
 Writes, into the report directory (BIDS 1.9, "beh" data type):
 
 ``dataset_description.json``, ``participants.tsv`` + ``participants.json``
-    The dataset and its participants (with the number of sessions each).
+    The dataset and its participants (with the number of sessions each, and ``simulated``:
+    ``true`` for a simulated participant, ``false`` for a real one, ``mixed`` for one with
+    both kinds of session; a session is simulated when its ``session.json`` says
+    ``"simulated": true``).
 ``sub-<label>/ses-<n>/beh/sub-<label>_ses-<n>_task-latency_beh.tsv``
     One row per trial: ``onset`` (s from the session's first trial) and then the trial-log
     columns, tab-separated, ``n/a`` where a value was not measured.
@@ -96,6 +99,13 @@ def _sidecar(header: dict[str, Any]) -> dict[str, Any]:
     }
 
 
+def _simulated(study: StudyData, participant: str) -> str:
+    """``true``, ``false`` or ``mixed``: the participant's sessions are simulated."""
+    kinds = {s.header.get("simulated") is True for s in study.sessions
+             if s.participant == participant}
+    return "mixed" if len(kinds) > 1 else "true" if kinds == {True} else "false"
+
+
 def export_bids(study: StudyData, out_dir: str | os.PathLike[str]) -> dict[str, Path]:
     """Write the export (see the module notes); returns the files by role."""
     out = Path(out_dir)
@@ -114,13 +124,18 @@ def export_bids(study: StudyData, out_dir: str | os.PathLike[str]) -> dict[str, 
         "GeneratedBy": [{"Name": "latency-lab", "Description": "latency-lab analyze"}],
     }, indent=2) + "\n")
     n_ses = {p: sum(1 for s in study.sessions if s.participant == p) for p in labels}
-    table = "participant_id\tsource_id\tn_sessions\n" + "".join(
-        f"sub-{labels[p]}\t{p}\t{n_ses[p]}\n" for p in labels)
+    table = "participant_id\tsource_id\tn_sessions\tsimulated\n" + "".join(
+        f"sub-{labels[p]}\t{p}\t{n_ses[p]}\t{_simulated(study, p)}\n" for p in labels)
     files["participants"] = write_text_atomic(out / "participants.tsv", table)
     files["participants_json"] = write_text_atomic(out / "participants.json", json.dumps({
         "participant_id": {"Description": "BIDS participant label"},
         "source_id": {"Description": "participant ID in the latency-lab data directory"},
         "n_sessions": {"Description": "sessions in the data directory"},
+        "simulated": {"Description": "whether the participant is simulated (latency-lab "
+                                     "simulate or demo) rather than a real person",
+                      "Levels": {"true": "every session is simulated",
+                                 "false": "a real participant: no session is simulated",
+                                 "mixed": "some sessions are simulated, some are not"}},
     }, indent=2) + "\n")
     names = ["onset"] + [c[0] for c in TRIAL_COLUMNS[:-1]]
     for sd in study.sessions:

@@ -55,6 +55,7 @@ from latency_lab.bench import protocols as bench_protocols
 from latency_lab.bench import renderer as bench_renderer
 from latency_lab.bench import tracker as bench_tracker
 from latency_lab.errors import CLIError, user_path
+from latency_lab.outdir import OutputFolder, command_arguments
 
 __all__ = ["BENCHMARKS", "PLOTS", "add_arguments", "run_benchmarks", "write_results"]
 
@@ -74,7 +75,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="print one JSON object per result row on stdout (no table)")
     p.add_argument("--out", metavar="DIR",
                    help="also write DIR/bench.csv (every row) and run-time-against-error "
-                        "plots (DIR/<benchmark>.png)")
+                        "plots (DIR/<benchmark>.png); DIR is new, empty or an earlier "
+                        "bench's (replaced whole)")
+    p.add_argument("--force", action="store_true",
+                   help="move a non-empty --out DIR that no bench wrote aside to "
+                        "DIR.replaced-<time> (nothing is deleted)")
     p.set_defaults(func=_cmd)
 
 
@@ -86,6 +91,9 @@ def _cmd(args: argparse.Namespace) -> int:
                        f"{', '.join(BENCHMARKS)}")
     if args.repeat < 1:
         raise CLIError("bench: --repeat must be >= 1")
+    # --out is checked before the benchmarks run
+    folder = (OutputFolder(args.out, "bench", force=args.force,
+                           arguments=command_arguments(args)) if args.out else None)
     if args.json:
         def emit(row: Row) -> None:
             print(json.dumps(row), flush=True)
@@ -95,9 +103,9 @@ def _cmd(args: argparse.Namespace) -> int:
     else:
         rows = run_benchmarks(names, quick=args.quick, repeat=args.repeat, emit=_print_row,
                               echo=lambda m: print(m, flush=True))
-    if args.out:
-        with user_path(args.out):
-            files = write_results(rows, args.out)
+    if folder is not None:
+        with user_path(args.out), folder.writing() as tmp:
+            files = [folder.final(f) for f in write_results(rows, tmp)]
         print(f"bench: wrote {', '.join(str(f) for f in files)}",
               file=sys.stderr if args.json else sys.stdout)
     return 0

@@ -40,6 +40,7 @@ from matplotlib.figure import Figure
 
 from labio import write_atomic
 from latency_lab.errors import CLIError, user_path
+from latency_lab.outdir import OutputFolder, refuse_data_tree
 from latency_lab.pipeline import default_lightfield, drawn
 from renderer_sim import JITRenderer, LineLog, PoseTimeline, RenderConfig, parse_policy
 from renderer_sim.display import PngSequenceWriter, VideoWriter
@@ -66,7 +67,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="replay only the first S seconds")
     p.add_argument("--out", default="replay-out", metavar="DIR",
-                   help="output directory (default ./replay-out)")
+                   help="output directory (default ./replay-out): new, empty or an earlier "
+                        "replay's (replaced whole)")
+    p.add_argument("--force", action="store_true",
+                   help="move a non-empty --out DIR that no replay wrote aside to "
+                        "DIR.replaced-<time> (nothing is deleted)")
     p.add_argument("--save-frames", action="store_true", help="write every frame as PNG")
     p.add_argument("--video", metavar="FILE", help="write the frames as a video (imageio)")
     p.add_argument("--per-line", action="store_true", help="also write lines.csv")
@@ -102,8 +107,37 @@ def replay(trace: str | os.PathLike[str], latency_ms: float, *, update: str = "s
            duration_s: float | None = None, out_dir: str | os.PathLike[str] = "replay-out",
            save_frames: bool = False, video: str | None = None, per_line: bool = False,
            stereo: Literal["line", "field"] | None = None, plots: bool = True,
-           allow_truncated: bool = False) -> dict[str, Any]:
+           allow_truncated: bool = False, force: bool = False) -> dict[str, Any]:
     """Replay ``trace`` at ``latency_ms`` (see the module notes); returns the summary.
+
+    ``out_dir`` follows the output-folder policy (:mod:`latency_lab.outdir`): it is checked
+    before the replay, written whole and renamed into place; ``force`` moves a foreign folder
+    aside. A ``video`` inside ``out_dir`` goes with it; one elsewhere must not be inside
+    participant data. See :func:`_replay_into` for the rest.
+    """
+    args = {"trace": str(trace), "latency_ms": latency_ms, "update": update,
+            "duration": duration_s, "out": str(out_dir), "save_frames": save_frames,
+            "video": video, "per_line": per_line, "stereo": stereo, "plots": plots,
+            "allow_truncated": allow_truncated, "force": force}
+    folder = OutputFolder(out_dir, "replay", force=force, arguments=args)
+    if video:
+        refuse_data_tree(video, "replay", what="--video")
+    with folder.writing() as tmp:
+        res = _replay_into(trace, latency_ms, update=update, duration_s=duration_s,
+                           out_dir=tmp, save_frames=save_frames,
+                           video=str(folder.staged(video)) if video else None,
+                           per_line=per_line, stereo=stereo, plots=plots,
+                           allow_truncated=allow_truncated)
+        res["files"] = {k: str(folder.final(v)) for k, v in res["files"].items()}
+    return res
+
+
+def _replay_into(trace: str | os.PathLike[str], latency_ms: float, *, update: str = "scanline",
+                 duration_s: float | None = None, out_dir: str | os.PathLike[str] = "replay-out",
+                 save_frames: bool = False, video: str | None = None, per_line: bool = False,
+                 stereo: Literal["line", "field"] | None = None, plots: bool = True,
+                 allow_truncated: bool = False) -> dict[str, Any]:
+    """Replay ``trace`` at ``latency_ms`` into ``out_dir`` as it is; returns the summary.
 
     A trace whose last line was cut off is refused unless ``allow_truncated``; what was cut
     short (a dropped line, a missing ``#end``) is listed in the summary's ``warnings``.
@@ -265,7 +299,7 @@ def _cmd(args: argparse.Namespace) -> int:
     res = replay(args.trace, args.latency_ms, update=args.update, duration_s=args.duration,
                  out_dir=args.out, save_frames=args.save_frames, video=args.video,
                  per_line=args.per_line, stereo=args.stereo,
-                 allow_truncated=args.allow_truncated)
+                 allow_truncated=args.allow_truncated, force=args.force)
     for w in res["warnings"]:
         print(f"latency-lab replay: warning: {w}", file=sys.stderr)
     if args.json:
