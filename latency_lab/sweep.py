@@ -32,10 +32,13 @@ import dataclasses
 import itertools
 import json
 import logging
+import math
 import os
 import tempfile
 import time
-from collections.abc import Callable
+import warnings
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
@@ -53,7 +56,14 @@ from protocols import SessionRunner, SimulatedObserver, StudyConfig, draw_partic
 from protocols.simulate import SimulatedParticipant
 from renderer_sim import JITRenderer
 
-__all__ = ["GRID_KEYS", "Design", "parse_grid", "run_participant", "run_sweep"]
+__all__ = ["GRID_KEYS", "Design", "captured_messages", "estimate_sweep_seconds",
+           "format_duration", "parse_grid", "run_participant", "run_sweep"]
+
+#: The cost model of :func:`estimate_sweep_seconds` (measured on one core of a laptop-class
+#: CPU): seconds per session (the session, the delay line, the simulator and its analysis),
+#: seconds per bootstrap sample of its fit, and the cluster's start with each worker's first
+#: task (the kernels compile).
+TASK_S, BOOT_S, START_S = 1.0, 4e-5, 8.0
 
 GRID_KEYS = ("steps", "reversals", "used", "slope", "lapse", "motion")
 MOTIONS = ("sway", "minjerk", "random", "still")
@@ -154,7 +164,10 @@ def run_participant(design: Design, participant: SimulatedParticipant, *,
     t0 = time.perf_counter()
     _one_thread_in_workers()
     study = design.study()
-    with tempfile.TemporaryDirectory(prefix="latency-lab-sweep-") as tmp:
+    # A worker's warnings (numba's, numpy's) come back with the row, not raw on its stderr.
+    with warnings.catch_warnings(record=True) as caught, \
+            tempfile.TemporaryDirectory(prefix="latency-lab-sweep-") as tmp:
+        warnings.simplefilter("always")
         pres = SimulatedDisplay(_track(design.motion), _renderer(), seed=participant.seed)
         obs = SimulatedObserver(participant.threshold_ms, design.slope, lapse=design.lapse,
                                 seed=participant.seed + 1)
@@ -174,7 +187,78 @@ def run_participant(design: Design, participant: SimulatedParticipant, *,
             "covered": bool(ml["ci_low_ms"] <= truth <= ml["ci_high_ms"]),
             "trials": res.n_trials, "flags": "; ".join(f for f in (rev["flags"], ml["flags"])
                                                        if f),
-            "seconds": time.perf_counter() - t0, "worker_pid": os.getpid()}
+            "seconds": time.perf_counter() - t0, "worker_pid": os.getpid(),
+            "warnings": [_warning_line(w) for w in caught]}
+
+
+def _warning_line(w: warnings.WarningMessage) -> str:
+    text = str(w.message).strip().splitlines()
+    return f"{w.category.__name__}: {text[0] if text else ''} ({w.filename}:{w.lineno})"
+
+
+class _Capture(logging.Handler):
+    def __init__(self, into: list[str]):
+        super().__init__(logging.WARNING)
+        self.into = into
+
+    def emit(self, record: logging.LogRecord) -> None:
+        text = record.getMessage().strip().splitlines()
+        self.into.append(f"{record.name} {record.levelname}: {text[0] if text else ''}")
+
+
+@contextmanager
+def captured_messages(loggers: tuple[str, ...] = ("distributed", "tornado", "asyncio")
+                      ) -> Iterator[list[str]]:
+    """Inside, Python warnings and the ``loggers``' records of WARNING and above go into the
+    list it yields, one line each, instead of onto stderr; the handlers are restored after."""
+    into: list[str] = []
+    handler = _Capture(into)
+    saved = []
+    for name in loggers:
+        lg = logging.getLogger(name)
+        saved.append((lg, lg.handlers[:], lg.propagate))
+        lg.handlers[:] = [handler]
+        lg.propagate = False
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            try:
+                yield into
+            finally:
+                into.extend(_warning_line(w) for w in caught)
+    finally:
+        for lg, handlers, propagate in saved:
+            lg.handlers[:] = handlers
+            lg.propagate = propagate
+
+
+def estimate_sweep_seconds(tasks: int, n_boot: int, workers: int) -> float:
+    """The wall-clock seconds a sweep of ``tasks`` sessions with ``n_boot`` bootstrap samples
+    each should take on ``workers`` worker processes (see :data:`TASK_S`)."""
+    per_task = TASK_S + BOOT_S * n_boot
+    return START_S + math.ceil(tasks / max(1, workers)) * per_task
+
+
+def format_duration(seconds: float) -> str:
+    """``75`` -> ``"75 s"``, ``600`` -> ``"10 min"``, ``1e5`` -> ``"27.8 h"``."""
+    if seconds < 90:
+        return f"{seconds:.0f} s"
+    if seconds < 90 * 60:
+        return f"{seconds / 60:.0f} min"
+    return f"{seconds / 3600:.3g} h"
+
+
+def _check_estimate(tasks: int, n_boot: int, workers: int, max_seconds: float | None) -> None:
+    if max_seconds is None:
+        return
+    est = estimate_sweep_seconds(tasks, n_boot, workers)
+    if est > max_seconds:
+        raise CLIError(f"simulate --grid: {tasks} sessions with {n_boot} bootstrap samples "
+                       f"each would take about {format_duration(est)} on {workers} worker"
+                       f"{'s' if workers != 1 else ''} (about "
+                       f"{TASK_S + BOOT_S * n_boot:.2g} s a session), over the limit of "
+                       f"{max_seconds / 60:g} min; use fewer designs, --participants or "
+                       f"--bootstrap, more --workers, or raise the limit with --max-minutes")
 
 
 def _one_thread_in_workers() -> None:
@@ -218,14 +302,21 @@ def _summarise(designs: list[Design], rows: list[dict[str, Any]]) -> list[dict[s
 
 def run_sweep(designs: list[Design], *, participants: int = 12, seed: int = 0,
               scheduler: str | None = None, workers: int | None = None, n_boot: int = 1000,
-              progress: Callable[[int, int, str], Any] | None = None) -> dict[str, Any]:
+              progress: Callable[[int, int, str], Any] | None = None,
+              max_seconds: float | None = None) -> dict[str, Any]:
     """Run every (design, participant) task on a dask.distributed cluster; see the notes.
 
-    Returns ``{"designs": [...], "participants": [...], "seconds", "workers", "scheduler"}``.
+    With ``max_seconds``, a sweep that :func:`estimate_sweep_seconds` expects to take longer
+    is refused (a :class:`CLIError` naming the estimate) before any task starts. dask's
+    warnings and log messages, and the workers' Python warnings, do not reach stderr: they
+    are the result's ``"messages"``, one line each.
+
+    Returns ``{"designs": [...], "participants": [...], "seconds", "workers", "scheduler",
+    "tasks", "messages"}``.
     """
     try:
-        # Optional (the [sweep] extra) and heavy: only a sweep needs it.
-        from distributed import Client, LocalCluster, as_completed
+        # Optional (the [sweep] extra) and heavy: only a sweep needs it (_run_tasks uses it).
+        import distributed  # noqa: F401
     except ImportError:  # pragma: no cover - dev installs have it
         raise CLIError("simulate --grid needs dask.distributed: pip install "
                        "'latency-lab[sweep]'", 1) from None
@@ -233,6 +324,28 @@ def run_sweep(designs: list[Design], *, participants: int = 12, seed: int = 0,
         raise CLIError("--participants must be >= 1")
     people = draw_participants(participants, seed=seed)
     tasks = [(d, p) for d in designs for p in people]
+    if not scheduler:  # a LocalCluster's size is known before it starts
+        n = workers or min(len(tasks), os.cpu_count() or 1)
+        _check_estimate(len(tasks), n_boot, n, max_seconds)
+    with captured_messages() as messages:
+        res = _run_tasks(tasks, scheduler, workers, n_boot, progress, max_seconds)
+    rows = res.pop("rows")
+    for r in rows:
+        messages.extend(r.pop("warnings", []))
+    order = {(d.label(), p.participant): i for i, (d, p) in enumerate(tasks)}
+    rows.sort(key=lambda r: order[(r["design"], r["participant"])])
+    return {"designs": _summarise(designs, rows), "participants": rows, **res,
+            "scheduler": scheduler or "LocalCluster", "tasks": len(tasks),
+            "messages": list(dict.fromkeys(messages))}
+
+
+def _run_tasks(tasks: list[tuple[Design, SimulatedParticipant]], scheduler: str | None,
+               workers: int | None, n_boot: int,
+               progress: Callable[[int, int, str], Any] | None,
+               max_seconds: float | None) -> dict[str, Any]:
+    """The tasks on a cluster: ``{"rows", "seconds", "workers"}``."""
+    from distributed import Client, LocalCluster, as_completed
+
     t0 = time.perf_counter()
     cluster = None
     if scheduler:
@@ -241,11 +354,17 @@ def run_sweep(designs: list[Design], *, participants: int = 12, seed: int = 0,
         n = workers or min(len(tasks), os.cpu_count() or 1)
         one = {"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1",
                "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+        # The scheduler's HTTP server (its health and metrics routes, there even without the
+        # dashboard) on a free local port: 8787 taken by another cluster made dask warn. The
+        # workers' own log lines stay silent: a task's error comes back through its result.
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                               dashboard_address=None, silence_logs=logging.ERROR, env=one)
+                               dashboard_address=None, silence_logs=logging.CRITICAL, env=one,
+                               scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})
         client = Client(cluster)
     try:
         n_workers = len(client.scheduler_info()["workers"])
+        if scheduler:
+            _check_estimate(len(tasks), n_boot, n_workers, max_seconds)
         futs = [client.submit(run_participant, d, p, n_boot=n_boot, pure=False)
                 for d, p in tasks]
         rows = []
@@ -259,11 +378,7 @@ def run_sweep(designs: list[Design], *, participants: int = 12, seed: int = 0,
         client.close()
         if cluster is not None:
             cluster.close()
-    order = {(d.label(), p.participant): i for i, (d, p) in enumerate(tasks)}
-    rows.sort(key=lambda r: order[(r["design"], r["participant"])])
-    return {"designs": _summarise(designs, rows), "participants": rows,
-            "seconds": time.perf_counter() - t0, "workers": n_workers,
-            "scheduler": scheduler or "LocalCluster", "tasks": len(tasks)}
+    return {"rows": rows, "seconds": time.perf_counter() - t0, "workers": n_workers}
 
 
 def write_sweep(res: dict[str, Any], out_dir: str | os.PathLike[str]) -> dict[str, Path]:
@@ -276,6 +391,9 @@ def write_sweep(res: dict[str, Any], out_dir: str | os.PathLike[str]) -> dict[st
     pd.DataFrame(res["participants"]).to_csv(files["participants"], index=False,
                                              float_format="%.6g")
     files["json"].write_text(json.dumps(res, indent=2, default=str) + "\n")
+    if res.get("messages"):  # dask's and the workers' warnings, kept off the terminal
+        files["log"] = out / "sweep.log"
+        files["log"].write_text("\n".join(res["messages"]) + "\n")
     _figure(res["designs"], files["figure"])
     return files
 
