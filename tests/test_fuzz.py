@@ -110,3 +110,19 @@ def test_study_table_that_is_not_a_table(tmp_path, text):
     p.write_text(text)
     with pytest.raises(ConfigError, match="must be a table"):
         load_study(p)
+
+
+def test_trace_rig_that_is_not_a_rig(tmp_path):
+    from helpers import write_synthetic_trace
+
+    from tracker import TraceFormatError, read_trace
+
+    p = tmp_path / "t.trace.csv"
+    write_synthetic_trace(p, "synthetic://still?duration_s=0.01&rate_hz=1000")
+    lines = p.read_text().split("\n")
+    meta = json.loads(lines[1][len("#meta"):])
+    meta["rig"] = "arm"
+    lines[1] = "#meta " + json.dumps(meta)
+    p.write_text("\n".join(lines))
+    with pytest.raises(TraceFormatError, match="rig"):
+        read_trace(p)

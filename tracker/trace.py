@@ -231,6 +231,7 @@ def read_trace(path: str | os.PathLike[str], *, allow_truncated: bool = False) -
     for key in _REQUIRED_META:
         if key not in meta:
             raise TraceFormatError(p, "#meta lacks a required key", line=2, field=key)
+    rig_from_dict(meta["rig"], path=p)  # a rig that is not one is a format error, here
     rate = meta["rate_hz"]
     if not isinstance(rate, int | float) or isinstance(rate, bool) or not rate > 0:
         raise TraceFormatError(p, f"rate_hz must be a positive number, got {rate!r}", line=2,
