@@ -4,8 +4,10 @@ Each simulated participant has a threshold drawn from a normal distribution (by 
 paper's: mean 15.0 ms, SD 3.1 ms, over 12 participants), truncated at ``min_threshold_ms``;
 a :class:`~protocols.observers.SimulatedObserver` answers, and a presenter (by default
 :class:`~protocols.session.NullPresenter`) stands in for the display. The data directory has
-exactly the format of real sessions, so ``analysis`` reads both alike. The true thresholds are
-written to ``DATA_DIR/simulation.json`` next to them (atomically).
+exactly the format of real sessions, so ``analysis`` reads both alike; each ``session.json``
+says ``"simulated": true`` (:data:`SIMULATED_KEY`), so that simulated participants are never
+taken for real ones. The true thresholds are written to ``DATA_DIR/simulation.json`` next to
+them (atomically).
 """
 
 from __future__ import annotations
@@ -25,7 +27,18 @@ from protocols.config import StudyConfig
 from protocols.observers import SimulatedObserver
 from protocols.session import NullPresenter, SessionResult, SessionRunner
 
-__all__ = ["SimulatedParticipant", "draw_participants", "simulate_study"]
+__all__ = ["SIMULATED_KEY", "SimulatedParticipant", "check_threshold", "draw_participants",
+           "simulate_study", "thresholds_above_ceiling"]
+
+#: The session header's key that marks a simulated session (``"simulated": true``).
+SIMULATED_KEY = "simulated"
+
+
+class _SimulatedSessionRunner(SessionRunner):
+    """The real session runner, whose header marks the session as simulated from the start."""
+
+    def _new_header(self) -> dict[str, Any]:
+        return {**super()._new_header(), SIMULATED_KEY: True}
 
 
 @dataclass(frozen=True)
@@ -93,9 +106,10 @@ def simulate_study(data_dir: str | os.PathLike[str], study: StudyConfig | None =
             th = max(1.0, p.threshold_ms - learning_ms_per_session * (s - 1))
             obs = SimulatedObserver(th, p.slope, lapse=p.lapse, seed=p.seed + 1000 * s)
             pres = presenter_factory(p, s) if presenter_factory else NullPresenter()
-            runner = SessionRunner(study, participant=p.participant, session=s, data_dir=out,
-                                   observer=obs, presenter=pres, seed=p.seed * 7 + s,
-                                   software_version=software_version)
+            runner = _SimulatedSessionRunner(study, participant=p.participant, session=s,
+                                             data_dir=out, observer=obs, presenter=pres,
+                                             seed=p.seed * 7 + s,
+                                             software_version=software_version)
             results.append(runner.run())
             truth.append({"participant": p.participant, "session": s, "threshold_ms": th,
                           "slope": p.slope, "lapse": p.lapse, "function": "weibull"})
@@ -106,3 +120,31 @@ def simulate_study(data_dir: str | os.PathLike[str], study: StudyConfig | None =
         "sessions": sessions, "learning_ms_per_session": learning_ms_per_session,
         "truth": truth}, indent=2) + "\n")
     return results
+
+
+def _ceiling_ms(study: StudyConfig | None) -> float | None:
+    """The highest level the study's staircases can present (None: no ceiling)."""
+    ceilings = [c.ceiling_ms for c in (study or StudyConfig()).staircases]
+    return None if any(c is None for c in ceilings) else max(c for c in ceilings if c is not None)
+
+
+def check_threshold(threshold_ms: float, study: StudyConfig | None = None) -> None:
+    """:class:`ProtocolInputError` where a simulated threshold lies above the ceiling of the
+    study's staircases (default: the default design's, 100 ms): they cannot present a latency
+    that high, so every estimate would be wrong. The message names the ceiling."""
+    ceiling = _ceiling_ms(study)
+    if ceiling is not None and threshold_ms > ceiling:
+        raise ProtocolInputError(
+            f"a simulated threshold of {threshold_ms:g} ms is above the staircases' ceiling "
+            f"of {ceiling:g} ms, which they cannot measure; use a threshold below {ceiling:g} "
+            f"ms, or a study design with a higher ceiling_ms")
+
+
+def thresholds_above_ceiling(people: list[SimulatedParticipant],
+                             study: StudyConfig | None = None) -> tuple[int, float | None]:
+    """How many of ``people`` have a threshold above the staircases' ceiling, and the
+    ceiling (None, and 0, where the staircases have none)."""
+    ceiling = _ceiling_ms(study)
+    if ceiling is None:
+        return 0, None
+    return sum(p.threshold_ms > ceiling for p in people), ceiling

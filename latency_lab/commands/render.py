@@ -9,15 +9,17 @@ simulated observer views (``view_<x>.png``), a 1-axis light field for the JIT si
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
-import os
+import sys
 import time
-from pathlib import Path
+from collections.abc import Iterator
 
 import numpy as np
 
 from labio import write_atomic
 from latency_lab.errors import CLIError, user_path
+from latency_lab.outdir import OutputFolder, command_arguments
 from renderer_sim.images import encode_png
 from renderer_sim.lightfield import LightFieldGeometry
 from renderer_sim.mixed_reality import ReferenceTracer, Renderer, get_display, load_scene
@@ -25,7 +27,15 @@ from renderer_sim.mixed_reality import scene_names as builtin_scenes
 from renderer_sim.mixed_reality.calibration import Calibration
 from renderer_sim.mixed_reality.camera import open_camera
 from renderer_sim.mixed_reality.colour import psnr
+from renderer_sim.mixed_reality.hpo import HPODisplay
+from renderer_sim.mixed_reality.limits import (
+    ResourceLimitError,
+    check_bytes,
+    lightfield_bytes,
+    view_framebuffer_bytes,
+)
 from renderer_sim.mixed_reality.outputs import (
+    check_eye,
     observer_view,
     quilt_name,
     save_lightfield,
@@ -33,7 +43,10 @@ from renderer_sim.mixed_reality.outputs import (
 )
 from renderer_sim.mixed_reality.outputs import quilt as make_quilt
 
-__all__ = ["add_arguments", "parse_modules"]
+__all__ = ["DEFAULT_MAX_MEMORY_GB", "add_arguments", "parse_modules"]
+
+#: ``--max-memory-gb``'s default: the memory a render may plan to use, GiB.
+DEFAULT_MAX_MEMORY_GB = 4.0
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -45,7 +58,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="print the built-in scenes' names, one per line, and exit")
     p.add_argument("--display", default="small", metavar="PRESET",
                    help="display preset: small (16 x 320x240) or large (200 x 640x400)")
-    p.add_argument("--out", metavar="DIR", help="output directory (created if needed)")
+    p.add_argument("--out", metavar="DIR",
+                   help="output directory: new, empty or an earlier render's (replaced "
+                        "whole); never inside participant data")
+    p.add_argument("--force", action="store_true",
+                   help="move a non-empty DIR that no render wrote aside to "
+                        "DIR.replaced-<time> (nothing is deleted)")
     p.add_argument("--modules", metavar="LIST",
                    help="modules to render, e.g. 0-3,8 (default: all)")
     p.add_argument("--tessellation", type=float, metavar="METRES",
@@ -71,6 +89,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "(reference_NNN.png) and report the renderer's PSNR against them")
     p.add_argument("--no-skip", action="store_true",
                    help="turn off the renderer's skips (for comparison; same images, slower)")
+    p.add_argument("--max-memory-gb", type=float, default=DEFAULT_MAX_MEMORY_GB, metavar="GB",
+                   help="refuse a render whose images, light field and framebuffers are "
+                        f"estimated to need more memory than this (default "
+                        f"{DEFAULT_MAX_MEMORY_GB:g})")
     p.set_defaults(func=_cmd)
 
 
@@ -108,6 +130,53 @@ def _size(spec: str, what: str) -> tuple[int, int]:
     return a, b
 
 
+@contextlib.contextmanager
+def _limit_hint() -> Iterator[None]:
+    """A resource limit's error, with the option that raises it."""
+    try:
+        yield
+    except ResourceLimitError as e:
+        remedy = ("; raise the limit with --max-memory-gb (the default is "
+                  f"{DEFAULT_MAX_MEMORY_GB:g})") if e.unit == "bytes" else ""
+        raise CLIError(f"render: {e}{remedy}") from None
+
+
+def _check_ranges_and_memory(args: argparse.Namespace, display: HPODisplay,
+                             modules: list[int], views: list[float], lf_size: tuple[int, int],
+                             quilt: tuple[int, int] | None) -> float:
+    """--time, --views and the memory estimate, before any long step; returns the byte
+    limit of --max-memory-gb. Views that see part of the screen get a warning on stderr."""
+    if not (math.isfinite(args.time) and args.time >= 0):
+        raise CLIError(f"render: --time must be a time >= 0 (seconds into the camera feed), "
+                       f"got {args.time:g}")
+    for x in views:
+        try:
+            warning = check_eye(display, x)
+        except ValueError as e:
+            raise CLIError(f"render: --views: {e}") from None
+        if warning:
+            print(f"latency-lab render: warning: --views: {warning}", file=sys.stderr)
+    gb = args.max_memory_gb
+    if not (math.isfinite(gb) and gb > 0):
+        raise CLIError(f"render: --max-memory-gb must be a number of GB > 0, got {gb:g}")
+    mw, mh = display.module_w, display.module_h
+    parts = {"module images": 2 * len(modules) * mw * mh * 3,  # the frames and their stack
+             "framebuffer": view_framebuffer_bytes(mw, mh),
+             "observer views": len(views) * mw * mh * 3,
+             "references": len(modules) * mw * mh * 3 if args.reference else 0}
+    what = f"rendering {len(modules)} modules of the {display.name} display"
+    if args.lightfield:
+        lf_w, lf_h = lf_size
+        what += f" and a {args.lightfield}-view light field of {lf_w}x{lf_h}"
+        parts["light field"] = lightfield_bytes(args.lightfield, lf_w, lf_h)
+        parts["light-field framebuffer"] = view_framebuffer_bytes(lf_w, lf_h)
+        if quilt:
+            parts["quilt"] = lightfield_bytes(quilt[0] * quilt[1], lf_w, lf_h)
+    with _limit_hint():
+        check_bytes(what, parts, gb * 2**30)
+    return gb * 2**30
+
+
 def _cmd(args: argparse.Namespace) -> int:
     if args.list_scenes:
         print("\n".join(builtin_scenes()))
@@ -138,6 +207,10 @@ def _cmd(args: argparse.Namespace) -> int:
     quilt = _size(args.quilt, "--quilt") if args.quilt else None
     if quilt and quilt[0] * quilt[1] < args.lightfield:
         raise CLIError(f"render: a {args.quilt} quilt holds fewer than {args.lightfield} views")
+    max_bytes = _check_ranges_and_memory(args, display, modules, views, (lf_w, lf_h), quilt)
+    # --out is checked before the long steps: a camera, a render
+    folder = OutputFolder(args.out, "render", force=args.force,
+                          arguments=command_arguments(args))
     camera = None
     if args.camera:
         with user_path(args.camera):  # video:PATH
@@ -152,6 +225,9 @@ def _cmd(args: argparse.Namespace) -> int:
     try:
         with Renderer(scene, display, tessellation_m=args.tessellation, camera=camera,
                       calibration=calibration, skip=not args.no_skip) as r:
+            if args.lightfield:
+                with _limit_hint():  # the GL's largest framebuffer, before any module
+                    r.check_views(args.lightfield, lf_w, lf_h, max_bytes=None)
             images = np.stack([r.render_module(k, args.time) for k in modules])
             seconds = time.perf_counter() - t0
             lf = None
@@ -166,7 +242,8 @@ def _cmd(args: argparse.Namespace) -> int:
                 xs = [float(geom.camera_x_m(k)) for k in range(args.lightfield)]
                 lf = (r.render_views(xs, capture_z_m=display.observer_d_m, width=lf_w,
                                      height=lf_h, pixel_pitch_m=pitch,
-                                     capture_y_m=display.observer_h_m, t_s=args.time), geom)
+                                     capture_y_m=display.observer_h_m, t_s=args.time,
+                                     max_bytes=max_bytes), geom)
             stats = r.stats.as_dict()
             scale = r.scale
         psnrs = None
@@ -185,29 +262,28 @@ def _cmd(args: argparse.Namespace) -> int:
              "tessellation_m": args.tessellation, "camera_time_s": args.time,
              "calibration": args.calibration, "stats": stats,
              "psnr_db_vs_reference": psnrs}
-    with user_path(args.out):  # every file goes under --out
-        os.makedirs(args.out, exist_ok=True)
-        write_module_images(args.out, list(images), display=display, extra=extra,
+    with user_path(args.out), folder.writing() as tmp:  # every file goes under --out
+        write_module_images(tmp, list(images), display=display, extra=extra,
                             modules=modules)
         written = [f"{len(modules)} module images"]
         if views:
             for x in views:
                 img = observer_view(display, images, x)
-                write_atomic(Path(args.out) / f"view_{x:+.4f}.png", encode_png(img))
+                write_atomic(tmp / f"view_{x:+.4f}.png", encode_png(img))
             written.append(f"{len(views)} observer view{'s' if len(views) != 1 else ''}")
         if lf is not None:
             data, geom = lf
-            save_lightfield(args.out, data, geom)
+            save_lightfield(tmp, data, geom)
             written.append(f"a {geom.n_views}-view light field")
             if quilt:
                 q = make_quilt(data, *quilt)
-                write_atomic(Path(args.out) / quilt_name("quilt", quilt[0], quilt[1], lf_w / lf_h),
+                write_atomic(tmp / quilt_name("quilt", quilt[0], quilt[1], lf_w / lf_h),
                              encode_png(q))
                 written.append("a quilt")
         if psnrs is not None:
             width = len(str(display.n_modules - 1))
             for k, img in zip(modules, refs, strict=True):
-                write_atomic(Path(args.out) / f"reference_{k:0{max(3, width)}d}.png",
+                write_atomic(tmp / f"reference_{k:0{max(3, width)}d}.png",
                              encode_png(img))
             written.append(f"references (PSNR {min(psnrs):.1f} dB at worst, median "
                            f"{float(np.median(psnrs)):.1f} dB)")

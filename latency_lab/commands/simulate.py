@@ -4,17 +4,26 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import sys
 from typing import Any
 
 import numpy as np
 
 from latency_lab._version import __version__
 from latency_lab.errors import CLIError, user_path
+from latency_lab.outdir import OutputFolder, command_arguments
 from latency_lab.progress import progress
-from latency_lab.sweep import parse_grid, run_sweep, write_sweep
+from latency_lab.sweep import format_duration, parse_grid, run_sweep, write_sweep
 from protocols import StudyConfig, draw_participants, load_study, simulate_study
+from protocols.simulate import check_threshold, thresholds_above_ceiling
 
-__all__ = ["add_arguments"]
+__all__ = ["DEFAULT_MAX_MINUTES", "SESSION_S", "add_arguments"]
+
+#: ``--max-minutes``'s default: the longest run simulate starts without being told to.
+DEFAULT_MAX_MINUTES = 60.0
+#: Seconds a simulated session takes without --grid (no display in the loop), generously.
+SESSION_S = 0.1
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -22,7 +31,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                      "15.0 ms, SD 3.1 ms) through the real session code; the data directory "
                      "has the same format as real sessions.")
     p.add_argument("--out", required=True, metavar="DIR",
-                   help="data directory to write (with --grid: the sweep's results)")
+                   help="data directory to write (with --grid: the sweep's results): new, "
+                        "empty or an earlier simulate's (replaced whole); never one that "
+                        "holds real sessions")
+    p.add_argument("--force", action="store_true",
+                   help="move a non-empty DIR that no simulate wrote aside to "
+                        "DIR.replaced-<time> (nothing is deleted; never participant data)")
     p.add_argument("--grid", action="append", metavar="NAME=V1,V2,...",
                    help="sweep designs (repeatable): steps=8/4/2,4/2 reversals=12,16 "
                         "used=8,10 slope=2,3.5 lapse=0,0.02 motion=sway,minjerk; each "
@@ -45,26 +59,48 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", metavar="study.toml", help="the study design (default: built in)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true", help="print the results as JSON")
+    p.add_argument("--max-minutes", type=float, default=DEFAULT_MAX_MINUTES, metavar="MIN",
+                   help="refuse a run estimated to take longer than this, before it starts "
+                        f"(default {DEFAULT_MAX_MINUTES:g})")
     p.set_defaults(func=_cmd)
 
 
 def _cmd(args: argparse.Namespace) -> int:
     if args.participants < 1 or args.sessions < 1:
         raise CLIError("simulate: --participants and --sessions must be >= 1")
+    if not (math.isfinite(args.max_minutes) and args.max_minutes > 0):
+        raise CLIError(f"simulate: --max-minutes must be > 0, got {args.max_minutes:g}")
     if args.grid:
         return _sweep(args)
     if args.workers is not None or args.scheduler:
         raise CLIError("simulate: --workers and --scheduler go with --grid")
+    folder = _folder(args)
     study = StudyConfig()
     if args.config:
         with user_path(args.config):
             study = load_study(args.config)
+    n = args.participants * args.sessions
+    if n * SESSION_S > args.max_minutes * 60:
+        raise CLIError(f"simulate: {n} sessions would take about "
+                       f"{format_duration(n * SESSION_S)}, over the limit of {args.max_minutes:g} "
+                       f"min; use fewer --participants or --sessions, or raise the limit with "
+                       f"--max-minutes")
+    try:
+        check_threshold(args.mean_ms, study)
+    except ValueError as e:
+        raise CLIError(f"simulate: --mean-ms: {e}") from None
     people = draw_participants(args.participants, mean_ms=args.mean_ms, sd_ms=args.sd_ms,
                                slope=args.slope, lapse=args.lapse, seed=args.seed)
-    with user_path(args.out):  # every file the study writes is under --out
-        res = simulate_study(args.out, study, participants=people, sessions=args.sessions,
+    above, ceiling = thresholds_above_ceiling(people, study)
+    if above:
+        print(f"latency-lab simulate: warning: {above} of {len(people)} drawn thresholds are "
+              f"above the staircases' ceiling of {ceiling:g} ms (--mean-ms {args.mean_ms:g}, "
+              f"--sd-ms {args.sd_ms:g}): their estimates cannot be right", file=sys.stderr)
+    with user_path(args.out), folder.writing() as tmp:  # every file is under --out
+        res = simulate_study(tmp, study, participants=people, sessions=args.sessions,
                              learning_ms_per_session=args.learning_ms, seed=args.seed,
                              software_version=__version__)
+        folders = [str(folder.final(run.folder)) for run in res]
     rows: list[dict[str, Any]] = []
     k = 0
     for p in people:
@@ -75,7 +111,7 @@ def _cmd(args: argparse.Namespace) -> int:
                          "true_threshold_ms": round(max(1.0, p.threshold_ms
                                                        - args.learning_ms * (s - 1)), 3),
                          "estimate_ms": round(float(np.mean(run.thresholds_ms)), 3),
-                         "trials": run.n_trials, "folder": str(run.folder)})
+                         "trials": run.n_trials, "folder": folders[k - 1]})
     est = np.array([r["estimate_ms"] for r in rows if r["session"] == 1])
     group = {"n": int(est.size), "mean_ms": float(est.mean()),
              "sd_ms": float(est.std(ddof=1)) if est.size > 1 else 0.0,
@@ -94,16 +130,33 @@ def _cmd(args: argparse.Namespace) -> int:
     return 0
 
 
+def _folder(args: argparse.Namespace) -> OutputFolder:
+    """``--out`` under the output-folder policy, checked before the study or sweep runs."""
+    return OutputFolder(args.out, "simulate", force=args.force,
+                        arguments=command_arguments(args),
+                        tree_remedy="simulated participants go only into a folder of "
+                                    "their own: choose a new or empty --out")
+
+
 def _sweep(args: argparse.Namespace) -> int:
     if args.workers is not None and args.workers < 1:
         raise CLIError("simulate: --workers must be >= 1")
+    if args.bootstrap < 10:
+        raise CLIError(f"simulate: --bootstrap must be >= 10, got {args.bootstrap}")
     designs = parse_grid(args.grid)
+    folder = _folder(args)
     with progress("simulate") as cb:
         res = run_sweep(designs, participants=args.participants, seed=args.seed,
                         scheduler=args.scheduler, workers=args.workers,
-                        n_boot=args.bootstrap, progress=cb)
-    with user_path(args.out):
-        files = write_sweep(res, args.out)
+                        n_boot=args.bootstrap, progress=cb,
+                        max_seconds=args.max_minutes * 60)
+    with user_path(args.out), folder.writing() as tmp:
+        files = {k: folder.final(v) for k, v in write_sweep(res, tmp).items()}
+    if res["messages"]:  # dask's and the workers' warnings: one line here, the rest in a log
+        first = res["messages"][0]
+        print(f"latency-lab simulate: warning: dask and the workers reported "
+              f"{len(res['messages'])} message{'s' if len(res['messages']) != 1 else ''} "
+              f"(first: {first[:160]}); all in {files['log']}", file=sys.stderr)
     if args.json:
         print(json.dumps({"designs": res["designs"], "seconds": res["seconds"],
                           "workers": res["workers"]}))
