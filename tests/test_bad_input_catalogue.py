@@ -1,5 +1,6 @@
 """The bad-input catalogue (issue 14): every case of ``tests/data/bad_inputs.toml`` runs the CLI
-in a subprocess, in a fresh working folder holding the files the case names, and checks
+in a process of its own (a fork of ``tests/cli_zygote.py``, which has imported the CLI once),
+in a fresh working folder holding the files the case names, and checks
 
 * the exit status;
 * the number of lines on stderr (one, unless the case says otherwise), none a traceback, and
@@ -21,6 +22,7 @@ import fnmatch
 import hashlib
 import json
 import os
+import select
 import shutil
 import signal
 import stat
@@ -39,6 +41,78 @@ CASES: list[dict[str, Any]] = tomllib.loads(CATALOGUE.read_text(encoding="utf-8"
 
 
 # --------------------------------------------------------------------------- fixtures
+class _Forked:
+    """One command run by the fork server (tests/cli_zygote.py), used like a Popen: its pid
+    takes signals, and :meth:`communicate` waits for it and returns its stdout and stderr."""
+
+    def __init__(self, server: subprocess.Popen[str], argv: list[str], *, cwd: Path,
+                 env: dict[str, str], streams: Path):
+        self._server = server
+        self._out, self._err = streams / "stdout.txt", streams / "stderr.txt"
+        assert server.stdin is not None and server.stdout is not None
+        server.stdin.write(json.dumps({"argv": argv, "cwd": str(cwd), "env": env,
+                                       "stdout": str(self._out),
+                                       "stderr": str(self._err)}) + "\n")
+        server.stdin.flush()
+        self.pid = json.loads(server.stdout.readline())["pid"]
+        self.returncode: int | None = None
+
+    def _status(self, timeout: float | None) -> int | None:
+        if self.returncode is None:
+            assert self._server.stdout is not None
+            ready, _, _ = select.select([self._server.stdout], [], [], timeout)
+            if ready:
+                self.returncode = json.loads(self._server.stdout.readline())["status"]
+        return self.returncode
+
+    def poll(self) -> int | None:
+        return self._status(0)
+
+    def send_signal(self, sig: int) -> None:
+        if self.poll() is None:
+            os.kill(self.pid, sig)
+
+    def kill(self) -> None:
+        self.send_signal(signal.SIGKILL)
+
+    def communicate(self, timeout: float | None = None) -> tuple[str, str]:
+        if self._status(timeout) is None:
+            raise subprocess.TimeoutExpired(["latency-lab"], timeout or 0)
+        read = lambda p: p.read_text(errors="replace") if p.exists() else ""  # noqa: E731
+        return read(self._out), read(self._err)
+
+
+class _Zygote:
+    def __init__(self) -> None:
+        self.server = subprocess.Popen(
+            [sys.executable, str(Path(__file__).with_name("cli_zygote.py"))],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=ROOT)
+
+    def run(self, argv: list[str], **kw: Any) -> _Forked:
+        assert self.server.poll() is None, "the fork server died"
+        return _Forked(self.server, argv, **kw)
+
+    def close(self) -> None:
+        assert self.server.stdin is not None
+        self.server.stdin.close()
+        try:
+            self.server.wait(timeout=30)
+        except subprocess.TimeoutExpired:  # pragma: no cover
+            self.server.kill()
+            self.server.wait()
+        assert self.server.stdout is not None
+        self.server.stdout.close()
+
+
+@pytest.fixture(scope="session")
+def zygote():
+    """The fork server: each case's command runs in a fork of one process that has imported
+    the whole CLI (an interpreter of its own per case would spend ~1 s importing)."""
+    z = _Zygote()
+    yield z
+    z.close()
+
+
 def _trace_text(spec: dict[str, Any], cache: dict[str, str]) -> str:
     """A trace recorded from ``spec["trace"]`` (a source URL), then edited as the spec says."""
     from tracker import TraceWriter, open_source
@@ -233,7 +307,7 @@ def test_catalogue_is_well_formed():
 
 
 @pytest.mark.parametrize("case", list(_params()))
-def test_bad_input(case, tmp_path, trees):
+def test_bad_input(case, tmp_path, trees, zygote):
     work = tmp_path / "work"
     work.mkdir()
     make_files(work, case.get("files", {}), trees, _TRACES)
@@ -248,11 +322,8 @@ def test_bad_input(case, tmp_path, trees):
         subprocess.run(["git", "init", "-q", str(work)], check=True)
         env.update(GIT_CONFIG_GLOBAL="/dev/null", GIT_CONFIG_SYSTEM="/dev/null")
     before = {**tree_state(work), **{f"$XDG/{k}": v for k, v in tree_state(xdg).items()}}
-    cmd = [sys.executable, "-m", "latency_lab", *case["argv"]]
     timeout = case.get("timeout", 60)
-    proc = subprocess.Popen(cmd, cwd=work, env=env, stdin=subprocess.DEVNULL,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            errors="replace")
+    proc = zygote.run(case["argv"], cwd=work, env=env, streams=tmp_path)
     if "signal_after" in case:  # {file = GLOB that must exist first, delay = S, signal}
         sig = case["signal_after"]
         deadline = time.monotonic() + timeout

@@ -28,6 +28,7 @@ from latency_lab.live import LivePresenter
 from protocols import (
     ConfigError,
     KeyboardObserver,
+    ProtocolInputError,
     QueueKeySource,
     SessionRunner,
     SimulatedObserver,
@@ -39,6 +40,7 @@ from protocols import (
 )
 from protocols.observers import KeySource
 from protocols.session import Interrupted, check_session_ids
+from protocols.simulate import check_threshold
 from renderer_sim import RenderConfig, RendererError
 from renderer_sim.display import Window
 
@@ -192,6 +194,13 @@ def _session(args: argparse.Namespace) -> int:
     if args.config:
         with user_path(args.config):
             study = load_study(args.config)
+    if args.observer.partition(":")[0] == "simulated":
+        probe, _ = parse_observer(args.observer)
+        assert isinstance(probe, SimulatedObserver)
+        try:
+            check_threshold(probe.threshold_ms, study)
+        except ProtocolInputError as e:  # legal, but it cannot be measured: say so
+            print(f"latency-lab session: warning: --observer: {e}", file=sys.stderr)
     folder = session_dir(args.data, args.participant, args.session)
     exists = (folder / "trials.csv").exists() or (folder / "session.json").exists()
     if exists and not (args.resume or args.force):
