@@ -90,6 +90,9 @@ class SessionData:
         ``completed``, ``aborted`` or ``running`` (crashed and not resumed).
     notes : list of str
         What the reader noticed: unit conversions, a torn last line, an unfinished session.
+    warnings : list of str
+        What was cut short, each naming its file: a torn last line of the trial log, a session
+        that did not complete. ``analyze`` prints them and ``strict=True`` refuses them.
     """
 
     participant: str
@@ -101,11 +104,18 @@ class SessionData:
     tracks: list[StaircaseTrack]
     status: str
     notes: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
 
     @property
     def main(self) -> pd.DataFrame:
         """The main-phase trials (practice removed)."""
         return self.trials[self.trials["phase"] == "main"]
+
+    @property
+    def simulated(self) -> bool:
+        """Whether the session is simulated (its header says ``"simulated": true``, as
+        ``protocols.simulate_study`` writes it), not a real participant's."""
+        return self.header.get("simulated") is True
 
     @property
     def stimulus_range_ms(self) -> tuple[float, float]:
@@ -143,6 +153,35 @@ class StudyData:
     def notes(self) -> list[str]:
         return [f"sub-{s.participant}/ses-{s.session}: {n}" for s in self.sessions
                 for n in s.notes]
+
+    @property
+    def warnings(self) -> list[str]:
+        """Every session's :attr:`SessionData.warnings`, one line each, naming the file; and
+        :attr:`pooling`, where simulated participants are pooled with real ones."""
+        pooled = self.pooling
+        return [w for s in self.sessions for w in s.warnings] + ([pooled] if pooled else [])
+
+    @property
+    def simulated_participants(self) -> list[str]:
+        """The participants with a simulated session (:attr:`SessionData.simulated`)."""
+        return sorted({s.participant for s in self.sessions if s.simulated})
+
+    @property
+    def pooling(self) -> str | None:
+        """The warning that simulated participants are pooled with real ones, or None."""
+        sim = self.simulated_participants
+        real = sorted({s.participant for s in self.sessions if not s.simulated})
+        if not (sim and real):
+            return None
+
+        def some(ids: list[str]) -> str:
+            return ", ".join(ids[:4]) + (f" and {len(ids) - 4} more" if len(ids) > 4 else "")
+
+        return (f"{self.root}: pools {len(sim)} simulated participant"
+                f"{'s' if len(sim) != 1 else ''} ({some(sim)}) with {len(real)} real "
+                f"participant{'s' if len(real) != 1 else ''} ({some(real)}): their "
+                f"session.json says \"simulated\": true; analyse real and simulated data "
+                f"apart")
 
 
 def _replay(cfgs: list[StaircaseConfig], main: pd.DataFrame, path: Path
@@ -190,11 +229,17 @@ def _load_session(folder: Path, participant: str, session: int) -> SessionData:
                         f"valid ({e})") from None
     log = read_trial_log(folder, convert_units=True)
     notes = [f"converted {c}" for c in log.conversions]
+    warnings: list[str] = []
     if log.torn is not None:
         notes.append(f"the last line ({log.torn_line}) was torn by a crash and is ignored")
+        warnings.append(f"{log.path}: the last line ({log.torn_line}) is torn (cut off by a "
+                        "crash mid-write) and is ignored")
     status = str(header.get("status", ""))
     if status != "completed":
         notes.append(f"the session is {status or 'of unknown status'}; its trials are used")
+        warnings.append(f"{folder / HEADER_FILE}: the session is "
+                        f"{status or 'of unknown status'}, not completed; its "
+                        f"{len(log.rows)} logged trials are used")
     cols = [c[0] for c in TRIAL_COLUMNS[:-1]]
     df = pd.DataFrame(log.rows, columns=cols)
     for i, r in enumerate(log.rows, start=2):
@@ -204,7 +249,8 @@ def _load_session(folder: Path, participant: str, session: int) -> SessionData:
                                 field="participant")
     df["participant"] = df["participant"].astype(str)
     tracks = _replay(list(study.staircases), df[df["phase"] == "main"], folder)
-    return SessionData(participant, session, folder, header, study, df, tracks, status, notes)
+    return SessionData(participant, session, folder, header, study, df, tracks, status, notes,
+                       warnings)
 
 
 def load_data(data_dir: str | os.PathLike[str], *,

@@ -13,7 +13,8 @@
 ``learning.csv``
     The within-participant slope of threshold over sessions, per method.
 ``summary.json``
-    All of the above plus the options, the paper's figures, the notes and versions.
+    All of the above plus the options, the paper's figures, the notes, the warnings (what was
+    cut short, also at the top of both reports) and versions.
 ``figures/``
     PNG figures (:mod:`analysis.figures`).
 ``report.md`` and ``report.html``
@@ -179,6 +180,22 @@ def _methods(o: AnalysisOptions, study: StudyData) -> list[str]:
     ]
 
 
+def _warnings_md(warnings: list[str]) -> list[str]:
+    """The report's warnings section, at the top: what was cut short (empty if nothing)."""
+    if not warnings:
+        return []
+    return ["## Warnings", "", f"**{len(warnings)} warning(s): read them before the results.**", "",
+            *[f"* {w}" for w in warnings], ""]
+
+
+def _warnings_html(warnings: list[str]) -> list[str]:
+    if not warnings:
+        return []
+    return ["<h2>Warnings</h2><p><strong>" + f"{len(warnings)} warning(s): data were cut "
+            "short.</strong></p><ul class='warnings'>"
+            + "".join(f"<li>{html.escape(w)}</li>" for w in warnings) + "</ul>"]
+
+
 def _report_md(res: AnalysisResult, fig_files: dict[str, Path]) -> str:
     o = res.options
     comb = res.thresholds[res.thresholds["staircase"] == "all"]
@@ -187,6 +204,7 @@ def _report_md(res: AnalysisResult, fig_files: dict[str, Path]) -> str:
         f"Data: `{res.study.root}` ({len(res.study.sessions)} sessions, "
         f"{len(res.study.participants)} participants).", "",
         _group_line(res), "",
+        *_warnings_md(res.study.warnings),
         "## Methods", "",
         *[f"* {m}" for m in _methods(o, res.study)], "",
         "## Group", "",
@@ -226,6 +244,7 @@ def _report_html(res: AnalysisResult, fig_files: dict[str, Path]) -> str:
              f"({len(res.study.sessions)} sessions, {len(res.study.participants)} "
              f"participants).</p>",
              f"<p><strong>{html.escape(_group_line(res))}</strong></p>",
+             *_warnings_html(res.study.warnings),
              "<h2>Methods</h2><ul>" + "".join(
                  f"<li>{html.escape(m)}</li>" for m in _methods(res.options, res.study))
              + "</ul>",
@@ -256,7 +275,9 @@ def _report_html(res: AnalysisResult, fig_files: dict[str, Path]) -> str:
 def analyze(data_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str],
             options: AnalysisOptions | None = None, *, progress: Progress | None = None,
             figures: bool = True, bids: bool = True,
-            extra_figures: dict[str, Path] | None = None) -> AnalysisResult:
+            extra_figures: dict[str, Path] | None = None,
+            strict: bool = False,
+            data_name: str | os.PathLike[str] | None = None) -> AnalysisResult:
     """Analyse every session of ``data_dir`` and write the report to ``out_dir``.
 
     Parameters
@@ -271,6 +292,13 @@ def analyze(data_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str],
     extra_figures : dict of str to Path, optional
         More PNG figures (by caption) to put in the reports, e.g. the demo's frame strip;
         files outside ``out_dir`` are copied into ``out_dir/figures``.
+    strict : bool
+        Refuse data with warnings (``StudyData.warnings``: a torn trial log, a session that
+        did not complete) before anything is written, instead of flagging them in the reports.
+    data_name : path-like, optional
+        How the reports name the data directory (and ``StudyData.root`` of the result),
+        where ``data_dir`` is only where it is now, e.g. a temporary folder that is renamed
+        into place afterwards (default: ``data_dir``).
 
     Raises
     ------
@@ -287,6 +315,13 @@ def analyze(data_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str],
         raise DataError(f"{out}: the report directory must not be the data directory")
     study = load_data(data, progress=None if progress is None else
                       (lambda d, n: progress(d, n, "loading sessions")))
+    if data_name is not None:
+        study.root = Path(data_name)
+    if strict and study.warnings:
+        more = len(study.warnings) - 1
+        raise DataError(f"{study.warnings[0]}{f' (and {more} more warnings)' if more else ''}"
+                        "; strict=True (on the command line --strict) makes warnings errors: "
+                        "fix the data or analyse without it")
     truth = _truth(study)
     rows: list[dict[str, Any]] = []
     fits: dict[tuple[str, int, str], PsychometricFit] = {}
@@ -357,10 +392,11 @@ def analyze(data_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str],
         res, fig_files))
     summary = {
         "format": "latency-lab-analysis", "version": 1,
-        "software_version": software_version(), "data_dir": str(data),
+        "software_version": software_version(), "data_dir": str(study.root),
         "options": opts.to_dict(), "sessions": len(study.sessions),
         "participants": study.participants, "paper": PAPER,
         "group": _records(summ), "learning": _records(learn), "notes": study.notes,
+        "warnings": study.warnings,
         "seconds": res.seconds,
     }
     if truth:

@@ -75,7 +75,9 @@ def test_bad_input_is_one_line(data, tmp_path, capsys):
                           "often"], "--lapse 'often'")
     _one_line(capsys, 2, ["analyze", str(data), "--out", str(tmp_path / "r"), "--bootstrap",
                           "2"], "analysis option n_boot")
-    _one_line(capsys, 2, ["analyze", str(data), "--out", str(data)], "must not be the data")
+    _one_line(capsys, 2, ["analyze", str(data), "--out", str(data)], "holds participant data")
+    _one_line(capsys, 2, ["analyze", str(data), "--out", str(data / "report")],
+              "inside the participant data tree")
 
 
 def test_parse_lapse():
@@ -116,3 +118,73 @@ def test_a_progress_bar_appears_on_a_terminal_only(data, tmp_path):
                            text=True, timeout=240)
     assert piped.returncode == 0
     assert piped.stderr == ""
+
+
+@pytest.fixture(scope="module")
+def torn(tmp_path_factory):
+    """A study whose first session's trial log ends in a line torn by a crash mid-write."""
+    d = tmp_path_factory.mktemp("torn") / "data"
+    simulate_study(d, participants=draw_participants(2, seed=3), seed=3)
+    log = d / "sub-S01" / "ses-1" / "trials.csv"
+    with open(log, "a", encoding="utf-8") as fh:
+        fh.write("S01,1,main,0,4")  # no line end: cut off inside a row
+    return d, log
+
+
+def _analyze(*args):
+    return subprocess.run([sys.executable, "-m", "latency_lab", "analyze", *map(str, args),
+                           "--bootstrap", "20", "--no-figures", "--no-bids"],
+                          capture_output=True, text=True, timeout=240)
+
+
+def test_a_torn_log_is_a_warning_on_stderr_and_in_every_report(torn, tmp_path):
+    data, log = torn
+    out = tmp_path / "rep"
+    proc = _analyze(data, "--out", out)
+    assert proc.returncode == 0, proc.stderr
+    err = proc.stderr.strip().splitlines()
+    assert len(err) == 1, proc.stderr
+    assert err[0].startswith("latency-lab analyze: warning: ") and str(log) in err[0]
+    assert "torn" in err[0]
+    warning = err[0].split("warning: ", 1)[1]
+    assert json.loads((out / "summary.json").read_text())["warnings"] == [warning]
+    md = (out / "report.md").read_text()
+    assert "## Warnings" in md and warning in md
+    assert md.index("## Warnings") < md.index("## Methods")  # at the top, not in the notes
+    html = (out / "report.html").read_text()
+    assert "<h2>Warnings</h2>" in html and str(log) in html
+
+
+def test_strict_makes_a_warning_an_error_before_anything_is_written(torn, tmp_path):
+    data, log = torn
+    out = tmp_path / "rep"
+    proc = _analyze(data, "--out", out, "--strict")
+    assert proc.returncode == 2, proc.stderr
+    err = proc.stderr.strip().splitlines()
+    assert len(err) == 1 and "Traceback" not in proc.stderr, proc.stderr
+    assert str(log) in err[0] and "torn" in err[0] and "--strict" in err[0]
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_clean_data_gives_no_warning_and_strict_passes(data, tmp_path):
+    out = tmp_path / "rep"
+    proc = _analyze(data, "--out", out, "--strict")
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr == ""
+    assert json.loads((out / "summary.json").read_text())["warnings"] == []
+    assert "## Warnings" not in (out / "report.md").read_text()
+
+
+def test_an_unfinished_session_is_a_warning_too(tmp_path):
+    d = tmp_path / "data"
+    simulate_study(d, participants=draw_participants(2, seed=5), seed=5)
+    header = d / "sub-S02" / "ses-1" / "session.json"
+    h = json.loads(header.read_text())
+    h["status"] = "interrupted"
+    header.write_text(json.dumps(h))
+    proc = _analyze(d, "--out", tmp_path / "rep")
+    assert proc.returncode == 0, proc.stderr
+    err = proc.stderr.strip().splitlines()
+    assert len(err) == 1 and str(header) in err[0] and "interrupted" in err[0], err
+    proc = _analyze(d, "--out", tmp_path / "rep2", "--strict")
+    assert proc.returncode == 2 and "interrupted" in proc.stderr

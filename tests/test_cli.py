@@ -163,9 +163,12 @@ def test_demo_runs_the_study_and_writes_data_and_report(capsys, tmp_path):
     other = tmp_path / "mine"
     other.mkdir()
     (other / "keep.txt").write_text("precious")
-    one_line_error(capsys, 2, ["demo", "--out", str(other)], "not written by a demo",
-                    "--force")
+    one_line_error(capsys, 2, ["demo", "--out", str(other)],
+                   "not the output of an earlier latency-lab demo", "--out", "--force")
     assert (other / "keep.txt").read_text() == "precious"
+    # the demo's report names its data where it is, not the temporary folder it was made in
+    assert f"`{out / 'data'}`" in (rep / "report.md").read_text()
+    assert not [p.name for p in tmp_path.iterdir() if p.name.startswith(".")]
 
 
 def test_bench_quick_parser_json(capsys):

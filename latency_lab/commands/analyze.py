@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 
 from analysis import PAPER, AnalysisOptions, AnalysisResult, analyze
 from latency_lab.errors import CLIError, user_path
+from latency_lab.outdir import OutputFolder, command_arguments
 from latency_lab.progress import progress
 
 __all__ = ["add_arguments", "parse_lapse", "print_group"]
@@ -34,7 +36,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                      "learning.csv, summary.json, figures/, report.md, a self-contained "
                      "report.html and a BIDS-style export into REPORT_DIR.")
     p.add_argument("data_dir", metavar="DATA_DIR")
-    p.add_argument("--out", required=True, metavar="REPORT_DIR")
+    p.add_argument("--out", required=True, metavar="REPORT_DIR",
+                   help="the report folder: new, empty or an earlier analyze's (replaced "
+                        "whole); never inside DATA_DIR")
+    p.add_argument("--force", action="store_true",
+                   help="move a non-empty REPORT_DIR that no analyze wrote aside to "
+                        "REPORT_DIR.replaced-<time> (nothing is deleted)")
     p.add_argument("--function", choices=("weibull", "logistic", "normal"), default="weibull",
                    help="psychometric function of the ML fit (default weibull)")
     p.add_argument("--lapse", default="free", metavar="SPEC",
@@ -60,6 +67,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-bids", action="store_true")
     p.add_argument("--seed", type=int, default=0, help="bootstrap seed")
     p.add_argument("--json", action="store_true", help="print summary.json to stdout")
+    p.add_argument("--strict", action="store_true",
+                   help="make any warning (a torn last line of a trial log, a session that "
+                        "did not complete) an error, exit status 2, before anything is "
+                        "written; without it each warning is one line on stderr and is "
+                        "flagged in every report")
     p.set_defaults(func=_cmd)
 
 
@@ -88,17 +100,24 @@ def _cmd(args: argparse.Namespace) -> int:
         ci_kind="nonparametric" if args.ci == "nonparametric" else "parametric",
         expanded=args.ci == "expanded", per_staircase_fits=not args.no_per_staircase,
         seed=args.seed)
-    with progress("analyze") as cb, user_path(args.data_dir, args.out):
-        res = analyze(args.data_dir, args.out, opts, progress=cb,
-                      figures=not args.no_figures, bids=not args.no_bids)
+    folder = OutputFolder(args.out, "analyze", force=args.force,
+                          arguments=command_arguments(args))
+    with (progress("analyze") as cb, user_path(args.data_dir, args.out),
+          folder.writing() as tmp):
+        res = analyze(args.data_dir, tmp, opts, progress=cb,
+                      figures=not args.no_figures, bids=not args.no_bids,
+                      strict=args.strict)
+        files = {k: folder.final(v) for k, v in res.files.items()}
+    for w in res.study.warnings:
+        print(f"latency-lab analyze: warning: {w}", file=sys.stderr)
     if args.json:
-        print((res.out_dir / "summary.json").read_text(), end="")
+        print(files["summary_json"].read_text(), end="")
         return 0
     print_group(res)
     for n in res.study.notes:
         print(f"note: {n}")
     print(f"{len(res.study.sessions)} sessions of {len(res.study.participants)} participants "
           f"analysed in {res.seconds:.1f} s")
-    print(f"report: {res.files['report_html']}")
-    print(f"thresholds: {res.files['thresholds']}")
+    print(f"report: {files['report_html']}")
+    print(f"thresholds: {files['thresholds']}")
     return 0

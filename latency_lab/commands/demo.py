@@ -15,14 +15,16 @@
 4. **Analysis.** ``analyze`` of the data into the report, with the group beside the paper.
 
 ``--out DIR`` (default ``./latency-lab-demo``) receives ``DIR/data`` (in the format of real
-sessions) and ``DIR/report``. A directory that a previous demo wrote is replaced; any other
-non-empty directory is refused unless ``--force``.
+sessions, each marked simulated) and ``DIR/report``, under the output-folder policy
+(:mod:`latency_lab.outdir`): a directory that a previous demo wrote is replaced whole; any
+other non-empty directory is refused unless ``--force``, which moves it aside to
+``DIR.replaced-<time>``.
 """
 
 from __future__ import annotations
 
 import argparse
-import shutil
+import os
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -33,7 +35,8 @@ import numpy as np
 from analysis import AnalysisOptions, analyze
 from latency_lab._version import __version__
 from latency_lab.commands.analyze import print_group
-from latency_lab.errors import CLIError, user_path
+from latency_lab.errors import CLIError
+from latency_lab.outdir import OutputFolder
 from latency_lab.pipeline import EyeTrack, SimulatedDisplay, default_renderer, frame_strip
 from latency_lab.progress import progress
 from protocols import draw_participants, simulate_study
@@ -59,7 +62,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--participants", type=int, default=12, metavar="N")
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--force", action="store_true",
-                   help="write into a non-empty directory that no demo wrote")
+                   help="move a non-empty directory that no demo wrote aside to "
+                        "DIR.replaced-<time> (nothing is deleted)")
     p.set_defaults(func=_cmd)
 
 
@@ -71,29 +75,34 @@ def _cmd(args: argparse.Namespace) -> int:
     return 0 if res["ok"] else 1
 
 
-def _prepare(out: Path, force: bool) -> None:
-    if out.exists() and not out.is_dir():
-        raise CLIError(f"{out}: exists and is not a directory")
-    if out.is_dir() and any(out.iterdir()):
-        if (out / MARKER).exists():
-            for sub in ("data", "report"):
-                if (out / sub).exists():
-                    shutil.rmtree(out / sub)
-        elif not force:
-            raise CLIError(f"{out}: not empty and not written by a demo; choose another "
-                           f"--out or give --force")
-    out.mkdir(parents=True, exist_ok=True)
-    (out / MARKER).write_text("written by latency-lab demo; rerunning the demo replaces "
-                              "data/ and report/\n")
+def _older_demo(folder: Path) -> bool:
+    """A demo's output from before the manifest: its marker, data/ and report/ only."""
+    return (folder / MARKER).is_file() and set(os.listdir(folder)) <= {MARKER, "data",
+                                                                         "report"}
 
 
 def run_demo(out_dir: str | Path = "latency-lab-demo", *, participants: int = 12,
              seed: int = 1, force: bool = False, echo: Echo = print) -> dict[str, Any]:
     """Run the whole demo (see the module notes); returns its figures and paths."""
+    folder = OutputFolder(out_dir, "demo", force=force, legacy=_older_demo, arguments={
+        "out": str(out_dir), "participants": participants, "seed": seed, "force": force})
+    with folder.writing() as staging:
+        res = _run_demo(staging, folder.final, participants=participants, seed=seed,
+                        echo=echo)
+        rep = res["report"]
+        rep.out_dir = folder.final(rep.out_dir)
+        rep.files = {k: folder.final(v) for k, v in rep.files.items()}
+        res["strip"]["path"] = str(folder.final(res["strip"]["path"]))
+    return res
+
+
+def _run_demo(out: Path, final: Callable[[Path], Path], *, participants: int, seed: int,
+              echo: Echo) -> dict[str, Any]:
+    """The demo into ``out`` (the output folder's temporary sibling); ``final(path)`` is
+    where ``path`` will be once the folder is in place."""
     t_all = time.perf_counter()
-    out = Path(out_dir)
-    with user_path(out):
-        _prepare(out, force)
+    (out / MARKER).write_text("written by latency-lab demo; rerunning the demo replaces "
+                              "this folder whole (see latency-lab-output.json)\n")
     data, report = out / "data", out / "report"
 
     echo("latency-lab demo: a simulated latency-threshold study, end to end")
@@ -122,7 +131,7 @@ def run_demo(out_dir: str | Path = "latency-lab-demo", *, participants: int = 12
     t_study = time.perf_counter() - t0
     trials = sum(r.n_trials for r in results)
     echo(f"      {trials} trials, {count['intervals']} intervals rendered in {t_study:.1f} s; "
-         f"data: {data}")
+         f"data: {final(data)}")
 
     echo("[3/4] frame strip")
     first = people[0]
@@ -136,18 +145,19 @@ def run_demo(out_dir: str | Path = "latency-lab-demo", *, participants: int = 12
     echo("[4/4] analysis")
     with progress("analyze") as cb:
         res = analyze(data, report, AnalysisOptions(), progress=cb,
-                      extra_figures={"frame strip": Path(strip["path"])})
+                      extra_figures={"frame strip": Path(strip["path"])},
+                      data_name=final(data))
     print_group(res)
     truth = np.array([p.threshold_ms for p in people])
     echo(f"simulated participants' true thresholds: {truth.mean():.1f} ms, SD "
          f"{truth.std(ddof=1) if truth.size > 1 else 0.0:.1f} ms")
     secs = time.perf_counter() - t_all
-    echo(f"report: {res.files['report_html']}")
-    echo(f"data:   {data}")
+    echo(f"report: {final(res.files['report_html'])}")
+    echo(f"data:   {final(data)}")
     echo(f"demo finished in {secs:.1f} s" + ("" if trk["ok"] else " (tracker checks FAILED)"))
     return {"ok": bool(trk["ok"]), "seconds": secs, "trials": trials,
             "intervals": count["intervals"], "report": res, "strip": strip,
-            "data": data, "report_dir": report}
+            "data": final(data), "report_dir": final(report)}
 
 
 def run_tracker_demo(
