@@ -150,7 +150,9 @@ def _emulate(args: argparse.Namespace) -> int:
         code = 0 if stop["now"] else 130
     finally:
         signal.signal(signal.SIGTERM, signal.SIG_IGN)  # a second SIGTERM: let the close end
-        port.close(drain_s=0.0 if emu is None or emu.stats.disconnected else 1.0)
+        # Up to 3 s for the host to read the last bytes: a loaded machine may not schedule
+        # the reader for a second, and those frames were sent (a real UART keeps them too).
+        port.close(drain_s=0.0 if emu is None or emu.stats.disconnected else 3.0)
         signal.signal(signal.SIGTERM, old)
         if emu is not None:
             summary = {"emulator": {"protocol": args.protocol, "baud": baud,
