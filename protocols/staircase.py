@@ -201,8 +201,13 @@ class StaircaseConfig:
                              f"{', '.join(sorted(known))}")
         d = dict(d)
         for k in ("step_sizes_ms", "up_step_sizes_ms"):
-            if isinstance(d.get(k), list):
-                d[k] = tuple(d[k])
+            v = d.get(k)
+            if isinstance(v, list):
+                d[k] = tuple(v)
+            items = d[k] if isinstance(d.get(k), tuple) else (v,)
+            if (v is not None or k == "step_sizes_ms") and not all(
+                    isinstance(x, int | float) and not isinstance(x, bool) for x in items):
+                raise ConfigError(f"{k} must be a number or a list of numbers (ms), got {v!r}")
         return cls(**d)
 
 

@@ -85,7 +85,7 @@ def _open_synthetic(
     seed = q.integer("seed", None)
     if seed is not None and "seed" in {f.name for f in dataclasses.fields(model)}:
         kwargs["seed"] = seed
-    q.check_unused()
+    q.check_unused(allowed_extra=tuple(f.name for f in dataclasses.fields(model)))
     try:
         motion = model(**kwargs)
     except ValueError as e:
