@@ -48,10 +48,21 @@ from labio import fsync_dir, write_text_atomic
 from latency_lab._version import __version__
 from latency_lab.errors import BAD_PATH_ERRORS, CLIError, one_line
 
-__all__ = ["FORMAT", "MANIFEST", "MAX_FOLDERS_CHECKED", "SESSION_HEADER", "OutputFolder",
-           "TooManyFolders", "command_arguments",
-           "data_tree_above",
-           "data_tree_at_or_below", "read_manifest", "refuse_data_tree", "utc_stamp"]
+__all__ = [
+    "FORMAT",
+    "MANIFEST",
+    "MAX_FOLDERS_CHECKED",
+    "SESSION_HEADER",
+    "OutputFolder",
+    "TooManyFolders",
+    "add_force_argument",
+    "command_arguments",
+    "data_tree_above",
+    "data_tree_at_or_below",
+    "read_manifest",
+    "refuse_data_tree",
+    "utc_stamp",
+]
 
 #: The policy's manifest, in every output folder.
 MANIFEST = "latency-lab-output.json"
@@ -63,6 +74,15 @@ FORMAT_VERSION = 1
 SESSION_HEADER = "session.json"
 
 Kind = Literal["new", "empty", "own", "foreign"]
+
+
+def add_force_argument(parser: Any, command: str, folder: str = "DIR", *,
+                       note: str = "") -> None:
+    """The ``--force`` option of a command whose output folder follows this policy."""
+    parser.add_argument("--force", action="store_true",
+                        help=f"move a non-empty {folder} that no {command} wrote aside to "
+                             f"{folder.removeprefix('--out ')}.replaced-<time> (nothing is "
+                             f"deleted{note})")
 
 
 def utc_stamp(t: float | None = None) -> str:

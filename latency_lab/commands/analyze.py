@@ -8,7 +8,7 @@ import sys
 
 from analysis import PAPER, AnalysisOptions, AnalysisResult, analyze
 from latency_lab.errors import CLIError, user_path
-from latency_lab.outdir import OutputFolder, command_arguments
+from latency_lab.outdir import OutputFolder, add_force_argument, command_arguments
 from latency_lab.progress import progress
 
 __all__ = ["add_arguments", "parse_lapse", "print_group"]
@@ -39,9 +39,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, metavar="REPORT_DIR",
                    help="the report folder: new, empty or an earlier analyze's (replaced "
                         "whole); never inside DATA_DIR")
-    p.add_argument("--force", action="store_true",
-                   help="move a non-empty REPORT_DIR that no analyze wrote aside to "
-                        "REPORT_DIR.replaced-<time> (nothing is deleted)")
+    add_force_argument(p, "analyze", "REPORT_DIR")
     p.add_argument("--function", choices=("weibull", "logistic", "normal"), default="weibull",
                    help="psychometric function of the ML fit (default weibull)")
     p.add_argument("--lapse", default="free", metavar="SPEC",

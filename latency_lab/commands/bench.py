@@ -55,7 +55,7 @@ from latency_lab.bench import protocols as bench_protocols
 from latency_lab.bench import renderer as bench_renderer
 from latency_lab.bench import tracker as bench_tracker
 from latency_lab.errors import CLIError, user_path
-from latency_lab.outdir import OutputFolder, command_arguments
+from latency_lab.outdir import OutputFolder, add_force_argument, command_arguments
 
 __all__ = ["BENCHMARKS", "PLOTS", "add_arguments", "run_benchmarks", "write_results"]
 
@@ -77,9 +77,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="also write DIR/bench.csv (every row) and run-time-against-error "
                         "plots (DIR/<benchmark>.png); DIR is new, empty or an earlier "
                         "bench's (replaced whole)")
-    p.add_argument("--force", action="store_true",
-                   help="move a non-empty --out DIR that no bench wrote aside to "
-                        "DIR.replaced-<time> (nothing is deleted)")
+    add_force_argument(p, "bench", "--out DIR")
     p.set_defaults(func=_cmd)
 
 

@@ -36,7 +36,7 @@ from analysis import AnalysisOptions, analyze
 from latency_lab._version import __version__
 from latency_lab.commands.analyze import print_group
 from latency_lab.errors import CLIError
-from latency_lab.outdir import OutputFolder
+from latency_lab.outdir import OutputFolder, add_force_argument
 from latency_lab.pipeline import EyeTrack, SimulatedDisplay, default_renderer, frame_strip
 from latency_lab.progress import progress
 from protocols import draw_participants, simulate_study
@@ -61,9 +61,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="where to write data/ and report/ (default ./latency-lab-demo)")
     p.add_argument("--participants", type=int, default=12, metavar="N")
     p.add_argument("--seed", type=int, default=1)
-    p.add_argument("--force", action="store_true",
-                   help="move a non-empty directory that no demo wrote aside to "
-                        "DIR.replaced-<time> (nothing is deleted)")
+    add_force_argument(p, "demo")
     p.set_defaults(func=_cmd)
 
 

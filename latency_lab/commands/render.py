@@ -19,7 +19,7 @@ import numpy as np
 
 from labio import write_atomic
 from latency_lab.errors import CLIError, user_path
-from latency_lab.outdir import OutputFolder, command_arguments
+from latency_lab.outdir import OutputFolder, add_force_argument, command_arguments
 from renderer_sim.images import encode_png
 from renderer_sim.lightfield import LightFieldGeometry
 from renderer_sim.mixed_reality import ReferenceTracer, Renderer, get_display, load_scene
@@ -61,9 +61,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", metavar="DIR",
                    help="output directory: new, empty or an earlier render's (replaced "
                         "whole); never inside participant data")
-    p.add_argument("--force", action="store_true",
-                   help="move a non-empty DIR that no render wrote aside to "
-                        "DIR.replaced-<time> (nothing is deleted)")
+    add_force_argument(p, "render")
     p.add_argument("--modules", metavar="LIST",
                    help="modules to render, e.g. 0-3,8 (default: all)")
     p.add_argument("--tessellation", type=float, metavar="METRES",

@@ -40,7 +40,7 @@ from matplotlib.figure import Figure
 
 from labio import write_atomic
 from latency_lab.errors import CLIError, user_path
-from latency_lab.outdir import OutputFolder, refuse_data_tree
+from latency_lab.outdir import OutputFolder, add_force_argument, refuse_data_tree
 from latency_lab.pipeline import default_lightfield, drawn
 from renderer_sim import JITRenderer, LineLog, PoseTimeline, RenderConfig, parse_policy
 from renderer_sim.display import PngSequenceWriter, VideoWriter
@@ -69,9 +69,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default="replay-out", metavar="DIR",
                    help="output directory (default ./replay-out): new, empty or an earlier "
                         "replay's (replaced whole)")
-    p.add_argument("--force", action="store_true",
-                   help="move a non-empty --out DIR that no replay wrote aside to "
-                        "DIR.replaced-<time> (nothing is deleted)")
+    add_force_argument(p, "replay", "--out DIR")
     p.add_argument("--save-frames", action="store_true", help="write every frame as PNG")
     p.add_argument("--video", metavar="FILE", help="write the frames as a video (imageio)")
     p.add_argument("--per-line", action="store_true", help="also write lines.csv")

@@ -12,7 +12,7 @@ import numpy as np
 
 from latency_lab._version import __version__
 from latency_lab.errors import CLIError, user_path
-from latency_lab.outdir import OutputFolder, command_arguments
+from latency_lab.outdir import OutputFolder, add_force_argument, command_arguments
 from latency_lab.progress import progress
 from latency_lab.sweep import format_duration, parse_grid, run_sweep, write_sweep
 from protocols import StudyConfig, draw_participants, load_study, simulate_study
@@ -34,9 +34,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="data directory to write (with --grid: the sweep's results): new, "
                         "empty or an earlier simulate's (replaced whole); never one that "
                         "holds real sessions")
-    p.add_argument("--force", action="store_true",
-                   help="move a non-empty DIR that no simulate wrote aside to "
-                        "DIR.replaced-<time> (nothing is deleted; never participant data)")
+    add_force_argument(p, "simulate", note="; never participant data")
     p.add_argument("--grid", action="append", metavar="NAME=V1,V2,...",
                    help="sweep designs (repeatable): steps=8/4/2,4/2 reversals=12,16 "
                         "used=8,10 slope=2,3.5 lapse=0,0.02 motion=sway,minjerk; each "
