@@ -18,16 +18,18 @@ fix lands.
 from __future__ import annotations
 
 import base64
+import contextlib
 import fnmatch
 import hashlib
 import json
 import os
-import select
+import queue
 import shutil
 import signal
 import stat
 import subprocess
 import sys
+import threading
 import time
 import tomllib
 from pathlib import Path
@@ -45,32 +47,36 @@ class _Forked:
     """One command run by the fork server (tests/cli_zygote.py), used like a Popen: its pid
     takes signals, and :meth:`communicate` waits for it and returns its stdout and stderr."""
 
-    def __init__(self, server: subprocess.Popen[str], argv: list[str], *, cwd: Path,
-                 env: dict[str, str], streams: Path):
-        self._server = server
+    def __init__(self, server: subprocess.Popen[str], replies: queue.Queue[dict[str, int]],
+                 argv: list[str], *, cwd: Path, env: dict[str, str], streams: Path):
+        self._replies = replies
         self._out, self._err = streams / "stdout.txt", streams / "stderr.txt"
-        assert server.stdin is not None and server.stdout is not None
+        assert server.stdin is not None
         server.stdin.write(json.dumps({"argv": argv, "cwd": str(cwd), "env": env,
                                        "stdout": str(self._out),
                                        "stderr": str(self._err)}) + "\n")
         server.stdin.flush()
-        self.pid = json.loads(server.stdout.readline())["pid"]
+        self.pid = replies.get(timeout=60)["pid"]
         self.returncode: int | None = None
 
     def _status(self, timeout: float | None) -> int | None:
         if self.returncode is None:
-            assert self._server.stdout is not None
-            ready, _, _ = select.select([self._server.stdout], [], [], timeout)
-            if ready:
-                self.returncode = json.loads(self._server.stdout.readline())["status"]
+            with contextlib.suppress(queue.Empty):
+                self.returncode = self._replies.get(timeout=timeout)["status"]
         return self.returncode
 
     def poll(self) -> int | None:
-        return self._status(0)
+        if self.returncode is None:
+            with contextlib.suppress(queue.Empty):
+                self.returncode = self._replies.get_nowait()["status"]
+        return self.returncode
 
     def send_signal(self, sig: int) -> None:
         if self.poll() is None:
-            os.kill(self.pid, sig)
+            # Until the server reports the status it has not reaped the child, so the pid is
+            # still this child's (a zombie at worst, which ignores the signal).
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(self.pid, sig)
 
     def kill(self) -> None:
         self.send_signal(signal.SIGKILL)
@@ -87,10 +93,20 @@ class _Zygote:
         self.server = subprocess.Popen(
             [sys.executable, str(Path(__file__).with_name("cli_zygote.py"))],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=ROOT)
+        # The server's replies, read by a thread of their own: a fast command's pid and status
+        # arrive together, and a select() on the buffered pipe would miss the second.
+        self.replies: queue.Queue[dict[str, int]] = queue.Queue()
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        assert self.server.stdout is not None
+        for line in self.server.stdout:
+            self.replies.put(json.loads(line))
 
     def run(self, argv: list[str], **kw: Any) -> _Forked:
         assert self.server.poll() is None, "the fork server died"
-        return _Forked(self.server, argv, **kw)
+        return _Forked(self.server, self.replies, argv, **kw)
 
     def close(self) -> None:
         assert self.server.stdin is not None
@@ -100,6 +116,7 @@ class _Zygote:
         except subprocess.TimeoutExpired:  # pragma: no cover
             self.server.kill()
             self.server.wait()
+        self._reader.join(timeout=30)
         assert self.server.stdout is not None
         self.server.stdout.close()
 
