@@ -351,17 +351,20 @@ class SessionRunner:
         interval = 1 + int(self._practice_rng.integers(2))
         lat = float(self.study.session.practice_latency_ms)
         row = self._trial("practice", lat, interval, -1, -1, -1)
-        row.update(reversal=False, step_ms=0.0, next_latency_ms=lat)
-        self._commit(row)
-        self._practice_done += 1
+        with _signals_held():  # the row, the counters and the header's last_trial agree
+            row.update(reversal=False, step_ms=0.0, next_latency_ms=lat)
+            self._commit(row)
+            self._practice_done += 1
 
     def _main_trial(self) -> None:
         nt = self.inter.next_trial()
         row = self._trial("main", nt.level_ms, nt.latency_interval, nt.staircase,
                           nt.staircase_trial, nt.level_index)
-        rec = self.inter.update(row["correct"])
-        row.update(reversal=rec.reversal, step_ms=rec.step_ms, next_latency_ms=rec.next_level_ms)
-        self._commit(row)
+        with _signals_held():  # a signal now waits until the staircase and the log agree
+            rec = self.inter.update(row["correct"])
+            row.update(reversal=rec.reversal, step_ms=rec.step_ms,
+                       next_latency_ms=rec.next_level_ms)
+            self._commit(row)
 
     def _commit(self, row: dict[str, Any]) -> None:
         assert self._writer is not None

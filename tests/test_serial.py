@@ -73,7 +73,10 @@ def test_stream_over_pty_delivers_every_frame_exactly(emulator):
 
 def test_stream_with_faults_recovers_intact_frames_and_counts_damage(emulator):
     emu = emulator("--protocol", "stream", "--duration", "1.5", "--flip-rate", "0.002",
-                      "--drop-rate", "0.0005", "--insert-rate", "0.0005", "--burst-every", "0.5")
+                      "--drop-rate", "0.0005", "--insert-rate", "0.0005", "--burst-every", "0.4")
+    # Bursts at 0.4, 0.8 and 1.2 s: none in the last 0.3 s, so the frames lost after the last
+    # one received are those of a random flip, drop or insert (a burst at 1.5 s, with the
+    # old period of 0.5 s, could wipe the last 3 frames and leave the bound below to chance).
     src = SerialSource(emu.path, protocol="stream", timeout_s=2.0)
     s = _read_until_disconnect(src)
     summ = emu.summary()
