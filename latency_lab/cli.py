@@ -19,16 +19,25 @@ gives it:
 * exit 1: a dependency that is not installed (:data:`DEPENDENCIES`): the line names the
   package and the command that installs it;
 * exit 130: interrupted with Ctrl-C.
+
+Python warnings raised while a command runs (numba's performance and deprecation warnings,
+numpy's, a library's) reach stderr as one line each, ``latency-lab: warning: CATEGORY:
+FIRST LINE (module)``, once per message; ``LATENCY_LAB_DEBUG=1`` shows them whole. (ffmpeg's
+and dask's output is captured where they run: :mod:`renderer_sim.video`,
+:mod:`latency_lab.sweep`.)
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import os
 import sys
 import traceback
-from collections.abc import Iterable, Sequence
+import warnings
+from collections.abc import Iterable, Iterator, Sequence
+from typing import TextIO
 
 from latency_lab._version import __version__
 from latency_lab.errors import CLIError, one_line
@@ -42,6 +51,7 @@ __all__ = [
     "exit_code",
     "main",
     "missing_dependency",
+    "one_line_warnings",
 ]
 
 PROG = "latency-lab"
@@ -93,6 +103,63 @@ def missing_dependency(exc: BaseException) -> str | None:
     root = exc.name.partition(".")[0]
     hint = DEPENDENCIES.get(root)
     return None if hint is None else f"{root} is not installed: {hint}"
+
+
+def warning_line(message: Warning | str, category: type[Warning], module: str) -> str:
+    """A warning as the one line :func:`one_line_warnings` prints (without the prefix)."""
+    lines = [ln.strip() for ln in str(message).strip().splitlines() if ln.strip()]
+    first = lines[0] if lines else ""
+    more = f" (+{len(lines) - 1} more lines; LATENCY_LAB_DEBUG=1 shows them)" \
+        if len(lines) > 1 else ""
+    return f"{category.__name__}: {first} ({module}){more}"
+
+
+@contextlib.contextmanager
+def one_line_warnings(stream: TextIO | None = None) -> Iterator[None]:
+    """Inside, each distinct Python warning is printed once as one line on ``stream``
+    (default: stderr at the time) instead of Python's two or more lines with source; the
+    warning filters in force (``-W``, ``PYTHONWARNINGS``) still decide what is shown.
+    With ``LATENCY_LAB_DEBUG`` set, warnings are shown as Python shows them."""
+    if os.environ.get("LATENCY_LAB_DEBUG"):
+        yield
+        return
+    seen: set[tuple[str, str]] = set()
+
+    def show(message: Warning | str, category: type[Warning], filename: str, lineno: int,
+             file: TextIO | None = None, line: str | None = None) -> None:
+        module = _module_of(filename)
+        text = warning_line(message, category, module)
+        key = (category.__name__, text)
+        if key in seen:
+            return
+        seen.add(key)
+        out = stream if stream is not None else sys.stderr
+        with contextlib.suppress(OSError, ValueError):  # a closed pipe loses a warning only
+            print(f"{PROG}: warning: {text}", file=out, flush=True)
+
+    with warnings.catch_warnings():
+        warnings.showwarning = show
+        yield
+
+
+def _module_of(filename: str) -> str:
+    """``.../site-packages/numba/core/typed_passes.py`` -> ``numba.core.typed_passes``."""
+    path = os.path.normpath(filename)
+    parts = path.split(os.sep)
+    for anchor in ("site-packages", "dist-packages"):
+        if anchor in parts:
+            parts = parts[len(parts) - parts[::-1].index(anchor):]
+            break
+    else:
+        for i, part in enumerate(parts):
+            if part in ("latency_lab", "tracker", "renderer_sim", "protocols", "analysis",
+                        "labio"):
+                parts = parts[i:]
+                break
+        else:
+            parts = [os.path.basename(path)]
+    name = ".".join(parts)
+    return name[:-3] if name.endswith(".py") else name
 
 
 class _Parser(argparse.ArgumentParser):
@@ -155,7 +222,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         parser = build_parser([c for c in [_command(args_in)] if c in COMMANDS])
         args = parser.parse_args(args_in)
-        return int(args.func(args) or 0)
+        with one_line_warnings():
+            return int(args.func(args) or 0)
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted", file=sys.stderr)
         return 130

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import warnings
 
 import pytest
 from helpers import one_line_error
@@ -265,3 +266,45 @@ def test_bench_out_writes_csv_and_run_time_against_error_plots(tmp_path, capsys)
     cost = [r for r in got if r["name"] == "analysis.bootstrap_cost"]
     assert float(cost[0]["ci_error_ms"]) > float(cost[-1]["ci_error_ms"])  # more samples
     assert (tmp_path / "analysis.bootstrap_cost.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_a_third_party_warning_is_one_line_on_stderr(monkeypatch, capsys):
+    # A real numba warning: parallel=True on a function with nothing to parallelise gives a
+    # NumbaPerformanceWarning of several lines, with a link, raw on stderr.
+    import numba
+    import numpy as np
+
+    import latency_lab.commands.render as render_cmd
+
+    def cmd(args):
+        with warnings.catch_warnings():
+            warnings.simplefilter("default")  # as outside pytest (which makes them errors)
+
+            @numba.njit(parallel=True)
+            def add_one(x):
+                return x + 1
+
+            add_one(1.0)  # a scalar: nothing to run in parallel
+            add_one(np.int64(2))  # the same warning again: not printed twice
+            warnings.warn("something odd\nwith detail", UserWarning, stacklevel=1)
+        print("done")
+        return 0
+
+    monkeypatch.setattr(render_cmd, "_cmd", cmd)
+    monkeypatch.delenv("LATENCY_LAB_DEBUG", raising=False)
+    assert main(["render", "plain", "--out", "x"]) == 0
+    out, err = capsys.readouterr()
+    assert out == "done\n"
+    lines = err.splitlines()
+    assert len(lines) == 2, err
+    assert lines[0].startswith("latency-lab: warning: NumbaPerformanceWarning: ")
+    assert "(numba." in lines[0] and "more lines; LATENCY_LAB_DEBUG=1 shows them" in lines[0]
+    assert lines[1] == ("latency-lab: warning: UserWarning: something odd (test_cli) "
+                        "(+1 more lines; LATENCY_LAB_DEBUG=1 shows them)")
+    # With LATENCY_LAB_DEBUG, warnings are left to Python's own display.
+    monkeypatch.setenv("LATENCY_LAB_DEBUG", "1")
+    shown = []
+    monkeypatch.setattr(render_cmd, "_cmd", lambda args: shown.append(warnings.showwarning))
+    before = warnings.showwarning
+    assert main(["render", "plain", "--out", "x"]) == 0
+    assert shown == [before]

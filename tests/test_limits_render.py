@@ -192,3 +192,69 @@ def test_the_lightfield_refusal_in_a_real_process(tmp_path):
     lines = r.stderr.splitlines()
     assert len(lines) == 1 and "13.7 GiB" in lines[0] and "--max-memory-gb" in lines[0]
     assert list(tmp_path.iterdir()) == []
+
+
+def test_the_triangle_limit_is_an_option_that_reaches_scenes_and_tessellation(tmp_path, capsys):
+    scene = tmp_path / "ball.toml"
+    scene.write_text('name = "ball"\n[[objects]]\nmesh = "sphere"\n'
+                     'params = { radius = 0.03, segments = 32, rings = 16 }\n')  # 1024
+    out = tmp_path / "o"
+    line = one_line_error(capsys, 2, ["render", str(scene), "--out", str(out), "--modules", "0",
+                                      "--max-triangles", "1000"],
+                          "ball.toml: objects[0].params: a sphere of 32 segments x 16 rings",
+                          "over the limit of 1000", "raise the limit with --max-triangles "
+                          "(the default is 8000000)")
+    assert line.startswith("latency-lab: error: render: ")
+    assert not out.exists()
+    # Tessellation is refused from the estimate, before any splitting, and names the option.
+    t0 = time.perf_counter()
+    one_line_error(capsys, 2, ["render", "plain", "--out", str(out), "--modules", "0",
+                               "--tessellation", "1e-5"],
+                   "tessellating to 1e-05 m would make more than 8000000 triangles (at least",
+                   "--max-triangles")
+    assert time.perf_counter() - t0 < 10  # it split for 39 s before it was refused
+    for bad in ("0", "-5"):
+        one_line_error(capsys, 2, ["render", "plain", "--out", str(out), "--max-triangles",
+                                   bad], "--max-triangles must be an integer >= 1")
+    assert not out.exists()
+    # Raised, the same scene renders.
+    assert main(["render", str(scene), "--out", str(out), "--modules", "0",
+                 "--max-triangles", "2000"]) == 0
+    assert (out / "module_000.png").exists()
+
+
+def test_a_huge_synthetic_camera_is_refused_before_any_array(tmp_path, capsys):
+    out = tmp_path / "o"
+    t0 = time.perf_counter()
+    one_line_error(capsys, 2, ["render", "plain", "--out", str(out), "--camera",
+                               "synthetic:100000x100000"],
+                   "render: the camera feed 'synthetic:100000x100000' needs about 1.46 TiB",
+                   "over the limit of 4 GiB", "--max-memory-gb")
+    assert time.perf_counter() - t0 < 5
+    # Little memory, but wider than this OpenGL's largest texture: refused before a module.
+    one_line_error(capsys, 2, ["render", "museum-case", "--out", str(out), "--camera",
+                               "synthetic:20000x8"],
+                   "render: the camera feed 'synthetic:20000x8': a frame of 20000x8 exceeds "
+                   "this OpenGL's largest framebuffer")
+    assert not out.exists()
+
+
+def test_open_camera_checks_a_synthetic_feeds_memory():
+    from renderer_sim.mixed_reality.camera import SyntheticCamera, open_camera
+
+    with pytest.raises(ResourceLimitError, match=r"needs about 4.69 MiB of memory"):
+        open_camera("synthetic:256x120", max_bytes=2**20)
+    cam = open_camera("synthetic:256x120", max_bytes=8 * 2**20)
+    assert (cam.width, cam.height) == (256, 120)
+    assert open_camera("synthetic:64x64", max_bytes=None).width == 64
+    # The estimate covers what a frame really allocates (tracemalloc sees numpy's buffers).
+    import tracemalloc
+
+    tracemalloc.start()
+    try:
+        c = SyntheticCamera(400, 300)
+        c.frame(1.0)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak <= 400 * 300 * SyntheticCamera.BYTES_PER_PIXEL

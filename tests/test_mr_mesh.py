@@ -90,6 +90,40 @@ def test_tessellation_of_any_triangle(coords, max_edge):
     np.testing.assert_allclose(t.uvs, w.T, atol=1e-9)
 
 
+@given(st.sampled_from(["sphere", "box", "torus", "plane"]), st.floats(0.05, 0.6),
+       st.sampled_from([None, 1e-9, 1e-3, 0.05]), st.integers(-100, 100))
+def test_the_tessellation_estimate_is_a_lower_bound(kind, max_edge, flat_tol, tilt_cdeg):
+    # The estimate that refuses a tessellation at once must never refuse one that fits:
+    # it is a lower bound on the triangles made, with and without flat edges kept whole.
+    from renderer_sim.mixed_reality.mesh import _min_triangles
+
+    m = {"sphere": lambda: sphere(0.4, 12, 6), "box": lambda: box((0.7, 0.3, 0.5)),
+         "torus": lambda: make_primitive("torus", major=0.4, minor=0.1, segments=12,
+                                         tubes=6),
+         "plane": lambda: plane(1.0, 0.8)}[kind]()
+    tilt = tilt_cdeg / 100  # radians
+    c, s_ = math.cos(tilt), math.sin(tilt)  # tilt about x, so that faces span depth
+    rot = np.array([[1, 0, 0], [0, c, -s_], [0, s_, c]])
+    m = Mesh(m.positions @ rot.T, m.normals @ rot.T, m.uvs, m.faces)
+    bound = _min_triangles(m.positions[m.faces], max_edge, flat_tol or 0.0)
+    made = tessellate(m, max_edge, flat_tol=flat_tol).n_faces
+    assert bound <= made
+    if flat_tol is None:
+        assert bound >= made / 8  # and not a useless one
+
+
+def test_a_tessellation_far_over_the_limit_is_refused_at_once_with_flat_edges_too():
+    import time
+
+    from renderer_sim.mixed_reality.limits import ResourceLimitError
+
+    m = box((1.0, 1.0, 1.0))  # its sides span depth: flat_tol does not save them
+    t0 = time.perf_counter()
+    with pytest.raises(ResourceLimitError, match=r"more than 8000000 triangles \(at least"):
+        tessellate(m, 1e-4, flat_tol=1e-9)
+    assert time.perf_counter() - t0 < 2.0  # it split for 39 s before it was refused
+
+
 def test_tessellation_leaves_small_triangles_alone_and_checks_its_argument():
     s = sphere(0.5, 24, 12)
     assert tessellate(s, 10.0).n_faces == s.n_faces
@@ -102,13 +136,37 @@ def test_tessellation_leaves_small_triangles_alone_and_checks_its_argument():
         tessellate(plane(100.0, 100.0), 1e-3)  # refused from the estimate, at once
 
 
-def test_tessellation_stops_at_the_limit_where_the_estimate_was_not_enough(monkeypatch):
-    import renderer_sim.mixed_reality.mesh as mesh_module
+def test_tessellation_stops_at_the_limit_where_the_estimate_was_not_enough():
+    from renderer_sim.mixed_reality.limits import ResourceLimitError, max_triangles
 
     s = sphere(0.5, 24, 12)  # area ~3.1 m^2: at least ~725 triangles of edge 0.1 m
-    monkeypatch.setattr(mesh_module, "MAX_TRIANGLES", 1000)
-    with pytest.raises(ValueError, match=r"more than 1000 triangles; use a longer"):
+    with max_triangles(1000), pytest.raises(ResourceLimitError,
+                                            match=r"more than 1000 triangles; use a longer"):
         tessellate(s, 0.1)
+    assert tessellate(s, 0.1).faces.shape[0] > 1000  # the default limit is back after the block
+
+
+def test_the_triangle_limit_can_be_raised_and_nests():
+    from renderer_sim.mixed_reality.limits import (
+        MAX_TRIANGLES,
+        ResourceLimitError,
+        max_triangles,
+        triangle_limit,
+    )
+
+    assert triangle_limit() == MAX_TRIANGLES
+    with pytest.raises(ResourceLimitError, match="over the limit of 8000000"):
+        sphere(1.0, 4000, 1001)  # 8.008e6 triangles, refused before any array is made
+    with max_triangles(9_000_000):
+        assert triangle_limit() == 9_000_000
+        with max_triangles(10), pytest.raises(ResourceLimitError, match="over the limit of 10"):
+            sphere(1.0, 3, 2)  # 12 triangles
+        assert triangle_limit() == 9_000_000
+    assert triangle_limit() == MAX_TRIANGLES
+    for bad in (0, -1, 1.5, True):
+        with pytest.raises(ValueError, match="triangle limit must be an integer"), \
+                max_triangles(bad):  # type: ignore[arg-type]
+            pass
 
 
 def test_tangents_are_unit_orthogonal_and_follow_u():

@@ -29,9 +29,11 @@ from renderer_sim.mixed_reality.camera import open_camera
 from renderer_sim.mixed_reality.colour import psnr
 from renderer_sim.mixed_reality.hpo import HPODisplay
 from renderer_sim.mixed_reality.limits import (
+    MAX_TRIANGLES,
     ResourceLimitError,
     check_bytes,
     lightfield_bytes,
+    max_triangles,
     view_framebuffer_bytes,
 )
 from renderer_sim.mixed_reality.outputs import (
@@ -91,6 +93,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="refuse a render whose images, light field and framebuffers are "
                         f"estimated to need more memory than this (default "
                         f"{DEFAULT_MAX_MEMORY_GB:g})")
+    p.add_argument("--max-triangles", type=int, default=MAX_TRIANGLES, metavar="N",
+                   help="refuse a scene whose meshes, built or tessellated, would have more "
+                        f"triangles than this (default {MAX_TRIANGLES})")
     p.set_defaults(func=_cmd)
 
 
@@ -134,8 +139,10 @@ def _limit_hint() -> Iterator[None]:
     try:
         yield
     except ResourceLimitError as e:
-        remedy = ("; raise the limit with --max-memory-gb (the default is "
-                  f"{DEFAULT_MAX_MEMORY_GB:g})") if e.unit == "bytes" else ""
+        remedy = {"bytes": f"; raise the limit with --max-memory-gb (the default is "
+                           f"{DEFAULT_MAX_MEMORY_GB:g})",
+                  "triangles": f"; or raise the limit with --max-triangles (the default is "
+                               f"{MAX_TRIANGLES})"}.get(e.unit, "")
         raise CLIError(f"render: {e}{remedy}") from None
 
 
@@ -181,6 +188,16 @@ def _cmd(args: argparse.Namespace) -> int:
         return 0
     if not args.scene or not args.out:
         raise CLIError("render: give a SCENE and --out DIR (or --list-scenes)")
+    if args.max_triangles < 1:
+        raise CLIError(f"render: --max-triangles must be an integer >= 1, "
+                       f"got {args.max_triangles}")
+    # Every mesh is built and tessellated within the limit; any estimate over a limit is a
+    # one-line error that names the option raising it.
+    with _limit_hint(), max_triangles(args.max_triangles):
+        return _render(args)
+
+
+def _render(args: argparse.Namespace) -> int:
     display = get_display(args.display)
     modules = parse_modules(args.modules, display.n_modules)
     with user_path(args.scene):
@@ -212,7 +229,7 @@ def _cmd(args: argparse.Namespace) -> int:
     camera = None
     if args.camera:
         with user_path(args.camera):  # video:PATH
-            camera = open_camera(args.camera)
+            camera = open_camera(args.camera, max_bytes=max_bytes)
     calibration = None
     if args.calibration == "synthetic":
         calibration = Calibration.synthetic(display)

@@ -60,6 +60,7 @@ from renderer_sim._errors import (
 )
 from renderer_sim._optional import VIDEO_HINT
 from renderer_sim.mixed_reality._sampling import bilinear
+from renderer_sim.mixed_reality.limits import DEFAULT_MAX_BYTES, check_bytes
 from renderer_sim.video import read_video_frames
 
 __all__ = ["CAMERA_GLSL", "CameraFeed", "SyntheticCamera", "VideoCamera", "WebcamCamera",
@@ -142,6 +143,10 @@ class SyntheticCamera(CameraFeed):
     """
 
     PERIOD_S = 4.0
+    #: Peak bytes per pixel while the feed is made and a frame drawn: the float64 background
+    #: (24) and pixel centres (16) that are kept, and the temporaries (128 in all, measured
+    #: with tracemalloc in the tests), with a margin.
+    BYTES_PER_PIXEL = 160
 
     def __init__(self, width: int = 320, height: int = 240):
         for n, v in (("width", width), ("height", height)):
@@ -400,14 +405,19 @@ class WebcamCamera(CameraFeed):
             cap.release()
 
 
-def open_camera(spec: str) -> CameraFeed:
+def open_camera(spec: str, *, max_bytes: float | None = DEFAULT_MAX_BYTES) -> CameraFeed:
     """A camera feed from a spec: ``"synthetic"``, ``"synthetic:WxH"``, ``"video:PATH"``,
     ``"webcam"`` or ``"webcam:N"``.
+
+    A synthetic feed's memory (:attr:`SyntheticCamera.BYTES_PER_PIXEL` per pixel) is checked
+    against ``max_bytes`` (None: no limit) before any array is made.
 
     Raises
     ------
     ValueError
         If ``spec`` is none of those (the message lists them), or the feed's own errors.
+    ResourceLimitError
+        If a synthetic feed of that size would need more than ``max_bytes``.
     """
     if not isinstance(spec, str):
         raise RendererInputError(f"bad camera spec {spec!r}: expected one of {_SPECS}")
@@ -419,7 +429,10 @@ def open_camera(spec: str) -> CameraFeed:
         if m is None or int(m.group(1)) < 8 or int(m.group(2)) < 8:
             raise RendererInputError(f"bad camera spec {spec!r}: the size must be WxH, both >= 8; "
                                      f"expected one of {_SPECS}")
-        return SyntheticCamera(int(m.group(1)), int(m.group(2)))
+        w, h = int(m.group(1)), int(m.group(2))
+        check_bytes(f"the camera feed {spec!r}",
+                    {"camera frames": w * h * SyntheticCamera.BYTES_PER_PIXEL}, max_bytes)
+        return SyntheticCamera(w, h)
     if kind == "video" and arg:
         return VideoCamera(arg)
     if kind == "webcam" and not sep:

@@ -10,21 +10,48 @@ an application lets its user raise it (``latency-lab render --max-memory-gb``).
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import math
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from typing import Any
 
 from renderer_sim._errors import RendererInputError
 
 __all__ = ["DEFAULT_MAX_BYTES", "MAX_TRIANGLES", "ResourceLimitError", "check_bytes",
            "check_gl_size", "check_triangles", "format_bytes", "gl_max_size",
-           "lightfield_bytes", "view_framebuffer_bytes"]
+           "lightfield_bytes", "max_triangles", "triangle_limit", "view_framebuffer_bytes"]
 
 #: The memory a render may plan to use unless told otherwise: 4 GiB.
 DEFAULT_MAX_BYTES = 4 * 2**30
 
-#: The most triangles a mesh may have, built or tessellated (as :mod:`.mesh` enforces).
+#: The most triangles a mesh may have, built or tessellated (as :mod:`.mesh` enforces),
+#: unless :func:`max_triangles` raises it.
 MAX_TRIANGLES = 8_000_000
+
+_TRIANGLE_LIMIT: contextvars.ContextVar[int | None] = contextvars.ContextVar(
+    "latency_lab_triangle_limit", default=None)
+
+
+def triangle_limit() -> int:
+    """The triangle limit in force: :data:`MAX_TRIANGLES`, or what :func:`max_triangles`
+    set for the current context."""
+    n = _TRIANGLE_LIMIT.get()
+    return MAX_TRIANGLES if n is None else n
+
+
+@contextlib.contextmanager
+def max_triangles(limit: int) -> Iterator[None]:
+    """Within the block, meshes built or tessellated may have up to ``limit`` triangles
+    (``latency-lab render --max-triangles``); the limit of the enclosing context returns
+    after it. Context-local, so threads and tasks keep their own."""
+    if isinstance(limit, bool) or not isinstance(limit, int) or limit < 1:
+        raise RendererInputError(f"the triangle limit must be an integer >= 1, got {limit!r}")
+    token = _TRIANGLE_LIMIT.set(int(limit))
+    try:
+        yield
+    finally:
+        _TRIANGLE_LIMIT.reset(token)
 
 
 class ResourceLimitError(RendererInputError):
@@ -95,9 +122,11 @@ def check_gl_size(what: str, width: int, height: int, info: Mapping[str, Any]) -
             f"{limit}x{limit}", estimate=max(width, height), limit=limit, unit="pixels")
 
 
-def check_triangles(what: str, count: float, remedy: str,
-                    limit: int = MAX_TRIANGLES) -> None:
-    """:class:`ResourceLimitError` if ``count`` triangles exceed ``limit``."""
+def check_triangles(what: str, count: float, remedy: str, limit: int | None = None) -> None:
+    """:class:`ResourceLimitError` if ``count`` triangles exceed ``limit`` (default: the
+    limit in force, :func:`triangle_limit`)."""
+    if limit is None:
+        limit = triangle_limit()
     if count > limit or not math.isfinite(count):
         raise ResourceLimitError(
             f"{what} would have {count:.3g} triangles, over the limit of {limit}; {remedy}",

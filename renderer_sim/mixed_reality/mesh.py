@@ -30,7 +30,11 @@ from renderer_sim._errors import (
     RendererFileNotFoundError,
     RendererInputError,
 )
-from renderer_sim.mixed_reality.limits import MAX_TRIANGLES, check_triangles
+from renderer_sim.mixed_reality.limits import (
+    ResourceLimitError,
+    check_triangles,
+    triangle_limit,
+)
 
 if TYPE_CHECKING:
     import trimesh
@@ -38,7 +42,7 @@ if TYPE_CHECKING:
 __all__ = ["PRIMITIVES", "Mesh", "box", "cylinder", "load_mesh_file", "make_primitive", "plane",
            "sphere", "tessellate", "torus"]
 
-# MAX_TRIANGLES (the most triangles a mesh may have) lives in .limits; importable from here.
+# The triangle limit (MAX_TRIANGLES by default, max_triangles() to raise it) is in .limits.
 
 
 @dataclass(frozen=True, eq=False)
@@ -373,18 +377,13 @@ def tessellate(mesh: Mesh, max_edge: float | None, *, flat_tol: float | None = N
     if not (math.isfinite(max_edge) and max_edge > 0):
         raise RendererInputError(f"the maximum edge length must be > 0, got {max_edge!r}")
     p, n, uv, f = mesh.positions, mesh.normals, mesh.uvs, mesh.faces
-    if flat_tol is None:
-        # An estimate first, so that an impossible request fails at once rather than after
-        # minutes of splitting: a triangle with no edge over max_edge has at most the area of
-        # the equilateral one, so the result has at least area / that many triangles.
-        c = p[f]
-        area = 0.5 * float(np.linalg.norm(np.cross(c[:, 1] - c[:, 0], c[:, 2] - c[:, 0]),
-                                          axis=1).sum())
-        at_least = area / (math.sqrt(3) / 4 * max_edge**2)
-        if at_least > MAX_TRIANGLES:
-            raise RendererInputError(
-                f"tessellating to {max_edge} m would make more than {MAX_TRIANGLES} triangles "
-                f"(at least {at_least:.3g}); use a longer maximum edge")
+    limit = triangle_limit()
+    at_least = _min_triangles(p[f], max_edge, flat_tol or 0.0)
+    if at_least > limit:  # at once, rather than after minutes of splitting
+        raise ResourceLimitError(
+            f"tessellating to {max_edge} m would make more than {limit} triangles "
+            f"(at least {at_least:.3g}); use a longer maximum edge",
+            estimate=at_least, limit=limit, unit="triangles")
     for _ in range(200):
         corners = p[f]
         length = np.linalg.norm(corners - np.roll(corners, -1, axis=1), axis=2)  # (F, 3)
@@ -410,10 +409,33 @@ def tessellate(mesh: Mesh, max_edge: float | None, *, flat_tol: float | None = N
         uv = np.concatenate([uv, 0.5 * (uv[a] + uv[b])])
         mid = new_id[inv].reshape(-1, 3)  # (F, 3): midpoint of edge k, or -1
         f = _split_faces(f, mid)
-        if f.shape[0] > MAX_TRIANGLES:
-            raise RendererInputError(f"tessellating to {max_edge} m would make more than "
-                                     f"{MAX_TRIANGLES} triangles; use a longer maximum edge")
+        if f.shape[0] > limit:
+            raise ResourceLimitError(f"tessellating to {max_edge} m would make more than "
+                                     f"{limit} triangles; use a longer maximum edge",
+                                     estimate=f.shape[0], limit=limit, unit="triangles")
     return Mesh(p, n, uv, f)
+
+
+def _min_triangles(corners: np.ndarray, max_edge: float, flat_tol: float) -> float:
+    """A lower bound on the triangles that :func:`tessellate` makes of ``corners`` (F, 3, 3).
+
+    A triangle left whole has every edge at most ``max_edge`` (so its area is at most the
+    equilateral one's, sqrt(3)/4 max_edge^2), or spans at most ``flat_tol`` in z. z changes
+    across a face's plane at the rate g = sqrt(1 - n_z^2), so a flat piece lies in a strip
+    ``flat_tol / g`` wide, and its area is at most ``flat_tol / g * D / 2`` for the face's
+    longest edge D. Each face makes at least its area over the larger of the two, and 1.
+    """
+    e1, e2 = corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]
+    cross = np.cross(e1, e2)
+    twice_area = np.linalg.norm(cross, axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        nz = np.where(twice_area > 0, cross[:, 2] / twice_area, 1.0)
+        g = np.sqrt(np.clip(1.0 - nz * nz, 0.0, 1.0))
+        d = np.linalg.norm(corners - np.roll(corners, -1, axis=1), axis=2).max(axis=1)
+        flat_area = np.where(g > 0, flat_tol * d / (2.0 * g), np.inf)
+        piece = np.maximum(math.sqrt(3) / 4 * max_edge**2, flat_area)
+        n = np.where(np.isfinite(piece), 0.5 * twice_area / piece, 1.0)
+    return float(np.maximum(n, 1.0).sum())
 
 
 def _touches_depth(p: np.ndarray, f: np.ndarray, corners: np.ndarray,

@@ -245,6 +245,9 @@ class Renderer:
             self._own_feed = True
         elif not self.use_camera:
             self._feed = None
+        if self._feed is not None:  # before the long steps; a video's frames are checked again
+            check_gl_size(f"the camera feed {self._feed.name!r}: a frame", self._feed.width,
+                          self._feed.height, ctx.info)
         # Shadow maps; without the variants every light gets them.
         self.shadows = ShadowMaps(ctx, sc.lights, [self.use_shadows and (lt.shadows or all_on)
                                                    for lt in sc.lights], self.lo, self.hi)
@@ -433,6 +436,7 @@ class Renderer:
         img = np.ascontiguousarray(self._feed.frame(t_s), dtype=np.uint8)
         h, w = img.shape[:2]
         if self.camera_tex is None or self.camera_tex.size != (w, h):
+            check_gl_size(f"the camera feed {self._feed.name!r}: a frame", w, h, self.ctx.info)
             if self.camera_tex is not None:
                 self.camera_tex.release()
             self.camera_tex = self.ctx.texture((w, h), 3)

@@ -74,6 +74,7 @@ from renderer_sim._errors import RendererFileNotFoundError, RendererInputError
 from renderer_sim.images import read_png
 from renderer_sim.mixed_reality.environment import PROBES
 from renderer_sim.mixed_reality.hpo import HPODisplay
+from renderer_sim.mixed_reality.limits import ResourceLimitError
 from renderer_sim.mixed_reality.mesh import PRIMITIVES, Mesh, load_mesh_file, make_primitive
 
 __all__ = ["BUILTIN_SCENES", "NORMAL_MAPS", "CameraSpec", "Environment", "Light", "MRScene",
@@ -427,6 +428,9 @@ def parse_scene(data: dict, *, source: str = "<scene>", base_dir: str = ".") -> 
         if mesh_spec in PRIMITIVES:
             try:
                 mesh = make_primitive(mesh_spec, **params)
+            except ResourceLimitError as e:  # keeps its type: an application names its option
+                raise ResourceLimitError(f"{source}: {where}.params: {e}", estimate=e.estimate,
+                                         limit=e.limit, unit=e.unit) from None
             except (TypeError, ValueError) as e:
                 raise c.err(f"{where}.params", str(e)) from None
         else:
