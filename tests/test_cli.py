@@ -308,3 +308,18 @@ def test_a_third_party_warning_is_one_line_on_stderr(monkeypatch, capsys):
     before = warnings.showwarning
     assert main(["render", "plain", "--out", "x"]) == 0
     assert shown == [before]
+
+
+def test_bench_only_takes_a_group_of_benchmarks():
+    from latency_lab.commands.bench import BENCHMARKS, select_benchmarks
+
+    assert select_benchmarks(None) == list(BENCHMARKS)
+    tracker = select_benchmarks(["tracker"])
+    assert tracker == [b for b in BENCHMARKS if b.startswith("tracker.")] and len(tracker) >= 4
+    # A full name, then its group: each once, in the order named.
+    assert select_benchmarks(["tracker.hci_parse", "tracker"])[0] == "tracker.hci_parse"
+    assert len(select_benchmarks(["tracker.hci_parse", "tracker"])) == len(tracker)
+    assert select_benchmarks(["renderer"]) == ["renderer"]
+    from latency_lab.errors import CLIError
+    with pytest.raises(CLIError, match=r"unknown benchmark 'track'.*or a group: .*tracker"):
+        select_benchmarks(["track"])  # a prefix that is not a whole group name

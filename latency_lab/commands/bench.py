@@ -57,7 +57,8 @@ from latency_lab.bench import tracker as bench_tracker
 from latency_lab.errors import CLIError, user_path
 from latency_lab.outdir import OutputFolder, add_force_argument, command_arguments
 
-__all__ = ["BENCHMARKS", "PLOTS", "add_arguments", "run_benchmarks", "write_results"]
+__all__ = ["BENCHMARKS", "PLOTS", "add_arguments", "run_benchmarks", "select_benchmarks",
+           "write_results"]
 
 Row = dict[str, Any]
 #: A benchmark: ``f(quick=..., repeat=...)`` returns its rows.
@@ -68,7 +69,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.description = ("Run benchmarks; figures are medians of repeats, with their baselines "
                      "from the same run.")
     p.add_argument("--only", action="append", metavar="NAME",
-                   help=f"run only this benchmark (repeatable): {', '.join(BENCHMARKS)}")
+                   help=f"run only this benchmark, or a group such as 'live' (every live.*; "
+                        f"repeatable): {', '.join(BENCHMARKS)}")
     p.add_argument("--quick", action="store_true", help="smaller sizes, for a fast look")
     p.add_argument("--repeat", type=int, default=5, help="repeats per timing (default 5)")
     p.add_argument("--json", action="store_true",
@@ -81,12 +83,25 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.set_defaults(func=_cmd)
 
 
+def select_benchmarks(only: list[str] | None) -> list[str]:
+    """The benchmarks ``--only`` names, in order: a full name, or a group (``live`` is every
+    ``live.*``); None is all of them. :class:`CLIError` for a name that matches none."""
+    if not only:
+        return list(BENCHMARKS)
+    out: list[str] = []
+    for name in only:
+        match = [name] if name in BENCHMARKS else [b for b in BENCHMARKS
+                                                     if b.startswith(name + ".")]
+        if not match:
+            groups = sorted({b.partition(".")[0] for b in BENCHMARKS if "." in b})
+            raise CLIError(f"bench: unknown benchmark {name!r}; choose from "
+                           f"{', '.join(BENCHMARKS)} (or a group: {', '.join(groups)})")
+        out.extend(m for m in match if m not in out)
+    return out
+
+
 def _cmd(args: argparse.Namespace) -> int:
-    names = args.only or list(BENCHMARKS)
-    unknown = [n for n in names if n not in BENCHMARKS]
-    if unknown:
-        raise CLIError(f"bench: unknown benchmark {unknown[0]!r}; choose from "
-                       f"{', '.join(BENCHMARKS)}")
+    names = select_benchmarks(args.only)
     if args.repeat < 1:
         raise CLIError("bench: --repeat must be >= 1")
     # --out is checked before the benchmarks run
