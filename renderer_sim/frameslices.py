@@ -215,7 +215,7 @@ class SliceScheduler:
         self.quantile = float(quantile)
         self._draws: deque[int] = deque(maxlen=_check_int("history", history, 1))
         self._initial = _check_int("initial_draw_ns", initial_draw_ns, 0)
-        self._clock = clock if clock is not None else raster._now
+        self._clock = clock if clock is not None else (lambda: raster._now(None))
         self.bounds = slice_bounds(raster.mode.v_active, present.slices)
         self._estimate = self._initial
         self._last: int | None = None  # global index frame * N + slice of the last plan
@@ -398,8 +398,9 @@ class VirtualRaster:
 
     def frame_at(self, t_ns: int) -> int:
         """The frame whose scan (visible lines and blank) contains ``t_ns``."""
-        m = self.mode if self._change is None or t_ns < self._change[2] else self._change[1]
-        base, tb = (0, self.t0_ns) if m is self.mode else (self._change[0], self._change[2])
+        m, base, tb = self.mode, 0, self.t0_ns
+        if self._change is not None and t_ns >= self._change[2]:
+            base, m, tb = self._change
         f = base + int(m.ns_to_ticks(int(t_ns) - tb)) // m.frame_ticks
         while self.frame_start_ns(f + 1) <= t_ns:
             f += 1
@@ -498,7 +499,7 @@ def simulate(raster: VirtualRaster, present: PresentMode | str, *, frames: int,
     rep = _check_int("report_delay_ns", report_delay_ns, 0)
     rng = np.random.default_rng(seed)
     draw: Callable[[], int] = ((lambda: int(draw_ns)) if isinstance(draw_ns, int | np.integer)
-                               else (lambda: int(draw_ns(rng))))  # type: ignore[operator]
+                               else (lambda: int(draw_ns(rng))))
     now = raster.event_ns(warm) + rep
     clk = RasterClock(raster.mode, clock=lambda: now, stamp_line=raster.stamp_line,
                       **(clock_kw or {}))
@@ -546,8 +547,8 @@ def simulate(raster: VirtualRaster, present: PresentMode | str, *, frames: int,
         v, q = vis_a[sel], pose_a[sel]
         order = np.argsort(v, kind="stable")
         v, q = v[order], q[order]
-        ff, yy = np.meshgrid(fr, np.arange(a, b, dtype=np.int64), indexing="ij")
-        ff, yy = ff.ravel(), yy.ravel()
+        f2, y2 = np.meshgrid(fr, np.arange(a, b, dtype=np.int64), indexing="ij")
+        ff, yy = f2.ravel(), y2.ravel()
         t = raster.lines_ns(ff, yy)
         i = np.searchsorted(v, t, side="right") - 1
         ok = i >= 0

@@ -186,3 +186,21 @@ def test_records_as_frame_timings():
     assert timings[0].lag_ns == (plan.photon_first_ns + plan.photon_last_ns) // 2 - plan.start_ns
     with pytest.raises(RendererInputError, match="before it starts"):
         sch.record(skip_to, 10, 5)
+
+
+def test_bench_rows(monkeypatch):
+    from latency_lab.bench import live_slices
+
+    monkeypatch.setattr(live_slices, "RATES", (60, 240))
+    monkeypatch.setattr(live_slices, "SLICES", (1, 16))
+    # the kernel timing is measured for real by the row; a fixed figure keeps the test fast
+    monkeypatch.setattr(live_slices, "slice_draw_ns", lambda lines, repeat: 2_000 * lines)
+    rows = live_slices.bench_frameslices(quick=True, repeat=1)
+    assert [(r["refresh_hz"], r["slices"], r["present"]) for r in rows] == [
+        (60, 1, "vsync"), (60, 16, "frameslices:16"), (240, 1, "vsync"),
+        (240, 16, "frameslices:16")]
+    for r in rows:
+        assert {"mean_ms", "p95_ms", "missed_slices", "draw_ms", "overhead_ms"} <= set(r)
+        assert r["mean_ms"] > 0 and r["draw_ms"] > 0
+    assert "goal_met" in rows[0] and "goal_met" in rows[3] and "goal_met" not in rows[1]
+    assert rows[0]["goal_met"] is (rows[0]["mean_ms"] >= 8.0)
