@@ -27,6 +27,18 @@ Benchmarks (:data:`BENCHMARKS`; each module documents its rows)
 ``mixed_reality.*``
     ``mixed_reality.tessellation``, ``.features``, ``.large`` and ``.skips``: the
     mixed-reality renderer's speed and accuracy (:mod:`latency_lab.bench.mixed_reality`).
+``live.cpu_loaded``
+    The numba kernel's real-time factor idle and with one busy core, before and after issue
+    13's schedule, in the same run (:mod:`latency_lab.bench.live_cpu`).
+``live.gl_kernel``
+    The GLSL pixel kernel on this GL: ``bitexact_vs_numpy``, ``ms_per_frame_mono`` and
+    ``ms_per_frame_stereo`` (640x480; goal <= 4 ms on llvmpipe), ``gl_renderer``
+    (:mod:`latency_lab.bench.live_gl`).
+``live.frameslices``
+    Beam-raced frameslices on the virtual raster at 60, 144 and 240 Hz with N = 1 (vsync),
+    4, 8, 16, 32: ``mean_ms`` and ``p95_ms`` motion to photon beyond the tracker's delay,
+    ``missed_slices`` (goal <= 2 ms at 240 Hz/16 against >= 8 ms vsync at 60 Hz)
+    (:mod:`latency_lab.bench.live_slices`).
 ``fuzz.trace``, ``fuzz.trial_log``, ``fuzz.study``, ``fuzz.scene``
     The file readers under atheris for a fixed budget: executions, crashes, seconds
     (:mod:`latency_lab.bench.fuzz`).
@@ -50,6 +62,9 @@ from matplotlib.figure import Figure
 from latency_lab._version import __version__
 from latency_lab.bench import analysis as bench_analysis
 from latency_lab.bench import fuzz as bench_fuzz
+from latency_lab.bench import live_cpu as bench_live_cpu
+from latency_lab.bench import live_gl as bench_live_gl
+from latency_lab.bench import live_slices as bench_live_slices
 from latency_lab.bench import mixed_reality as bench_mr
 from latency_lab.bench import protocols as bench_protocols
 from latency_lab.bench import renderer as bench_renderer
@@ -229,10 +244,13 @@ BENCHMARKS: dict[str, Benchmark] = {
     "tracker.hci_parse": bench_tracker.bench_hci_parse,
     "tracker.pty_stream": bench_tracker.bench_pty_stream,
     "tracker.pty_idle": bench_tracker.bench_pty_idle,
+    "live.cpu_loaded": bench_live_cpu.bench_cpu_loaded,
     "mixed_reality.tessellation": _at_most(3, bench_mr.bench_tessellation),
     "mixed_reality.features": _at_most(3, bench_mr.bench_features),
     "mixed_reality.large": _at_most(3, bench_mr.bench_large),
     "mixed_reality.skips": _at_most(3, bench_mr.bench_skips),
+    "live.gl_kernel": bench_live_gl.bench_gl_kernel,
+    "live.frameslices": bench_live_slices.bench_frameslices,
     # Fuzzing of the file readers, 60 s each (5 s --quick; LATENCY_LAB_FUZZ_SECONDS).
     **{f"fuzz.{t}": bench_fuzz.bench_rows(t) for t in bench_fuzz.HARNESSES},
 }
