@@ -67,6 +67,7 @@ COMMANDS: dict[str, str] = {
     "simulate": "run a simulated study into a data directory",
     "render": "render a mixed-reality scene for an HPO light-field display",
     "tracker": "tracker devices and traces: emulate, record, inspect",
+    "calibrate": "measure the display's latency with a photodiode sensor",
 }
 
 #: The errors the CLI expects, as ``module:class``, with their exit codes; the first that

@@ -10,7 +10,10 @@ The data flow is ``source -> Samples (t_ns, counts) -> Rig.eyes_from_counts -> D
 * :class:`DelayLine` injects latency, exactly, in integer nanoseconds;
 * :mod:`tracker.hci` and :mod:`tracker.stream` are the two serial framings (pure: bytes in,
   frames out); :mod:`tracker.emulator` plays a device speaking either;
-* :mod:`tracker.trace` reads and writes the versioned trace-file format.
+* :mod:`tracker.trace` reads and writes the versioned trace-file format;
+* :mod:`tracker.photodiode` is the light-sensor board's framing, read by
+  :class:`PhotodiodeSource`; :mod:`tracker.photodiode_pairing` pairs flashes with its
+  crossings (pure), :mod:`tracker.photodiode_emulator` plays a board watching the X screen.
 
 Every error the package raises on purpose is a :class:`TrackerError`; one about the caller's
 input is also the builtin a caller expects (``ValueError``, ``FileNotFoundError``, ...).
@@ -31,6 +34,16 @@ from tracker.arm import MICROSCRIBE_3DX, ArmModel, HeadMount, Rig
 from tracker.delay import Delayed, DelayLine
 from tracker.framing import Frames, ParseStats
 from tracker.motion import MOTION_MODELS, MinJerk, Motion, RandomSway, Still, Sway
+from tracker.photodiode import PhotodiodeParser, SensorFrames, encode_sensor_frame
+from tracker.photodiode_pairing import (
+    BoardClock,
+    Pairing,
+    fit_board_clock,
+    load_photodiode_result,
+    pair_flashes,
+    photodiode_result,
+)
+from tracker.photodiode_source import PhotodiodeSource, SensorEvents
 from tracker.samples import Samples
 from tracker.sources import (
     ReplaySource,
@@ -46,6 +59,7 @@ __all__ = [
     "MICROSCRIBE_3DX",
     "MOTION_MODELS",
     "ArmModel",
+    "BoardClock",
     "DelayLine",
     "Delayed",
     "DisconnectedError",
@@ -54,12 +68,17 @@ __all__ = [
     "IKError",
     "MinJerk",
     "Motion",
+    "Pairing",
     "ParseStats",
+    "PhotodiodeParser",
+    "PhotodiodeSource",
     "PortError",
     "RandomSway",
     "ReplaySource",
     "Rig",
     "Samples",
+    "SensorEvents",
+    "SensorFrames",
     "SerialSource",
     "Source",
     "SourceURLError",
@@ -73,8 +92,13 @@ __all__ = [
     "TrackerFileExistsError",
     "TrackerFileNotFoundError",
     "TrackerInputError",
+    "encode_sensor_frame",
+    "fit_board_clock",
+    "load_photodiode_result",
     "open_source",
+    "pair_flashes",
     "parse_source_url",
+    "photodiode_result",
     "read_trace",
     "summarize_trace",
 ]

@@ -30,7 +30,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         description="Play a MicroScribe-like arm on a serial link, paced at the baud rate. "
                     "With --pty the device path is the first line of stdout; a JSON summary "
                     "is the last.")
-    e.add_argument("--protocol", required=True, choices=("hci", "stream"))
+    e.add_argument("--protocol", required=True, choices=("hci", "stream", "photodiode"),
+                   help="photodiode: a light sensor board watching --region of the X screen")
     e.add_argument("--rate", type=float, default=5000.0, metavar="HZ",
                    help="sample rate of synthetic motion (default 5000; a trace keeps its own)")
     e.add_argument("--duration", type=float, default=None, metavar="S",
@@ -63,6 +64,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     f.add_argument("--disconnect-after", type=float, default=0.0, metavar="S",
                    help="close the link after S seconds")
     f.add_argument("--seed", type=int, default=0, help="seed of the fault generator")
+    ph = e.add_argument_group("photodiode (--protocol photodiode)")
+    ph.add_argument("--lag-ms", type=float, default=0.0, metavar="MS",
+                    help="delay from the screen changing to the sensor's crossing (default 0)")
+    ph.add_argument("--region", default="0,0,16,16", metavar="X,Y,W,H",
+                    help="the screen pixels the sensor covers (default 0,0,16,16: the "
+                         "top-left corner, where calibrate flashes its patch)")
+    ph.add_argument("--threshold", type=float, default=128.0, metavar="LEVEL",
+                    help="mean brightness 0..255 whose crossing is reported (default 128)")
+    ph.add_argument("--beat-ms", type=float, default=10.0, metavar="MS",
+                    help="interval of the board's clock beats (default 10)")
+    ph.add_argument("--drift-ppm", type=float, default=0.0, metavar="PPM",
+                    help="the board counter's rate error (default 0)")
     e.set_defaults(func=_emulate)
 
     r = tsub.add_parser("record", help="record a tracker source into a trace file",
@@ -98,6 +111,10 @@ def _motion_url(motion: str, rate: float) -> str:
 
 
 def _emulate(args: argparse.Namespace) -> int:
+    if args.protocol == "photodiode":
+        from latency_lab.commands._photodiode_emulate import emulate_photodiode
+
+        return emulate_photodiode(args)
     if args.rate <= 0:
         raise CLIError("tracker emulate: --rate must be positive")
     if args.duration is not None and args.duration <= 0:
