@@ -479,10 +479,12 @@ class LivePresenter:
             self._frames(self.clock() + round(info.isi_s * 1e9), None, 0, check_dropout=False)
         if not summaries:
             raise AbortSession(f"no frame was rendered in the {info.duration_s:g} s interval")
-        measured = float(np.mean([s["latency_mean_ms"] for s in summaries]))
+        run = self.renderer.run_summary(summaries)  # lines before the first pose left out
+        measured = run["latency_mean_ms"]
         swim = float(np.sqrt(np.mean([s["swim_rms_px"] ** 2 for s in summaries])))
         return IntervalResult(info.latency_ms, measured, swim, trace,
-                              {"frames": len(summaries)})
+                              {"frames": len(summaries), "no_pose_lines": run["no_pose_lines"],
+                               "clamped_lines": run["clamped_lines"]})
 
     def _recover(self, info: IntervalInfo) -> None:
         err = self._tracker_error

@@ -208,7 +208,8 @@ class SimulatedDisplay:
         if n_frames < 1:
             raise ValueError(f"an interval of {info.duration_s:g} s holds no complete frame")
         met = self.renderer.metrics(delayed, range(n_frames), truth=truth)
-        measured = float(np.mean(met["latency_mean_ms"]))
+        run = self.renderer.run_summary(met)  # lines latched before the first pose left out
+        measured = run["latency_mean_ms"]
         swim = float(np.sqrt(np.mean(met["swim_rms_px"] ** 2)))
         trace = None
         if self.save_traces:
@@ -220,8 +221,9 @@ class SimulatedDisplay:
         if self.on_interval is not None:
             self.on_interval(info, delayed, truth, met)
         return IntervalResult(info.latency_ms, measured, swim, trace,
-                              {"frames": n_frames, "latency_max_ms":
-                               float(np.max(met["latency_max_ms"]))})
+                              {"frames": n_frames, "latency_max_ms": run["latency_max_ms"],
+                               "no_pose_lines": run["no_pose_lines"],
+                               "clamped_lines": run["clamped_lines"]})
 
 
 def frame_strip(track: EyeTrack, latencies_ms: list[float], path: str | os.PathLike[str], *,

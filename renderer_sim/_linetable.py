@@ -37,6 +37,7 @@ __all__ = [
     "SUMMARY_COLUMNS",
     "LineTable",
     "TableSpec",
+    "clamped_lines",
     "line_table_numba",
     "line_table_numpy",
     "summarize_table",
@@ -80,6 +81,7 @@ class TableSpec:
     x_off: int
     swim_z: float
     swim_x: float
+    n_views: int = 0  # views of the light field: a line drawn outside [0, n-1] is clamped
 
 
 @dataclass
@@ -293,7 +295,7 @@ if HAVE_NUMBA:
     def _table_nb(frames, lines, stereo, pol, pol_n, ht, vt, ha, hf, clock, t0, period, delay,
                   phase, tl_t, tl_samp, tl_left, tl_right, tr_key, tr_left, tr_right, pitch,
                   spacing, cap, left_m, x0, width, min_z, fixed, frac_bits, s_limit, ds_limit,
-                  xa, xb, x_off, swim_z, swim_x, m1, m2, want_lines, summ,
+                  xa, xb, x_off, swim_z, swim_x, n_views, m1, m2, want_lines, summ,
                   o_eye, o_latch, o_update, o_sample, o_inj, o_ph0, o_ph1, o_s0, o_ds, o_s0fx,
                   o_dsfx, o_flags, o_rms, o_max, o_swim):
         nf = frames.shape[0]
@@ -330,6 +332,9 @@ if HAVE_NUMBA:
             a_swim2 = 0.0
             m_swim = 0.0
             n_flag = 0
+            n_nopose = 0
+            n_clamp = 0
+            cl_u = False
             for li in range(nl):
                 y = lines[li]
                 if stereo == 0:
@@ -382,6 +387,17 @@ if HAVE_NUMBA:
                             fl_u |= FLAG_REGISTER_CLAMP
                         s0 = s0fx / one
                         ds = dsfx / one
+                    if n_views <= 0:
+                        cl_u = False
+                    elif fixed:
+                        e0 = s0fx + dsfx * xa
+                        e1 = s0fx + dsfx * (xb - 1)
+                        top = np.int64(n_views - 1) << np.int64(frac_bits)
+                        cl_u = bool(min(e0, e1) < 0 or max(e0, e1) > top)
+                    else:
+                        f0 = s0 + ds * np.float64(xa)
+                        f1 = s0 + ds * np.float64(xb - 1)
+                        cl_u = bool(min(f0, f1) < 0.0 or max(f0, f1) > n_views - 1.0)
                     prev_u = upd
                     last_eye = eye
                 off0 = y * ht + xa + x_off
@@ -417,8 +433,13 @@ if HAVE_NUMBA:
                 swim = (_screen_x_nb(ux, uz, min_z, swim_x, swim_z)
                         - _screen_x_nb(tx, tz, min_z, swim_x, swim_z)) / pitch
                 samp = tl_samp[idx]
-                a_lat += np.float64((ph0 - samp) + (ph1 - samp))
-                m_lat = max(m_lat, ph1 - samp, ph0 - samp)
+                if fl_u & FLAG_NO_POSE_YET:
+                    n_nopose += 1  # no latency: the pose held is not one of its time
+                else:
+                    a_lat += np.float64((ph0 - samp) + (ph1 - samp))
+                    m_lat = max(m_lat, ph1 - samp, ph0 - samp)
+                if cl_u:
+                    n_clamp += 1
                 a_rms2 += rms * rms
                 m_err = max(m_err, emax)
                 a_swim2 += swim * swim
@@ -441,33 +462,66 @@ if HAVE_NUMBA:
                     o_rms[fi, li] = rms
                     o_max[fi, li] = emax
                     o_swim[fi, li] = swim
-            summ[fi, 0] = 0.5e-6 * a_lat / nl
-            summ[fi, 1] = 1e-6 * np.float64(m_lat)
+            n_pose = nl - n_nopose
+            summ[fi, 0] = 0.5e-6 * a_lat / n_pose if n_pose > 0 else np.nan
+            summ[fi, 1] = 1e-6 * np.float64(m_lat) if n_pose > 0 else np.nan
             summ[fi, 2] = np.sqrt(a_rms2 / nl)
             summ[fi, 3] = m_err
             summ[fi, 4] = np.sqrt(a_swim2 / nl)
             summ[fi, 5] = m_swim
             summ[fi, 6] = n_flag
+            summ[fi, 7] = n_nopose
+            summ[fi, 8] = n_clamp
 
 
-#: Columns of the per-frame summary that metrics-only mode returns.
+#: Columns of the per-frame summary that metrics-only mode returns. The latency columns
+#: leave out lines flagged ``FLAG_NO_POSE_YET`` (NaN where a frame has no other line);
+#: ``no_pose_lines`` counts those, ``clamped_lines`` the lines drawn partly or wholly outside
+#: the light field's views (shown at view 0 or N-1; their ``s_err`` and swim are of the
+#: unclamped coefficients).
 SUMMARY_COLUMNS = ("latency_mean_ms", "latency_max_ms", "s_err_rms", "s_err_max",
-                   "swim_rms_px", "swim_max_px", "flagged_lines")
+                   "swim_rms_px", "swim_max_px", "flagged_lines", "no_pose_lines",
+                   "clamped_lines")
 
 
-def summarize_table(t: LineTable) -> np.ndarray:
-    """Per-frame summaries (F, 7) of a line table, in :data:`SUMMARY_COLUMNS` order."""
+def clamped_lines(sp: TableSpec, s0: np.ndarray, ds: np.ndarray, s0_fx: np.ndarray,
+                  ds_fx: np.ndarray) -> np.ndarray:
+    """Which lines some pixel of is outside views ``[0, n_views - 1]`` (as the kernels clamp:
+    fixed point when ``sp.fixed``, else float); ``s`` is linear in x, so the line's ends
+    decide. All False when ``sp.n_views`` is unknown (0)."""
+    if sp.n_views <= 0:
+        return np.zeros(np.shape(s0), dtype=bool)
+    if sp.fixed:
+        e0, e1 = s0_fx + ds_fx * sp.xa, s0_fx + ds_fx * (sp.xb - 1)
+        top = (sp.n_views - 1) << sp.frac_bits
+        return (np.minimum(e0, e1) < 0) | (np.maximum(e0, e1) > top)
+    f0, f1 = s0 + ds * np.float64(sp.xa), s0 + ds * np.float64(sp.xb - 1)
+    return (np.minimum(f0, f1) < 0.0) | (np.maximum(f0, f1) > sp.n_views - 1.0)
+
+
+def summarize_table(t: LineTable, sp: TableSpec | None = None) -> np.ndarray:
+    """Per-frame summaries (F, 9) of a line table, in :data:`SUMMARY_COLUMNS` order
+    (``clamped_lines`` needs ``sp``; 0 without it)."""
     lat0 = t.photon_first_ns - t.sample_ns
     lat1 = t.photon_last_ns - t.sample_ns
     n = t.s0.shape[1]
+    posed = (t.flags & FLAG_NO_POSE_YET) == 0
+    n_pose = posed.sum(axis=1)
+    some = n_pose > 0
+    lat_sum = np.where(posed, lat0 + lat1, 0).astype(np.float64).sum(axis=1)
+    lat_max = np.where(posed, np.maximum(lat0, lat1), np.iinfo(np.int64).min).max(axis=1)
+    clamp = (clamped_lines(sp, t.s0, t.ds, t.s0_fx, t.ds_fx) if sp is not None
+             else np.zeros(t.s0.shape, dtype=bool))
     return np.column_stack([
-        0.5e-6 * (lat0 + lat1).astype(np.float64).sum(axis=1) / n,
-        1e-6 * np.maximum(lat0, lat1).max(axis=1).astype(np.float64),
+        np.where(some, 0.5e-6 * lat_sum / np.maximum(n_pose, 1), np.nan),
+        np.where(some, 1e-6 * lat_max.astype(np.float64), np.nan),
         np.sqrt((t.s_err_rms**2).sum(axis=1) / n),
         t.s_err_max.max(axis=1),
         np.sqrt((t.swim_px**2).sum(axis=1) / n),
         np.abs(t.swim_px).max(axis=1),
         np.count_nonzero(t.flags, axis=1).astype(np.float64),
+        (n - n_pose).astype(np.float64),
+        clamp.sum(axis=1).astype(np.float64),
     ])
 
 
@@ -487,7 +541,7 @@ def line_table_numba(sp: TableSpec, frames: np.ndarray, tl_t, tl_samp, tl_left, 
               tl_t, tl_samp, tl_left, tl_right, tr_key, tr_left, tr_right, sp.pitch,
               sp.spacing, sp.capture_z, sp.left_m, sp.x0, sp.width, sp.min_z, sp.fixed,
               sp.frac_bits, sp.s_limit, sp.ds_limit, sp.xa, sp.xb, sp.x_off, sp.swim_z,
-              sp.swim_x, m1, m2, lines, summ, t.eye, t.latch_ns, t.update_ns, t.sample_ns,
-              t.injected_ns, t.photon_first_ns, t.photon_last_ns, t.s0, t.ds, t.s0_fx,
+              sp.swim_x, sp.n_views, m1, m2, lines, summ, t.eye, t.latch_ns, t.update_ns,
+              t.sample_ns, t.injected_ns, t.photon_first_ns, t.photon_last_ns, t.s0, t.ds, t.s0_fx,
               t.ds_fx, t.flags, t.s_err_rms, t.s_err_max, t.swim_px)
     return (t if lines else None), summ

@@ -144,6 +144,9 @@ class LineLog:
     s_err_rms: np.ndarray
     s_err_max: np.ndarray
     swim_px: np.ndarray
+    #: Lines that show a view outside the light field (drawn at view 0 or N-1), known from
+    #: the coefficients alone (metrics-only frames too); ``clamped`` counts drawn pixels.
+    view_clamped: np.ndarray
 
     def as_columns(self) -> dict[str, np.ndarray]:
         return {k: v for k, v in self.__dict__.items() if isinstance(v, np.ndarray)}
@@ -160,13 +163,17 @@ class FrameResult:
 
 
 def _summary(log: LineLog) -> dict[str, float]:
-    lat = 0.5 * (log.latency_first_ns + log.latency_last_ns)
+    """A frame's summary. The latency figures leave out the lines latched before the first
+    pose (``FLAG_NO_POSE_YET``: they have none; NaN when no line has one)."""
+    posed = (log.flags & FLAG_NO_POSE_YET) == 0
+    first, last = log.latency_first_ns[posed], log.latency_last_ns[posed]
+    some = bool(posed.any())
+    nan = float("nan")
     return {
-        "latency_mean_ms": float(lat.mean()) / 1e6,
-        "latency_max_ms": float(np.maximum(log.latency_first_ns, log.latency_last_ns).max())
-        / 1e6,
-        "latency_min_ms": float(np.minimum(log.latency_first_ns, log.latency_last_ns).min())
-        / 1e6,
+        "latency_mean_ms": float((first + last).astype(np.float64).sum()) / (2e6 * first.size)
+        if some else nan,
+        "latency_max_ms": float(np.maximum(first, last).max()) / 1e6 if some else nan,
+        "latency_min_ms": float(np.minimum(first, last).min()) / 1e6 if some else nan,
         "s_err_rms": float(np.sqrt(np.mean(log.s_err_rms**2))),
         "s_err_max": float(log.s_err_max.max()),
         "swim_rms_px": float(np.sqrt(np.mean(log.swim_px**2))),
@@ -174,6 +181,9 @@ def _summary(log: LineLog) -> dict[str, float]:
         "clamped_pixels": int(log.clamped.sum()),
         "flagged_lines": int(np.count_nonzero(log.flags)),
         "reused_lines": int(log.reused.sum()),
+        "lines": int(log.line.size),
+        "no_pose_lines": int(np.count_nonzero(~posed)),
+        "clamped_lines": int(np.count_nonzero(log.view_clamped)),
     }
 
 
@@ -232,7 +242,7 @@ class JITRenderer:
             fixed=fx is not None, frac_bits=fx.frac_bits if fx else 16,
             s_limit=fx.s_limit if fx else 1, ds_limit=fx.ds_limit if fx else 1,
             xa=self.xa, xb=self.xb, x_off=self.x_off, swim_z=cfg.swim_depth_m,
-            swim_x=cfg.swim_x_m)
+            swim_x=cfg.swim_x_m, n_views=g.n_views)
 
     def _truth_arrays(self, timeline: PoseTimeline, truth: PoseTimeline | None
                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -278,7 +288,9 @@ class JITRenderer:
         Returns a dict of (F,) arrays: ``frame`` and the columns of
         :data:`renderer_sim._linetable.SUMMARY_COLUMNS` (``latency_mean_ms``,
         ``latency_max_ms``, ``s_err_rms``, ``s_err_max``, ``swim_rms_px``, ``swim_max_px``,
-        ``flagged_lines``). Latched policies only.
+        ``flagged_lines``, ``no_pose_lines``, ``clamped_lines``). Latched policies only. The
+        latency columns leave out the lines latched before the first pose (NaN for a frame
+        that has no other); :meth:`run_summary` pools the frames.
         """
         if not isinstance(timeline, PoseTimeline):
             raise RendererInputError("timeline must be a PoseTimeline, got "
@@ -294,7 +306,7 @@ class JITRenderer:
             if self.config.kernel == "numba":
                 parts.append(_lt.line_table_numba(*args, lines=False)[1])
             else:
-                parts.append(_lt.summarize_table(_lt.line_table_numpy(*args)))
+                parts.append(_lt.summarize_table(_lt.line_table_numpy(*args), self._spec))
         summ = np.concatenate(parts) if parts else np.zeros((0, len(_lt.SUMMARY_COLUMNS)))
         res = {k: summ[:, j] for j, k in enumerate(_lt.SUMMARY_COLUMNS)}
         res["frame"] = fr
@@ -384,8 +396,52 @@ class JITRenderer:
             photon_t_ns=d["ph_first"], latency_first_ns=d["ph_first"] - d["sample_first"],
             latency_last_ns=d["ph_last"] - d["sample_last"], injected_latency_ns=d["inj"],
             flags=d["flags"], clamped=clamped, reused=reused, s_err_rms=d["s_err_rms"],
-            s_err_max=d["s_err_max"], swim_px=d["swim"])
+            s_err_max=d["s_err_max"], swim_px=d["swim"],
+            view_clamped=self._view_clamped(d, s_px_draw))
         return FrameResult(frame, image, log, _summary(log))
+
+    def _view_clamped(self, d: dict[str, np.ndarray], s_px: np.ndarray | None) -> np.ndarray:
+        """Which of a frame's lines show a view outside the light field (clamped)."""
+        n = self.lf.geometry.n_views
+        fx = self.config.fixed
+        if s_px is not None:  # the pixel policy: per-pixel s, fixed-point ints or floats
+            top = (n - 1) * fx.one if fx is not None else n - 1.0
+            return np.asarray(((s_px < 0) | (s_px > top)).any(axis=1))
+        assert self._spec is not None
+        return np.asarray(_lt.clamped_lines(self._spec, d["s0"], d["ds"], d["s0_fx"],
+                                            d["ds_fx"]))
+
+    def run_summary(self, frames: dict[str, np.ndarray] | list[dict[str, float]]
+                    ) -> dict[str, float]:
+        """Pool per-frame summaries (:meth:`metrics`' columns, or :meth:`render_frame`
+        summaries) into a run's: ``latency_mean_ms`` over every line that latched a pose,
+        ``latency_max_ms``, and the counts ``frames``, ``no_pose_lines``, ``clamped_lines``.
+
+        Raises RendererInputError when no line of the run latched a pose: it has no latency.
+        """
+        keys = ("latency_mean_ms", "latency_max_ms", "no_pose_lines", "clamped_lines")
+        if isinstance(frames, list):  # render_frame summaries (of whole frames or slices)
+            cols = {k: np.asarray([f[k] for f in frames], dtype=np.float64) for k in keys}
+            lines = np.asarray([f.get("lines", self.lines.size) for f in frames], np.float64)
+        else:  # metrics() columns: whole frames
+            cols = {k: np.asarray(frames[k], dtype=np.float64) for k in keys}
+            lines = np.full(cols["no_pose_lines"].size, float(self.lines.size))
+        nf = cols["no_pose_lines"].size
+        posed = lines - cols["no_pose_lines"]
+        if nf == 0 or not (posed > 0).any():
+            raise RendererInputError(
+                f"no line of the {nf} frames latched a pose: every latch came before the "
+                "timeline's first pose (FLAG_NO_POSE_YET), so there is no latency to measure;"
+                " use a shallower policy or a longer timeline")
+        some = posed > 0
+        return {
+            "latency_mean_ms": float(np.sum(cols["latency_mean_ms"][some] * posed[some])
+                                     / np.sum(posed[some])),
+            "latency_max_ms": float(np.max(cols["latency_max_ms"][some])),
+            "frames": int(nf),
+            "no_pose_lines": int(cols["no_pose_lines"].sum()),
+            "clamped_lines": int(cols["clamped_lines"].sum()),
+        }
 
     def _pixel_policy(self, timeline: PoseTimeline, frame: int, eye: np.ndarray,
                       truth: PoseTimeline | None) -> dict[str, np.ndarray]:

@@ -135,3 +135,33 @@ def test_a_complete_trace_gives_no_warning(trace, tmp_path, capsys):
     res = replay(trace, 5.0, duration_s=0.3, out_dir=tmp_path / "o", plots=False)
     assert res["warnings"] == []
     assert capsys.readouterr().err == ""
+
+
+def test_lines_before_the_first_pose_are_left_out_and_counted(trace, tmp_path):
+    res = replay(trace, 10.0, update="frame:2", duration_s=1.0, out_dir=tmp_path / "k",
+                 plots=False)
+    met = pd.read_csv(tmp_path / "k" / "metrics.csv")
+    assert {"no_pose_lines", "clamped_lines"} <= set(met.columns)
+    lines = int(met["no_pose_lines"].max())
+    none = met["no_pose_lines"] == lines
+    # frame f shows frame f-2's latch: frames 0 and 1 latch before the raster's first pose,
+    # have no latency (empty cells) and are left out of the mean
+    assert none.sum() == 2 and none[:2].all() and met["latency_mean_ms"][none].isna().all()
+    assert lines == 480 and res["no_pose_lines"] == 2 * lines and res["clamped_lines"] == 0
+    assert res["latency_mean_ms"] == pytest.approx(met["latency_mean_ms"][~none].mean(),
+                                                   abs=1e-4)  # the CSV's 6 digits
+    # 10 ms, two frames and the mean line's scan-out (VGA: 800 x 525 ticks at 25.175 MHz),
+    # plus the host loop's 200 us delay and up to one 200 us period
+    extra = res["latency_mean_ms"] - (10.0 + (2 * 525 + 239.5) * 800 / 25_175.0)
+    assert 0.2 <= extra <= 0.45, extra
+
+
+def test_a_run_without_a_pose_is_refused_naming_update(trace, tmp_path):
+    out = tmp_path / "deep"
+    p = subprocess.run([sys.executable, "-m", "latency_lab", "replay", str(trace),
+                        "--latency-ms", "0", "--update", "frame:100000", "--out", str(out)],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2, p.stdout + p.stderr
+    err = p.stderr.strip().splitlines()
+    assert len(err) == 1 and "--update frame:100000" in err[0] and "pose" in err[0], err
+    assert not out.exists()

@@ -39,7 +39,8 @@ class Delayed:
     latency_ns : (M,) int64
         Latency applied to each query.
     sample_t_ns : (M,) int64
-        Time of the delayed sample used (for ``linear``, the earlier bracketing sample);
+        Time the delayed pose is of: the held sample's time, or for ``linear`` the time
+        ``t - L`` interpolated at (the newest sample's where the pose is held beyond it);
         -1 where no sample existed yet.
     pose : (M, K) float64
         Delayed pose.
@@ -238,6 +239,7 @@ class DelayLine:
         i = np.searchsorted(self._t, target, side="right") - 1
         valid = i >= 0
         ic = np.maximum(i, 0)
+        sample_t = self._t[ic]
         if self.mode == "hold":
             pose = self._p[ic]
         else:
@@ -248,11 +250,14 @@ class DelayLine:
             num = np.where(valid & (span > 0), target - t0, 0)
             w = np.where(span > 0, num / np.where(span > 0, span, 1), 0.0)[:, None]
             pose = self._p[ic] * (1.0 - w) + self._p[j2] * w
+            # The interpolated pose is that of time t - L itself (exact integer ns); held
+            # beyond the newest sample, it is that sample's.
+            sample_t = np.where(span > 0, target, sample_t)
         tic = np.maximum(true_i, 0)
         out = Delayed(
             t_ns=t_ns,
             latency_ns=lat,
-            sample_t_ns=np.where(valid, self._t[ic], -1),
+            sample_t_ns=np.where(valid, sample_t, -1),
             pose=pose,
             true_t_ns=np.where(true_i >= 0, self._t[tic], -1),
             true_pose=self._p[tic],

@@ -8,7 +8,11 @@ The trace's eye poses (as recorded, from the arm's counts) go through the delay 
     One row per frame: ``frame, t_s``, the measured motion-to-photon latency
     (``latency_mean_ms``, ``latency_max_ms``), the registration error in
     views (``s_err_rms``, ``s_err_max``) and in pixels of swim (``swim_rms_px``,
-    ``swim_max_px``), and ``flagged_lines``.
+    ``swim_max_px``), ``flagged_lines``, ``no_pose_lines`` (lines latched before the first
+    delayed pose: left out of the latency figures, which are empty (``nan``) for a frame
+    with no other line) and ``clamped_lines`` (lines that show a view outside the light
+    field, drawn at its first or last view; their ``s_err`` and swim are of the unclamped
+    coefficients).
 ``lines.csv`` (``--per-line``)
     One row per drawn line of every frame: latch time, latency of its first and last pixel,
     registration error and swim.
@@ -42,14 +46,22 @@ from labio import write_atomic
 from latency_lab.errors import CLIError, user_path
 from latency_lab.outdir import OutputFolder, add_force_argument, refuse_data_tree
 from latency_lab.pipeline import default_lightfield, drawn
-from renderer_sim import JITRenderer, LineLog, PoseTimeline, RenderConfig, parse_policy
+from renderer_sim import (
+    JITRenderer,
+    LineLog,
+    PoseTimeline,
+    RenderConfig,
+    RendererInputError,
+    parse_policy,
+)
 from renderer_sim.display import PngSequenceWriter, VideoWriter
 from tracker import DelayLine, read_trace
 
 __all__ = ["METRIC_COLUMNS", "add_arguments", "replay"]
 
 METRIC_COLUMNS = ("frame", "t_s", "latency_mean_ms", "latency_max_ms", "s_err_rms",
-                  "s_err_max", "swim_rms_px", "swim_max_px", "flagged_lines")
+                  "s_err_max", "swim_rms_px", "swim_max_px", "flagged_lines", "no_pose_lines",
+                  "clamped_lines")
 LINE_COLUMNS = ("frame", "line", "eye", "latch_t_ns", "sample_t_ns", "latency_first_ms",
                 "latency_last_ms", "s_err_rms", "s_err_max", "swim_px", "flags")
 
@@ -234,6 +246,13 @@ def _replay_into(trace: str | os.PathLike[str], latency_ms: float, *, update: st
         for s in sinks:
             s.close()
     wall = time.perf_counter() - w0
+    try:
+        run = r.run_summary(met)
+    except RendererInputError as e:
+        raise CLIError(f"--update {cfg.policy}: no line of the {n_frames} frames latched a "
+                       f"delayed pose of {trace} (each latch came before the first), so there "
+                       "is no latency to measure: use a shallower policy or a longer trace"
+                       ) from e
     met["t_s"] = np.asarray(met["frame"]) * m.frame_ns / 1e9
     _write_csv(out / "metrics.csv", METRIC_COLUMNS, met)
     files = {"metrics": out / "metrics.csv"}
@@ -252,8 +271,9 @@ def _replay_into(trace: str | os.PathLike[str], latency_ms: float, *, update: st
         "trace": str(trace), "latency_ms": latency_ms, "update": str(cfg.policy),
         "frames": n_frames, "simulated_s": sim_s, "wall_s": wall, "warmup_s": warm,
         "realtime_factor": sim_s / wall if wall > 0 else float("inf"),
-        "latency_mean_ms": float(np.mean(met["latency_mean_ms"])),
-        "latency_max_ms": float(np.max(met["latency_max_ms"])),
+        "latency_mean_ms": run["latency_mean_ms"],
+        "latency_max_ms": run["latency_max_ms"],
+        "no_pose_lines": run["no_pose_lines"], "clamped_lines": run["clamped_lines"],
         "swim_rms_px": float(np.sqrt(np.mean(np.asarray(met["swim_rms_px"]) ** 2))),
         "s_err_rms": float(np.sqrt(np.mean(np.asarray(met["s_err_rms"]) ** 2))),
         "files": {k: str(v) for k, v in files.items()},
@@ -307,6 +327,8 @@ def _cmd(args: argparse.Namespace) -> int:
           f"{res['frames']} frames")
     print(f"measured latency: mean {res['latency_mean_ms']:.3f} ms, max "
           f"{res['latency_max_ms']:.3f} ms; swim RMS {res['swim_rms_px']:.3f} px")
+    print(f"lines latched before the first pose (left out of the latency): "
+          f"{res['no_pose_lines']}; lines clamped to an edge view: {res['clamped_lines']}")
     print(f"simulated seconds: {res['simulated_s']:.3f}")
     print(f"wall seconds: {res['wall_s']:.3f} (kernels loaded in {res['warmup_s']:.2f} s "
           f"before, not counted)")
