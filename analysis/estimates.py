@@ -34,14 +34,19 @@ from protocols import PsychometricFit, StudyConfig, fit_psychometric, reversal_t
 from protocols.fit import DEFAULT_LAPSE
 from protocols.psychometric import FUNCTIONS
 
-__all__ = ["THRESHOLD_COLUMNS", "AnalysisOptions", "session_thresholds", "target_p"]
+__all__ = ["THRESHOLD_COLUMNS", "TOTAL_COLUMNS", "AnalysisOptions", "session_thresholds",
+           "target_p"]
 
 #: The columns of ``thresholds.csv``, in order (the first eight are the stable interface).
 THRESHOLD_COLUMNS = (
     "participant", "session", "staircase", "method", "threshold_ms", "ci_low_ms",
     "ci_high_ms", "flags", "sd_ms", "n_trials", "n_reversals", "p_threshold", "slope",
-    "lapse", "deviance", "deviance_p", "true_threshold_ms",
+    "lapse", "deviance", "deviance_p", "true_threshold_ms", "baseline_ms", "flagged_trials",
 )
+#: The columns ``--total-latency`` adds to ``thresholds.csv``: the threshold and its interval
+#: as total latency (the session's baseline plus the injected latency); empty where the
+#: session has no baseline.
+TOTAL_COLUMNS = ("total_threshold_ms", "total_ci_low_ms", "total_ci_high_ms")
 
 
 @dataclass(frozen=True)
@@ -70,6 +75,10 @@ class AnalysisOptions:
         Fit each staircase alone as well as all trials together.
     seed : int
         Seed of the bootstrap samples (each session's are derived from it).
+    total_latency : bool
+        Report thresholds as total latency (the session's baseline plus the injected
+        latency) as well as injected: :data:`TOTAL_COLUMNS` in ``thresholds.csv`` and
+        ``total:<method>`` rows in ``summary.csv``.
     """
 
     reversals: int | None = None
@@ -83,6 +92,7 @@ class AnalysisOptions:
     expanded: bool = True
     per_staircase_fits: bool = True
     seed: int = 0
+    total_latency: bool = False
 
     def __post_init__(self) -> None:
         def bad(name: str, why: str) -> AnalysisInputError:
@@ -183,7 +193,8 @@ def session_thresholds(sd: SessionData, opts: AnalysisOptions | None = None, *,
     k = opts.reversals or sd.study.reversals_used
     p_t = opts.p_threshold or target_p(sd.study)
     base = {"participant": sd.participant, "session": sd.session,
-            "true_threshold_ms": true_threshold_ms}
+            "true_threshold_ms": true_threshold_ms, "baseline_ms": sd.baseline_ms,
+            "flagged_trials": sd.flagged_trials}
     rows: list[dict[str, Any]] = []
     estimates = []
     used_levels = []

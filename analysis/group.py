@@ -41,7 +41,8 @@ __all__ = ["PAPER", "group_summary", "learning"]
 PAPER = {"mean_ms": 15.0, "sd_ms": 3.1, "n": 12}
 
 SUMMARY_COLUMNS = ("method", "session", "n", "mean_ms", "sd_ms", "sem_ms", "ci_low_ms",
-                   "ci_high_ms", "median_ms", "min_ms", "max_ms", "flags")
+                   "ci_high_ms", "median_ms", "min_ms", "max_ms", "flags",
+                   "baseline_median_ms", "baseline_n", "flagged_trials")
 LEARNING_COLUMNS = ("method", "n_participants", "n_thresholds", "slope_ms_per_session",
                     "ci_low", "ci_high", "p_value", "flags")
 
@@ -84,11 +85,28 @@ def group_summary(thresholds: pd.DataFrame, *, level: float = 0.95) -> pd.DataFr
         for ses in sorted(g["session"].unique(), key=int):
             gs = g[g["session"] == ses]
             rows.append({"method": method, "session": str(ses),
-                         **_describe(gs["threshold_ms"].to_numpy(float), level)})
+                         **_describe(gs["threshold_ms"].to_numpy(float), level),
+                         **_baselines(gs)})
         if g["session"].nunique() > 1:
             per = g.groupby("participant")["threshold_ms"].mean().to_numpy(float)
-            rows.append({"method": method, "session": "all", **_describe(per, level)})
+            rows.append({"method": method, "session": "all", **_describe(per, level),
+                         **_baselines(g)})
     return pd.DataFrame(rows, columns=list(SUMMARY_COLUMNS))
+
+
+def _baselines(g: pd.DataFrame) -> dict[str, Any]:
+    """Over the sessions of ``g`` (one row each): the median of their baselines, how many
+    had one, and their flagged trials (None where ``g`` has no such column)."""
+    out: dict[str, Any] = {"baseline_median_ms": None, "baseline_n": None,
+                           "flagged_trials": None}
+    if "baseline_ms" in g:
+        b = pd.to_numeric(g["baseline_ms"], errors="coerce").dropna().to_numpy(float)
+        out.update(baseline_median_ms=float(np.median(b)) if b.size else None,
+                   baseline_n=int(b.size))
+    if "flagged_trials" in g:
+        out["flagged_trials"] = int(pd.to_numeric(g["flagged_trials"], errors="coerce")
+                                    .fillna(0).sum())
+    return out
 
 
 def learning(thresholds: pd.DataFrame, *, level: float = 0.95) -> pd.DataFrame:

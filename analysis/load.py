@@ -122,6 +122,45 @@ class SessionData:
         """The lowest floor and highest ceiling of the session's staircases."""
         return self.study.stimulus_range_ms
 
+    @property
+    def display(self) -> dict[str, Any]:
+        """The header's ``display`` (the baseline measurement, the refresh rate, ...)."""
+        d = self.header.get("display")
+        return d if isinstance(d, dict) else {}
+
+    def _display_ms(self, key: str) -> float | None:
+        v = self.display.get(key)
+        if isinstance(v, bool) or not isinstance(v, int | float) or not np.isfinite(v):
+            return None
+        return float(v)
+
+    @property
+    def baseline_ms(self) -> float | None:
+        """The session's own latency measured before it began (``display.baseline_latency_ms``
+        in ``session.json``), None where the header has none."""
+        return self._display_ms("baseline_latency_ms")
+
+    @property
+    def baseline_iqr_ms(self) -> float | None:
+        """The baseline's interquartile range (``display.baseline_iqr_ms``), if recorded."""
+        return self._display_ms("baseline_iqr_ms")
+
+    @property
+    def refresh_hz(self) -> float | None:
+        """The display's refresh rate: measured (``display.display_refresh_hz``) or the video
+        mode's (``display.refresh_hz``)."""
+        v = self._display_ms("display_refresh_hz")
+        return v if v is not None else self._display_ms("refresh_hz")
+
+    @property
+    def flagged_trials(self) -> int:
+        """Main-phase trials the session flagged (``flags`` not empty: frames dropped beyond
+        ``[session] max_dropped_frames``); 0 for logs written before the column existed."""
+        if "flags" not in self.trials:
+            return 0
+        f = self.main["flags"].fillna("").astype(str)
+        return int((f != "").sum())
+
 
 @dataclass
 class StudyData:

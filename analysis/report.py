@@ -45,7 +45,12 @@ import pandas as pd
 from analysis import figures as figs
 from analysis._errors import AnalysisFileNotFoundError, DataError
 from analysis.bids import export_bids
-from analysis.estimates import THRESHOLD_COLUMNS, AnalysisOptions, session_thresholds
+from analysis.estimates import (
+    THRESHOLD_COLUMNS,
+    TOTAL_COLUMNS,
+    AnalysisOptions,
+    session_thresholds,
+)
 from analysis.group import PAPER, group_summary, learning
 from analysis.load import StudyData, load_data
 from labio import write_atomic, write_text_atomic
@@ -196,6 +201,41 @@ def _warnings_html(warnings: list[str]) -> list[str]:
             + "".join(f"<li>{html.escape(w)}</li>" for w in warnings) + "</ul>"]
 
 
+def _baseline_table(study: StudyData) -> pd.DataFrame:
+    """One row per session: its baseline (``session.json``), spread, refresh rate, and its
+    flagged trials and missed frames (main phase)."""
+    rows = []
+    for sd in study.sessions:
+        m = sd.main
+        missed = sum(int(pd.to_numeric(m[c], errors="coerce").fillna(0).sum())
+                     for c in ("frames_missed_interval1", "frames_missed_interval2")
+                     if c in m)
+        rows.append({"participant": sd.participant, "session": sd.session,
+                     "baseline_ms": sd.baseline_ms, "baseline_iqr_ms": sd.baseline_iqr_ms,
+                     "refresh_hz": sd.refresh_hz, "flagged_trials": sd.flagged_trials,
+                     "frames_missed": missed})
+    return pd.DataFrame(rows, columns=["participant", "session", "baseline_ms",
+                                       "baseline_iqr_ms", "refresh_hz", "flagged_trials",
+                                       "frames_missed"])
+
+
+def _baseline_notes(res: AnalysisResult) -> list[str]:
+    """What the baseline section says beside its table."""
+    none = [f"sub-{s.participant}/ses-{s.session}" for s in res.study.sessions
+            if s.baseline_ms is None]
+    out = ["The baseline is each session's own latency, measured before it began "
+           "(session.json display.baseline_latency_ms); thresholds are injected latency "
+           "on top of it."]
+    if res.options.total_latency:
+        out.append("Total latency (--total-latency): the baseline plus the injected latency, "
+                   "in the total:<method> rows of summary.csv and the total_* columns of "
+                   "thresholds.csv.")
+    if none:
+        out.append(f"{len(none)} session(s) without a baseline in session.json "
+                   f"({', '.join(none)}): their total latency is left empty.")
+    return out
+
+
 def _report_md(res: AnalysisResult, fig_files: dict[str, Path]) -> str:
     o = res.options
     comb = res.thresholds[res.thresholds["staircase"] == "all"]
@@ -210,6 +250,11 @@ def _report_md(res: AnalysisResult, fig_files: dict[str, Path]) -> str:
         "## Group", "",
         _md_table(res.summary, ["method", "session", "n", "mean_ms", "sd_ms", "ci_low_ms",
                                 "ci_high_ms", "median_ms", "flags"]),
+        "## Baseline per session", "",
+        *[f"* {n}" for n in _baseline_notes(res)], "",
+        _md_table(_baseline_table(res.study), ["participant", "session", "baseline_ms",
+                                               "baseline_iqr_ms", "refresh_hz",
+                                               "flagged_trials", "frames_missed"]),
         "## Learning across sessions", "",
         _md_table(res.learning, ["method", "n_participants", "n_thresholds",
                                  "slope_ms_per_session", "ci_low", "ci_high", "p_value",
@@ -251,6 +296,11 @@ def _report_html(res: AnalysisResult, fig_files: dict[str, Path]) -> str:
              "<h2>Group</h2>",
              _html_table(res.summary, ["method", "session", "n", "mean_ms", "sd_ms",
                                        "ci_low_ms", "ci_high_ms", "median_ms", "flags"]),
+             "<h2>Baseline per session</h2><ul>" + "".join(
+                 f"<li>{html.escape(n)}</li>" for n in _baseline_notes(res)) + "</ul>",
+             _html_table(_baseline_table(res.study), ["participant", "session", "baseline_ms",
+                                                      "baseline_iqr_ms", "refresh_hz",
+                                                      "flagged_trials", "frames_missed"]),
              "<h2>Learning across sessions</h2>",
              _html_table(res.learning, ["method", "n_participants", "n_thresholds",
                                         "slope_ms_per_session", "ci_low", "ci_high",
@@ -270,6 +320,37 @@ def _report_html(res: AnalysisResult, fig_files: dict[str, Path]) -> str:
     parts.append(f"<p><small>Analysed in {res.seconds:.1f} s with latency-lab "
                  f"{html.escape(software_version())}.</small></p></body></html>\n")
     return "\n".join(parts)
+
+
+def _with_total(thr: pd.DataFrame) -> pd.DataFrame:
+    """``thr`` with :data:`TOTAL_COLUMNS`: baseline plus injected (empty without a baseline)."""
+    thr = thr.copy()
+    b = pd.to_numeric(thr["baseline_ms"], errors="coerce")
+    for src, dst in zip(("threshold_ms", "ci_low_ms", "ci_high_ms"), TOTAL_COLUMNS,
+                        strict=True):
+        thr[dst] = pd.to_numeric(thr[src], errors="coerce") + b
+    return thr
+
+
+def _with_total_rows(summ: pd.DataFrame, thr: pd.DataFrame, level: float) -> pd.DataFrame:
+    """``summ`` and, per method, ``total:<method>`` rows: the group statistics of the total
+    thresholds of the sessions with a baseline (the others are left out, and said so)."""
+    comb = thr[thr["staircase"].astype(str) == "all"]
+    have = comb[comb["total_threshold_ms"].notna()].copy()
+    if have.empty:
+        return summ
+    have["threshold_ms"] = have["total_threshold_ms"]
+    have["method"] = "total:" + have["method"].astype(str)
+    tot = group_summary(have, level=level)
+    left = comb[comb["total_threshold_ms"].isna()]
+    for i, r in tot.iterrows():
+        sel = left[left["method"] == str(r["method"]).removeprefix("total:")]
+        if r["session"] != "all":
+            sel = sel[sel["session"].astype(str) == r["session"]]
+        if len(sel):
+            note = f"{len(sel)} session(s) without a baseline left out"
+            tot.at[i, "flags"] = "; ".join(f for f in (r["flags"], note) if f)
+    return pd.concat([summ, tot], ignore_index=True)
 
 
 def analyze(data_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str],
@@ -340,7 +421,11 @@ def analyze(data_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str],
     thr["staircase"] = thr["staircase"].astype(str)
     if not truth:
         thr = thr.drop(columns=["true_threshold_ms"])
+    if opts.total_latency:
+        thr = _with_total(thr)
     summ = group_summary(thr, level=opts.ci_level)
+    if opts.total_latency:
+        summ = _with_total_rows(summ, thr, opts.ci_level)
     learn = learning(thr, level=opts.ci_level)
     out.mkdir(parents=True, exist_ok=True)
     res = AnalysisResult(thr, summ, learn, study, out, opts)

@@ -64,6 +64,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-figures", action="store_true")
     p.add_argument("--no-bids", action="store_true")
     p.add_argument("--seed", type=int, default=0, help="bootstrap seed")
+    p.add_argument("--total-latency", action="store_true",
+                   help="also report thresholds as total latency: each session's baseline "
+                        "(session.json) plus the injected latency, in total:<method> rows of "
+                        "summary.csv and total_* columns of thresholds.csv (empty for a "
+                        "session without a baseline)")
     p.add_argument("--json", action="store_true", help="print summary.json to stdout")
     p.add_argument("--strict", action="store_true",
                    help="make any warning (a torn last line of a trial log, a session that "
@@ -97,7 +102,7 @@ def _cmd(args: argparse.Namespace) -> int:
         p_threshold=args.p_threshold, n_boot=args.bootstrap, ci_level=args.ci_level,
         ci_kind="nonparametric" if args.ci == "nonparametric" else "parametric",
         expanded=args.ci == "expanded", per_staircase_fits=not args.no_per_staircase,
-        seed=args.seed)
+        seed=args.seed, total_latency=args.total_latency)
     folder = OutputFolder(args.out, "analyze", force=args.force,
                           arguments=command_arguments(args))
     with (progress("analyze") as cb, user_path(args.data_dir, args.out),
