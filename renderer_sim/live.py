@@ -7,20 +7,31 @@ its whole scan-out interval has passed (every line needs the poses up to its own
 ``step`` renders the newest *complete* frame and presents it. The simulation itself adds no
 latency beyond its model; the display that shows the result adds its own presentation delay,
 which a session measures and records as its baseline.
+
+A live session does better with :meth:`LiveRenderer.draw_now`: with the simulated raster
+aligned to the real display's refresh, it draws frame ``f`` (or one frameslice of it) *just
+before* the display scans it out. A line whose latch lies after the newest pose held takes
+that newest pose, so under the ``scanline`` policy every line is drawn from the newest pose
+available at that moment (``frame:K`` and ``lines:N`` still latch where their policy says).
+The raster helpers (:meth:`~LiveRenderer.vblank_ns`, :meth:`~LiveRenderer.line_photon_ns`,
+:meth:`~LiveRenderer.slice_bounds`) give the deadlines.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import itertools
 import time
+from typing import Any
 
 import numpy as np
 
 from renderer_sim._errors import RendererInputError
-from renderer_sim.simulator import FrameResult, JITRenderer
+from renderer_sim.simulator import FrameResult, JITRenderer, LineLog, _summary
 from renderer_sim.sinks import Clock, PresentInfo, Sink
 from renderer_sim.timeline import PoseTimeline
 
-__all__ = ["LiveRenderer", "PoseBuffer"]
+__all__ = ["LiveRenderer", "PoseBuffer", "slice_result"]
 
 
 class PoseBuffer:
@@ -126,3 +137,68 @@ class LiveRenderer:
             info = self.sink.present(res.image)
         self.last_frame = f
         return res, info
+
+    # -- drawing just in time (a live session's loop) ------------------------------------
+    def vblank_ns(self, frame: int) -> int:
+        """Host time at which the vertical blank before ``frame`` begins (the end of the
+        previous frame's last active line): a vsync present must be queued by then."""
+        m = self._mode
+        tick = (int(frame) * m.v_total - (m.v_total - m.v_active)) * m.h_total
+        return self.renderer.t0_ns + int(m.ticks_to_ns(tick))
+
+    def line_photon_ns(self, frame: int, index: np.ndarray | int) -> np.ndarray:
+        """Photon time of the first drawn pixel of drawn lines ``index`` (indices into
+        ``renderer.lines``) of ``frame``, ns."""
+        r = self.renderer
+        lines = r.lines[np.asarray(index)]
+        tick = self._mode.pixel_tick(int(frame), lines, r.xa + r.x_off)
+        return r.t0_ns + self._mode.ticks_to_ns(tick)
+
+    def slice_bounds(self, n: int) -> list[tuple[int, int]]:
+        """The drawn lines split into ``n`` contiguous frameslices, as ``(start, stop)``
+        indices into ``renderer.lines`` (sizes differ by at most one line)."""
+        count = int(self.renderer.lines.size)
+        if not isinstance(n, int | np.integer) or isinstance(n, bool) or not 1 <= n <= count:
+            raise RendererInputError(f"the number of frameslices must be in 1..{count}, "
+                                     f"got {n!r}")
+        edges = [round(i * count / n) for i in range(int(n) + 1)]
+        return list(itertools.pairwise(edges))
+
+    def draw_now(self, buffer: PoseBuffer, frame: int, *,
+                 lines: tuple[int, int] | None = None
+                 ) -> tuple[FrameResult, PresentInfo | None]:
+        """Draw ``frame`` now from the poses held and present it at once.
+
+        Every line whose latch time lies after the newest pose in ``buffer`` takes the newest
+        pose (under the ``scanline`` policy: all of them, when called before the frame's
+        scan-out). ``lines`` = ``(start, stop)`` (drawn-line indices, e.g. from
+        :meth:`slice_bounds`) names the frameslice this draw is for: the whole frame is still
+        drawn and presented (the back buffer then holds a whole picture, so a tear shows the
+        slice wherever the raster is), but the result's log and summary cover those lines
+        only. Returns ``(FrameResult, PresentInfo or None)``; :attr:`last_frame` is updated.
+        """
+        if not len(buffer):
+            raise RendererInputError("the pose buffer is empty: nothing to draw from")
+        res = self.renderer.render_frame(buffer.timeline(), int(frame),
+                                         metrics_only=self.metrics_only)
+        info = None
+        if self.sink is not None and res.image is not None:
+            info = self.sink.present(res.image)
+        self.last_frame = int(frame)
+        if lines is not None:
+            a, b = int(lines[0]), int(lines[1])
+            if not 0 <= a < b <= self.renderer.lines.size:
+                raise RendererInputError(f"lines must be (start, stop) within 0.."
+                                         f"{self.renderer.lines.size}, got {lines!r}")
+            res = slice_result(res, a, b)
+        return res, info
+
+
+def slice_result(res: FrameResult, start: int, stop: int) -> FrameResult:
+    """The drawn lines ``start:stop`` of a frame's result: its log cut to them and their
+    summary (the image is the whole frame's)."""
+    if (start, stop) == (0, res.log.line.size):
+        return res
+    cols: dict[str, Any] = {k: v[start:stop] for k, v in res.log.as_columns().items()}
+    log: LineLog = dataclasses.replace(res.log, **cols)
+    return FrameResult(res.frame, res.image, log, _summary(log))

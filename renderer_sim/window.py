@@ -299,6 +299,23 @@ class Window:
         return float(rate) if rate else None
 
     @property
+    def vsync(self) -> bool:
+        """Whether buffer swaps wait for the vertical blank (see :meth:`set_vsync`)."""
+        return bool(self._win.vsync)
+
+    def set_vsync(self, on: bool) -> None:
+        """Turn swap synchronisation on or off.
+
+        Off, a swap replaces the picture at once, wherever the monitor's raster is: on a
+        real display it tears there, which is what beam-raced frameslices use (each present
+        swaps a whole frame whose lines below the raster are the new slice's). Under Xvfb
+        there is no raster and nothing tears.
+        """
+        if self._closed:
+            raise RuntimeError("Window is closed")
+        self._win.set_vsync(bool(on))
+
+    @property
     def timer_queries(self) -> bool:
         """Whether GL timestamp queries (ARB_timer_query / GL_TIMESTAMP) are available."""
         return self._timer

@@ -1,0 +1,88 @@
+"""``LiveRenderer.draw_now`` and its raster helpers: a frame drawn just before its scan-out,
+from the newest pose, with the deadlines of whole frames and frameslices (issue 13)."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from renderer_sim import JITRenderer, RenderConfig, RendererInputError, synthetic_lightfield
+from renderer_sim.live import LiveRenderer, PoseBuffer, slice_result
+from renderer_sim.sinks import HeadlessSink
+
+
+@pytest.fixture(scope="module")
+def lf():
+    return synthetic_lightfield(n_views=32, height=512, width=512)
+
+
+def _buffer(until_ns: int) -> PoseBuffer:
+    buf = PoseBuffer()
+    t = np.arange(0, until_ns + 1, 200_000, dtype=np.int64)
+    x = 0.1 * np.sin(2 * np.pi * 0.5 * t / 1e9)
+    c = np.column_stack([x, np.zeros_like(x), np.full_like(x, 0.6)])
+    buf.push(t, c - [0.03, 0, 0], c + [0.03, 0, 0], sample_t_ns=t - 5_000_000)
+    return buf
+
+
+def test_raster_helpers_match_the_mode(lf):
+    r = JITRenderer(lf, RenderConfig(), t0_ns=1_000)
+    live = LiveRenderer(r)
+    m = r.config.mode
+    # The blank before frame 3 begins where frame 2's last active line ends.
+    assert live.vblank_ns(3) == 1_000 + int(m.ticks_to_ns((2 * m.v_total + m.v_active)
+                                                          * m.h_total))
+    ph = r.photon_ns(3, np.array([r.xa]))[:, 0]
+    assert np.array_equal(live.line_photon_ns(3, np.arange(r.lines.size)), ph)
+    b = live.slice_bounds(7)
+    assert b[0][0] == 0 and b[-1][1] == r.lines.size and len(b) == 7
+    assert all(p[1] == q[0] for p, q in itertools.pairwise(b))
+    assert max(s - a for a, s in b) - min(s - a for a, s in b) <= 1
+    for bad in (0, -1, r.lines.size + 1, 2.5, True):
+        with pytest.raises(RendererInputError, match="frameslices"):
+            live.slice_bounds(bad)
+
+
+def test_draw_now_takes_the_newest_pose_for_every_line_and_presents(lf):
+    r = JITRenderer(lf, RenderConfig(), t0_ns=0)
+    sink = HeadlessSink(keep=1, clock=lambda: 7)
+    live = LiveRenderer(r, sink)
+    now = 40_000_000  # in frame 2; frame 3 is scanned out from 50.05 ms
+    buf = _buffer(now)
+    res, info = live.draw_now(buf, 3)
+    assert info is not None and live.last_frame == 3 and sink.count == 1
+    pose_t = res.log.sample_t_ns + res.log.injected_latency_ns
+    assert np.all(pose_t == now) and np.all(res.log.injected_latency_ns == 5_000_000)
+    assert res.log.photon_t_ns.min() > now
+    # A frameslice: the same picture, the log and summary of its lines only.
+    part, _ = live.draw_now(buf, 3, lines=(100, 200))
+    assert np.array_equal(part.image, res.image)
+    assert np.array_equal(part.log.line, res.log.line[100:200])
+    want = dict(slice_result(res, 100, 200).summary, reused_lines=100)  # drawn just before
+    assert part.summary == want and part.summary["latency_mean_ms"] < res.summary[
+        "latency_mean_ms"]
+    with pytest.raises(RendererInputError, match="lines"):
+        live.draw_now(buf, 3, lines=(5, 5))
+    with pytest.raises(RendererInputError, match="empty"):
+        live.draw_now(PoseBuffer(), 3)
+
+
+def test_window_vsync_can_be_turned_off_and_on_and_frames_still_show(xvfb, lf):
+    from renderer_sim.window import Window
+
+    win = Window(640, 480, title="latency-lab-vsync-toggle", vsync=True)
+    try:
+        assert win.vsync
+        win.set_vsync(False)  # frameslices: a swap shows at once, wherever the raster is
+        assert not win.vsync
+        live = LiveRenderer(JITRenderer(lf, RenderConfig(), t0_ns=0), win)
+        res, info = live.draw_now(_buffer(40_000_000), 3)
+        assert info is not None and info.t_flip_done_ns >= info.t_submit_ns
+        win.set_vsync(True)
+        assert win.vsync
+    finally:
+        win.close()
+    with pytest.raises(RuntimeError, match="closed"):
+        win.set_vsync(False)
