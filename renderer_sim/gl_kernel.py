@@ -1,14 +1,21 @@
 """The JIT pixel kernel as an OpenGL fragment shader, bit-exact with the numpy reference.
 
-:class:`GLKernel` keeps one light field on the GPU (an ``R8UI`` 2D-array texture, one layer
-per view, read with ``texelFetch`` so that no filtering or normalisation touches the bytes)
+:class:`GLKernel` keeps one light field on the GPU (an ``RG8UI`` 2D-array texture, one layer
+per view ``i`` whose texel ``(x, row)`` holds views ``i`` and ``min(i + 1, N - 1)``, so that
+the blend's two views come in one ``texelFetch``; no filtering or normalisation touches the
+bytes; it takes ``2 * N * H * W`` bytes, 64 MiB for the paper's 128x512x512)
 and draws raster lines from the same per-line fixed-point coefficients as
 :func:`renderer_sim.kernels.render_lines_fixed`: entry ``k`` shows view row ``rows[k]`` on
 raster line ``lines_y[k]``, channel ``chan[k]``, view columns ``xa <= x < xb`` at raster
 columns ``x + x_off``, with ``s(x) = s0[k] + x * ds[k]`` and the blend, clamping, ``nearest``
 rule and rounding of :mod:`renderer_sim.kernels`.
 
-Per draw only the latch table is uploaded: two ``RGBA32I`` texels per entry.
+Per draw only the latch table is uploaded: one ``ivec4`` per entry (:func:`pack_table`) into
+a uniform buffer that the fragment shader indexes by its row, bound in chunks of up to 4096
+entries (the uniform-block size limit), one quad per chunk. The view count, ``frac_bits``,
+``weight_bits`` and ``nearest`` are compile-time constants of the shader (one program per
+combination, compiled on first use). On llvmpipe this halves the time a 640x480 frame takes
+against two table and two light-field fetches a pixel with those values as uniforms.
 
 Why no 64-bit integers are needed
 ---------------------------------
@@ -56,7 +63,7 @@ from renderer_sim._optional import require
 if TYPE_CHECKING:
     import moderngl
 
-__all__ = ["GL_HINT", "GLKernel", "check_ranges", "latch_table", "shared_context"]
+__all__ = ["GL_HINT", "GLKernel", "check_ranges", "latch_table", "pack_table", "shared_context"]
 
 GL_HINT = "pip install 'latency-lab[render]'"
 _S_BOUND = 1 << 61
@@ -72,52 +79,65 @@ void main() {
 }
 """
 
-# The fragment shader (after its #version line and, for the R8UI target, #define COMPACT).
-# Clamped pixels take s = 0 (view 0) or s = top (view n - 1): with i0 = clamp(idx, 0, n - 2)
-# and w = wmax at idx = n - 1 the blend then yields exactly those views, without branches.
+# The fragment shader (after its #version line, the #defines N_VIEWS, FRAC_BITS,
+# WEIGHT_BITS, NEAREST and CHUNK, and for the R8UI target COMPACT: compile-time constants fold
+# the fixed-point arithmetic, which llvmpipe would otherwise do per pixel from uniforms).
+# One latch-table entry is one ivec4 of a uniform block (row | pre << 16 | drawn << 17 |
+# chan << 18, lo | hi << 16, s_ref, ds: :func:`pack_table`), and one texel of
+# the RG8UI light field holds views i and i + 1 at the same (x, row), so a pixel costs one
+# texture fetch. Clamped pixels take s = 0 (view 0) or s = top (view n - 1): with
+# i0 = clamp(idx, 0, n - 2) and w = wmax at idx = n - 1 the blend then yields exactly those
+# views, without branches.
 _FS = """
 uniform usampler2DArray lf;
-uniform int compact;
 uniform int xa;
 uniform int x_off;
-uniform int n;
-uniform int frac_bits;
-uniform int weight_bits;
-uniform int nearest;
+const int n = N_VIEWS;
+const int frac_bits = FRAC_BITS;
+const int weight_bits = WEIGHT_BITS;
 uniform int only_chan;
 uniform int vp_h;
-uniform isampler2D table;
+uniform int base;  // the first table entry in the bound chunk
+layout(std140) uniform Table { ivec4 entry[CHUNK]; };
 #ifdef COMPACT
 out uint color;
 #else
 out vec4 color;
 #endif
-int fetch(int view, int row, int x) { return int(texelFetch(lf, ivec3(x, row, view), 0).r); }
 void main() {
     int px = int(gl_FragCoord.x);
-    int x = compact == 1 ? xa + px : px - x_off;
-    // The compact target has entry k on row k; a raster target's table is one row per line.
-    int k = compact == 1 ? int(gl_FragCoord.y) : vp_h - 1 - int(gl_FragCoord.y);
-    ivec4 t0 = texelFetch(table, ivec2(0, k), 0);  // row, s_ref, ds, drawn
-    ivec4 t1 = texelFetch(table, ivec2(1, k), 0);  // lo, hi, pre, chan
-    if (compact == 0 && (t0.w == 0 || t1.w != only_chan)) discard;
+#ifdef COMPACT
+    // The compact target has entry k on row k.
+    int x = xa + px;
+    ivec4 t = entry[int(gl_FragCoord.y) - base];
+#else
+    // A raster target's table is one entry per line.
+    int x = px - x_off;
+    ivec4 t = entry[vp_h - 1 - int(gl_FragCoord.y) - base];
+    if (((t.x >> 17) & 1) == 0 || (t.x >> 18) != only_chan) discard;
+#endif
+    int row = t.x & 0xffff;
+    int lo = t.y & 0xffff;
+    int hi = t.y >> 16;
     int top = (n - 1) << frac_bits;
-    int s_pre = t1.z == 0 ? 0 : top;
-    // Exact for t1.x <= x < t1.y (0 <= s <= top); replaced outside, where it may wrap.
-    int s = t0.y + (x - t1.x) * t0.z;
-    s = x < t1.x ? s_pre : (x >= t1.y ? top - s_pre : s);
+    int s_pre = ((t.x >> 16) & 1) == 0 ? 0 : top;
+    // Exact for lo <= x < hi (0 <= s <= top); replaced outside, where it may wrap.
+    int s = t.z + (x - lo) * t.w;
+    s = x < lo ? s_pre : (x >= hi ? top - s_pre : s);
     int v;
-    if (nearest == 1) {
-        v = fetch(min((s + ((1 << frac_bits) >> 1)) >> frac_bits, n - 1), t0.x, x);
-    } else {
+#if NEAREST
+    v = int(texelFetch(lf, ivec3(x, row, min((s + ((1 << frac_bits) >> 1)) >> frac_bits,
+                                             n - 1)), 0).r);
+#else
+    {
         int wmax = 1 << weight_bits;
         int idx = s >> frac_bits;
         int i0 = clamp(idx, 0, max(n - 2, 0));
         int w = idx >= n - 1 ? wmax : (s >> (frac_bits - weight_bits)) & (wmax - 1);
-        int a = fetch(i0, t0.x, x);
-        int b = fetch(min(i0 + 1, n - 1), t0.x, x);
-        v = (a * (wmax - w) + b * w + (wmax >> 1)) >> weight_bits;
+        ivec2 ab = ivec2(texelFetch(lf, ivec3(x, row, i0), 0).rg);  // views i0, min(i0 + 1, n - 1)
+        v = (ab.x * (wmax - w) + ab.y * w + (wmax >> 1)) >> weight_bits;
     }
+#endif
 #ifdef COMPACT
     color = uint(v);
 #else
@@ -202,6 +222,20 @@ def latch_table(n: int, lines_y: np.ndarray, rows: np.ndarray, s0: np.ndarray,
     return table, ((xb - xa) - cnt).astype(np.int64)
 
 
+def pack_table(table: np.ndarray) -> np.ndarray:
+    """A :func:`latch_table` (L, 2, 4) as the shader's uniform block reads it, (L, 4) int32:
+    ``row | (pre != 0) << 16 | drawn << 17 | (chan & 3) << 18``, ``lo | hi << 16``, ``s_ref``,
+    ``ds`` (rows, ``lo`` and ``hi`` are below 2**16: the GL texture limits)."""
+    t = table.astype(np.int64)
+    packed = np.empty((table.shape[0], 4), dtype=np.int32)
+    packed[:, 0] = (t[:, 0, 0] | (t[:, 1, 2] != 0).astype(np.int64) << 16 | t[:, 0, 3] << 17
+                    | (t[:, 1, 3] & 3) << 18)
+    packed[:, 1] = t[:, 1, 0] | t[:, 1, 1] << 16
+    packed[:, 2] = table[:, 0, 1]
+    packed[:, 3] = table[:, 0, 2]
+    return packed
+
+
 class GLKernel:
     """One light field on the GPU and the fragment shader that draws lines from it.
 
@@ -229,29 +263,32 @@ class GLKernel:
         self.ctx = ctx if ctx is not None else shared_context()
         self.n, self.h, self.w = (int(v) for v in lf.shape)
         self._mgl = mgl
-        max_size = int(self.ctx.info["GL_MAX_TEXTURE_SIZE"])
+        max_size = min(int(self.ctx.info["GL_MAX_TEXTURE_SIZE"]), 0xFFFF)  # 16-bit packing
         max_layers = int(self.ctx.info["GL_MAX_ARRAY_TEXTURE_LAYERS"])
         if self.h > max_size or self.w > max_size or self.n > max_layers:
             raise RendererInputError(
                 f"lightfield of shape {lf.shape} exceeds this GL's limits ({max_layers} views, "
                 f"{max_size} pixels a side); use the numba kernel")
         self._max_entries = max_size
+        # Entries per uniform-block binding (the table is drawn in chunks of this many rows).
+        block = int(self.ctx.info.get("GL_MAX_UNIFORM_BLOCK_SIZE", 16384))
+        self._chunk = max(64, min(4096, block // 16))
         self._objs: list[Any] = []
         self._use()
-        self.tex = self._own(self.ctx.texture_array(
-            (self.w, self.h, self.n), 1, np.ascontiguousarray(lf).tobytes(), dtype="u1"))
+        # Layer i, texel (x, row) holds views i and min(i + 1, n - 1): 2 * N * H * W bytes.
+        pairs = np.empty((self.n, self.h, self.w, 2), dtype=np.uint8)
+        pairs[..., 0] = lf
+        pairs[:-1, ..., 1] = lf[1:]
+        pairs[-1, ..., 1] = lf[-1]
+        self.tex = self._own(self.ctx.texture_array((self.w, self.h, self.n), 2,
+                                                    pairs.tobytes(), dtype="u1"))
+        del pairs
         self.tex.filter = (mgl.NEAREST, mgl.NEAREST)
-        self._prog = self._own(self.ctx.program(
-            vertex_shader=_VS, fragment_shader="#version 330\n#define COMPACT" + _FS))
-        self._prog_fb = self._own(self.ctx.program(vertex_shader=_VS,
-                                                   fragment_shader="#version 330" + _FS))
-        for p in (self._prog, self._prog_fb):
-            for name, unit in (("lf", 0), ("table", 1)):
-                if name in p:
-                    p[name] = unit
-        self._vao = self._own(self.ctx.vertex_array(self._prog, []))
-        self._vao_fb = self._own(self.ctx.vertex_array(self._prog_fb, []))
-        self._table_tex: Any = None
+        # (compact, frac_bits, weight_bits, nearest) -> (program, vertex array), compiled on
+        # first use; the draw's (frac_bits, weight_bits, nearest, xa, x_off), set by _prepare.
+        self._programs: dict[tuple[bool, int, int, bool], tuple[Any, Any]] = {}
+        self._params: tuple[int, int, bool, int, int] = (0, 0, False, 0, 0)
+        self._table_buf: Any = None
         self._target: Any = None
         self._fbo: Any = None
         self._last: tuple[int, int] = (0, 0)
@@ -265,16 +302,46 @@ class GLKernel:
         self._objs.append(obj)
         return obj
 
+    def _program(self, compact: bool) -> tuple[Any, Any]:
+        """The program (and its vertex array) for the last :meth:`_prepare`'s constants, with
+        its per-draw uniforms set."""
+        frac_bits, weight_bits, nearest, xa, x_off = self._params
+        key = (compact, frac_bits, weight_bits, nearest)
+        if key not in self._programs:
+            head = (f"#version 330\n#define N_VIEWS {self.n}\n#define FRAC_BITS {frac_bits}\n"
+                    f"#define WEIGHT_BITS {weight_bits}\n#define NEAREST {int(nearest)}\n"
+                    f"#define CHUNK {self._chunk}\n" + ("#define COMPACT\n" if compact else ""))
+            prog = self._own(self.ctx.program(vertex_shader=_VS, fragment_shader=head + _FS))
+            prog["lf"] = 0
+            prog["Table"].binding = 1
+            self._programs[key] = (prog, self._own(self.ctx.vertex_array(prog, [])))
+        prog, vao = self._programs[key]
+        for name, v in (("xa", xa), ("x_off", x_off)):
+            if name in prog:
+                prog[name] = v
+        return prog, vao
+
     def _upload(self, table: np.ndarray) -> None:
-        m = table.shape[0]
-        if self._table_tex is None or self._table_tex.size[1] < m:
-            if self._table_tex is not None:
-                self._table_tex.release()
-            self._table_tex = self.ctx.texture((2, max(m, 64)), 4, dtype="i4")
-            self._table_tex.filter = (self._mgl.NEAREST, self._mgl.NEAREST)
-        self._table_tex.write(table.tobytes(), viewport=(0, 0, 2, m))
+        """Write the packed table (L, 4) int32 into the uniform buffer, whose size is a whole
+        number of chunks so that every chunk binds in full."""
+        c = self._chunk
+        size = -(-max(table.shape[0], 1) // c) * c * 16
+        if self._table_buf is None or self._table_buf.size < size:
+            if self._table_buf is not None:
+                self._table_buf.release()
+            self._table_buf = self.ctx.buffer(reserve=size)
+        self._table_buf.write(np.ascontiguousarray(table).tobytes())
         self.tex.use(0)
-        self._table_tex.use(1)
+
+    def _draw_chunks(self, p: Any, vao: Any, k0: int, k1: int, rect_of: Any) -> None:
+        """Draw table entries ``k0 <= k < k1``, one uniform-block chunk at a time; ``rect_of``
+        maps an entry range to its pixel rectangle."""
+        c = self._chunk
+        for b in range(k0 - k0 % c, k1, c):
+            self._table_buf.bind_to_uniform_block(1, offset=b * 16, size=c * 16)
+            p["base"] = b
+            p["rect"] = rect_of(max(b, k0), min(b + c, k1))
+            vao.render(self._mgl.TRIANGLE_STRIP, vertices=4)
 
     def _prepare(self, lines_y, rows, s0, ds, chan, x_off, xa, xb, frac_bits, weight_bits,
                  nearest) -> tuple[np.ndarray, np.ndarray]:
@@ -296,12 +363,7 @@ class GLKernel:
         check_ranges(self.n, int(frac_bits), int(weight_bits), s0, ds, int(xa), int(xb))
         table, clamped = latch_table(self.n, lines_y, rows, s0, ds, chan, int(xa), int(xb),
                                      int(frac_bits))
-        for p in (self._prog, self._prog_fb):
-            for name, v in (("xa", xa), ("x_off", x_off), ("n", self.n),
-                            ("frac_bits", frac_bits), ("weight_bits", weight_bits),
-                            ("nearest", int(bool(nearest)))):
-                if name in p:
-                    p[name] = int(v)
+        self._params = (int(frac_bits), int(weight_bits), bool(nearest), int(xa), int(x_off))
         return table, clamped
 
     def render(self, lines_y, rows, s0, ds, chan, x_off, xa, xb, frac_bits, weight_bits,
@@ -325,14 +387,13 @@ class GLKernel:
             size = (max(width, self.w), max(m, 1024 if m <= 1024 else m))
             self._target = self.ctx.texture(size, 1, dtype="u1")
             self._fbo = self.ctx.framebuffer([self._target])
-        self._upload(table)
+        self._upload(pack_table(table))
         self._fbo.use()
-        size = self._target.size
-        self._prog["compact"] = 1
-        self._prog["vp"] = size
-        self._prog["rect"] = (0.0, 0.0, float(width), float(m))
+        prog, vao = self._program(True)
+        prog["vp"] = self._target.size
         self.ctx.disable(self._mgl.BLEND | self._mgl.DEPTH_TEST | self._mgl.CULL_FACE)
-        self._vao.render(self._mgl.TRIANGLE_STRIP, vertices=4)
+        self._draw_chunks(prog, vao, 0, m,
+                          lambda a, b: (0.0, float(a), float(width), float(b)))
         return clamped
 
     def read(self) -> np.ndarray:
@@ -391,16 +452,14 @@ class GLKernel:
         chans = np.unique(table[:, 1, 3])
         if chans.min() < 0 or chans.max() > 3:
             raise RendererInputError("chan must be in [0, 4) (RGBA) for a framebuffer")
-        by_line = np.zeros((fh, 2, 4), dtype=np.int32)
-        by_line[ly] = table
+        by_line = np.zeros((fh, 4), dtype=np.int32)  # drawn = 0 on the lines not drawn
+        by_line[ly] = pack_table(table)
         self._upload(by_line)
         fbo.use()
-        p = self._prog_fb
-        p["compact"] = 0
+        p, vao = self._program(False)
         p["vp"] = (fw, fh)
         p["vp_h"] = fh
-        p["rect"] = (float(xa + x_off), float(fh - 1 - int(ly.max())),
-                     float(xb + x_off), float(fh - int(ly.min())))
+        x0, x1 = float(xa + x_off), float(xb + x_off)
         self.ctx.disable(self._mgl.BLEND | self._mgl.DEPTH_TEST | self._mgl.CULL_FACE)
         mask = fbo.color_mask
         try:
@@ -408,7 +467,9 @@ class GLKernel:
                 fbo.color_mask = tuple(i == c for i in range(4))
                 fbo.use()  # moderngl applies a framebuffer's mask when it is bound
                 p["only_chan"] = int(c)
-                self._vao_fb.render(self._mgl.TRIANGLE_STRIP, vertices=4)
+                # Raster line k is framebuffer row fh - 1 - k.
+                self._draw_chunks(p, vao, int(ly.min()), int(ly.max()) + 1,
+                                  lambda a, b: (x0, float(fh - b), x1, float(fh - a)))
         finally:
             fbo.color_mask = mask
             fbo.use()
@@ -425,7 +486,8 @@ class GLKernel:
 
         self._use()
         bind_default_framebuffer(self.ctx)
-        for obj in (self._fbo, self._target, self._table_tex, *reversed(self._objs)):
+        for obj in (self._fbo, self._target, self._table_buf, *reversed(self._objs)):
             if obj is not None:
                 obj.release()
-        self._objs, self._fbo, self._target, self._table_tex = [], None, None, None
+        self._objs, self._fbo, self._target, self._table_buf = [], None, None, None
+        self._programs = {}

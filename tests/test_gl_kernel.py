@@ -198,3 +198,100 @@ def test_replay_kernel_gl_writes_the_frames_numba_writes(tmp_path, gl_ctx):
     assert len(a) == len(b) >= 5
     for pa, pb in zip(a, b, strict=True):
         np.testing.assert_array_equal(read_png(pa), read_png(pb))
+
+
+def _random_entries(rng, n, h, w, m, frac=16):
+    one = 1 << frac
+    rows = rng.integers(0, h, m).astype(np.int64)
+    s0 = rng.integers(-2 * one, (n + 1) * one, m).astype(np.int64)
+    ds = rng.integers(-one // 2, one // 2, m).astype(np.int64)
+    return rows, s0, ds
+
+
+def test_more_entries_than_one_uniform_block_chunk_draw_exactly(gl):
+    # The latch table is bound one uniform-block chunk at a time (4096 entries on llvmpipe):
+    # entries on both sides of every chunk boundary, in the compact target and in a raster one.
+    rng = np.random.default_rng(11)
+    n, h, w = 5, 3, 7
+    lf = rng.integers(0, 256, (n, h, w), dtype=np.uint8)
+    k = GLKernel(lf, gl)
+    chunk = k._chunk
+    m = 2 * chunk + 37
+    lines = np.arange(m, dtype=np.int64)
+    rows, s0, ds = _random_entries(rng, n, h, w, m)
+    chan = rng.integers(0, 3, m).astype(np.int64)
+    try:
+        ref = np.zeros((m, w, 3), np.uint8)
+        want = kernels.render_lines_fixed(lf, ref, lines, rows, s0, ds, chan, 0, 0, w, 16, 8,
+                                          False, kernel="numpy")
+        got = np.zeros_like(ref)
+        counts = k.draw_lines(got, lines, rows, s0, ds, chan, 0, 0, w, 16, 8, False)
+        np.testing.assert_array_equal(got, ref)
+        np.testing.assert_array_equal(counts, want)
+
+        fh = chunk + 300
+        sub = np.concatenate([[0], np.arange(chunk - 40, chunk + 40), [fh - 1]]).astype(np.int64)
+        ref = np.zeros((fh, w, 4), np.uint8)
+        ref[..., 3] = 255
+        want = kernels.render_lines_fixed(lf, ref, sub, rows[:sub.size], s0[:sub.size],
+                                          ds[:sub.size], chan[:sub.size], 0, 0, w, 16, 8,
+                                          False, kernel="numpy")
+        tex = gl.texture((w, fh), 4)
+        fbo = gl.framebuffer([tex])
+        try:
+            fbo.clear(0.0, 0.0, 0.0, 1.0)
+            counts = k.draw_to(fbo, sub, rows[:sub.size], s0[:sub.size], ds[:sub.size],
+                               chan[:sub.size], 0, 0, w, 16, 8, False)
+            img = np.frombuffer(fbo.read(components=4), np.uint8).reshape(fh, w, 4)[::-1]
+            np.testing.assert_array_equal(img, ref)
+            np.testing.assert_array_equal(counts, want)
+        finally:
+            gl.detect_framebuffer(0).use()
+            fbo.release()
+            tex.release()
+    finally:
+        k.release()
+
+
+def test_one_kernel_draws_exactly_with_each_fixed_point_in_turn(gl):
+    # The shader is compiled per (frac_bits, weight_bits, nearest) and kept: switching back
+    # and forth on one kernel must use the right one each time.
+    rng = np.random.default_rng(12)
+    n, h, w = 9, 4, 23
+    lf = rng.integers(0, 256, (n, h, w), dtype=np.uint8)
+    m = 4
+    lines = np.arange(m, dtype=np.int64)
+    chan = np.zeros(m, np.int64)
+    k = GLKernel(lf, gl)
+    try:
+        for frac, wb, nearest in [(16, 8, False), (12, 3, False), (16, 8, True), (24, 10, False),
+                                  (12, 3, True), (16, 8, False)]:
+            rows, s0, ds = _random_entries(rng, n, h, w, m, frac)
+            ref = np.zeros((m, w, 1), np.uint8)
+            want = kernels.render_lines_fixed(lf, ref, lines, rows, s0, ds, chan, 0, 0, w, frac,
+                                              wb, nearest, kernel="numpy")
+            got = np.zeros_like(ref)
+            counts = k.draw_lines(got, lines, rows, s0, ds, chan, 0, 0, w, frac, wb, nearest)
+            np.testing.assert_array_equal(got, ref, err_msg=f"{frac} {wb} {nearest}")
+            np.testing.assert_array_equal(counts, want)
+    finally:
+        k.release()
+
+
+def test_pack_table_fields():
+    from renderer_sim.gl_kernel import latch_table, pack_table
+
+    lines = np.array([0, 1, 2], np.int64)
+    rows = np.array([0, 65535, 7], np.int64)
+    s0 = np.array([-5, 3 << 16, 200 << 16], np.int64)
+    ds = np.array([1 << 10, 0, -(1 << 12)], np.int64)
+    chan = np.array([0, 3, 2], np.int64)
+    table, _ = latch_table(128, lines, rows, s0, ds, chan, 0, 16384, 16)
+    p = pack_table(table).astype(np.int64)
+    np.testing.assert_array_equal(p[:, 0] & 0xFFFF, rows)
+    np.testing.assert_array_equal((p[:, 0] >> 16) & 1, table[:, 1, 2] != 0)
+    np.testing.assert_array_equal((p[:, 0] >> 17) & 1, 1)
+    np.testing.assert_array_equal(p[:, 0] >> 18, chan)
+    np.testing.assert_array_equal(p[:, 1] & 0xFFFF, table[:, 1, 0])
+    np.testing.assert_array_equal(p[:, 1] >> 16, table[:, 1, 1])
+    np.testing.assert_array_equal(p[:, 2:], table[:, 0, 1:3])

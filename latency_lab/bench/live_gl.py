@@ -7,12 +7,16 @@ and ``ms_per_frame_mono`` / ``ms_per_frame_stereo``: the median over the repeats
 the frame's latch table, drawing it and ``ctx.finish()`` (the read-back that the offline paths
 add is ``ms_readback``, a window draws without it). ``numba_ms_per_frame_mono`` is the numba
 kernel on the same frame in the same run, for scale. ``goal_ms`` is the issue's: 4 ms a frame
-on llvmpipe (0.2 ms on a GPU). Where no GL context can be made the row says so in
+on llvmpipe (0.2 ms on a GPU). ``lp_num_threads`` is ``LP_NUM_THREADS`` as the run saw it
+(unset: llvmpipe uses every core; it changed nothing measurable on the 2-core machine, idle or
+with one busy core), ``lightfield_texture_mib`` the light field's size on the GPU (stored as
+view pairs, twice the light field's bytes). Where no GL context can be made the row says so in
 ``error`` and has no timings.
 """
 
 from __future__ import annotations
 
+import os
 import statistics
 import time
 from typing import Any, Literal
@@ -65,6 +69,7 @@ def bench_gl_kernel(quick: bool = False, repeat: int = 5) -> list[dict[str, Any]
         row["error"] = str(e)
         return [row]
     row["gl_renderer"] = ctx.info.get("GL_RENDERER", "")
+    row["lp_num_threads"] = os.environ.get("LP_NUM_THREADS", "unset")
     n_rep = max(3, repeat if quick else 4 * repeat)
     exact = True
     k = None
@@ -75,6 +80,7 @@ def bench_gl_kernel(quick: bool = False, repeat: int = 5) -> list[dict[str, Any]
             r, a = _frame(stereo)
             if k is None:
                 k = GLKernel(r._planes[0], ctx)
+                row["lightfield_texture_mib"] = round(2 * r._planes[0].nbytes / 2**20, 1)
             shape = (r.shape[0], r.shape[1], r.channels)
             ref = np.zeros(shape, np.uint8)
             want = kernels.render_lines_fixed(r._planes[0], ref, kernel="numpy", **a)
