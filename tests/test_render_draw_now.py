@@ -78,7 +78,7 @@ def test_window_vsync_can_be_turned_off_and_on_and_frames_still_show(xvfb, lf):
         win.set_vsync(False)  # frameslices: a swap shows at once, wherever the raster is
         assert not win.vsync
         live = LiveRenderer(JITRenderer(lf, RenderConfig(), t0_ns=0), win)
-        res, info = live.draw_now(_buffer(40_000_000), 3)
+        _res, info = live.draw_now(_buffer(40_000_000), 3)
         assert info is not None and info.t_flip_done_ns >= info.t_submit_ns
         win.set_vsync(True)
         assert win.vsync
