@@ -15,20 +15,43 @@ interval's tracker trace is saved.
 Keys: 1/2 or the arrow keys answer; Escape pauses, and a second Escape aborts cleanly with
 everything so far saved (``--resume`` continues).
 
+Drawing just in time
+--------------------
+The simulated raster runs on the host clock; on a real display with vsync it is first
+aligned with the display's refresh (its frame starts put on the vertical blanks that the
+swap-return times show, :func:`fit_vblank`); under Xvfb or headless it is a virtual raster
+with the video mode's timing. Each frame -- or, in frameslice mode, each of its N horizontal
+slices -- has a deadline: the vertical blank before the frame (vsync), or the photon time of
+the slice's first line (frameslices: the swap, with vsync off, must come before the raster
+reaches the slice). The loop sleeps until ``deadline - draw time - MARGIN_NS`` (the draw
+time is the 90th percentile of the last draws, measured), then draws from the newest pose
+available at that moment -- through the delay line, so the injected latency stays exact --
+and presents. The motion to photon of a line is its photon time minus the time of the pose
+it shows: the pose drawn, or, for a line the raster reached before the present (a missed
+deadline), the pose of the previous present. Every present gives a
+:class:`~renderer_sim.frame_timing.FrameTiming` (the lag beyond the injected latency, the
+mean over the frame's or slice's lines; missed deadlines; the draw time); an interval's
+records are kept in ``LivePresenter._interval_timings``.
+
+Present modes (``--present``): ``vsync`` (whole frames, swaps wait for the vertical blank),
+``frameslices:N`` (vsync off, a whole frame presented N times per refresh, each just before
+the raster reaches its slice: a real display tears there, so each slice is seen from its own
+newest pose), ``auto`` (frameslices where tearing is possible: a window on a display that
+reports a refresh rate; vsync headless, where nothing is shown, and under Xvfb or another
+display that reports none, where there is no scan-out to race).
+
 Baseline latency
 ----------------
-The simulated JIT display is shown on a conventional monitor: a frame can be presented only
-after its simulated scan-out has ended (each line latches its own viewpoint), and the
-window's swap then waits for the monitor. Before the session starts the presenter runs the
-loop for a second and measures, for every presented frame, the host time at which the swap
-(and ``glFinish``) returned, the GPU's draw time from GL timestamp queries, and the
-simulated photon times of the frame's lines. The **baseline latency** recorded in the
-session header (``display.baseline_latency_ms``) is the median of *swap completion minus the
-mean simulated photon time*: the delay the real display adds on top of the simulated
-display's own latency. Limits: the swap's return marks the vertical blank only with vsync on
-a real display (on Xvfb there is none, and the figure is the copy time); the scan-out of the
-physical panel and its pixel response are not seen by any clock here (a photodiode is needed
-for those); timings are on the host's monotonic clock, GPU times converted to it.
+Before the session starts the presenter runs the loop for a second. The **baseline latency**
+recorded in the session header (``display.baseline_latency_ms``) is the median over the
+presented frames (or slices) of their lag: the mean over the lines of photon time minus the
+time of the pose shown, beyond the injected latency -- the session's own motion to photon.
+``baseline_p95_ms`` is its 95th percentile, ``baseline_missed`` the presents that missed their
+deadline. Limits: the photon times are those of the raster model (the mode's line timing on
+the fitted refresh); the panel's own scan-out delay and pixel response are not seen by any
+clock here. A photodiode result (``latency-lab calibrate photodiode``) given as
+``--baseline FILE`` replaces the figure (``display.baseline_source`` says which was used;
+the loop's own estimate is kept as ``swap_baseline_ms``).
 
 Faults
 ------
@@ -44,34 +67,126 @@ Time comes from the injected ``clock`` (host nanoseconds) and waits go through t
 
 from __future__ import annotations
 
+import collections
 import contextlib
+import hashlib
 import queue
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
-from latency_lab.pipeline import default_lightfield, write_interval_trace
+from latency_lab.pipeline import default_lightfield, stage_info, write_interval_trace
 from latency_lab.pump import PosePump
+from latency_lab.stimulus import Stage
 from protocols import AbortSession, IntervalInfo, IntervalResult, QueueKeySource
-from renderer_sim import JITRenderer, LiveRenderer, RenderConfig
+from renderer_sim import JITRenderer, LiveRenderer, RenderConfig, RendererInputError
 from renderer_sim.display import HeadlessSink, Sink, Window
-from tracker import Samples, Source, TrackerError, open_source, parse_source_url
+from renderer_sim.frame_timing import FrameTiming, summarize_frames
+from renderer_sim.frameslices import parse_present as _parse_present
+from renderer_sim.live import slice_result
+from renderer_sim.sinks import PresentInfo
+from tracker import (
+    Samples,
+    Source,
+    TrackerError,
+    load_photodiode_result,
+    open_source,
+    parse_source_url,
+)
 
-__all__ = ["LivePresenter", "TrackerReader", "text_frame"]
+__all__ = ["BaselineFileError", "LivePresenter", "PresentError", "TrackerReader",
+           "baseline_spread", "fit_vblank", "load_baseline", "parse_present", "text_frame"]
 
 Clock = Callable[[], int]
 Sleep = Callable[[float], object]
 
 #: The reader thread's batching interval.
 READ_BATCH_S = 0.004
-#: A frame is rendered this long after its simulated scan-out ends, so that the tracker
-#: samples for its last lines have arrived (transport and batching delay).
+#: The loop before issue 13 rendered a frame this long after its simulated scan-out ended
+#: (kept for reference: the loop now draws just before the scan-out, see the module notes).
 RENDER_MARGIN_NS = 10_000_000
+#: The loop wakes this long before ``deadline - draw time`` (sleep overshoot, jitter).
+MARGIN_NS = 1_000_000
+#: The draw-time estimate: the 90th percentile of the last this many draws.
+DRAW_HISTORY = 32
+#: The draw-time estimate before any draw was measured.
+FIRST_DRAW_NS = 3_000_000
+#: The N that ``--present auto`` takes where it chooses frameslices.
+AUTO_SLICES = 4
+#: A display whose fitted refresh differs from the video mode's by more than this keeps the
+#: virtual raster (the mode's timing cannot be put on it).
+REFRESH_TOLERANCE = 0.005
+
+
+class PresentError(ValueError):
+    """A ``--present`` value that is not a present mode."""
+
+
+class BaselineFileError(ValueError):
+    """A ``--baseline`` file that cannot be used (missing, not JSON, bad fields)."""
+
+
+def parse_present(spec: str) -> tuple[str, int]:
+    """``vsync`` -> ``("vsync", 1)``, ``frameslices:N`` -> ``("frameslices", N)``, ``auto``
+    -> ``("auto", 0)``, by :func:`renderer_sim.frameslices.parse_present` (N from 1 to the
+    video mode's active lines); anything else raises :class:`PresentError` with its one-line
+    message naming ``--present`` and the valid forms."""
+    try:
+        mode = _parse_present(spec)
+    except RendererInputError as e:
+        raise PresentError(str(e)) from None
+    return mode.kind, mode.slices
+
+
+def load_baseline(path: str | Path) -> dict[str, Any]:
+    """A photodiode result (``photodiode.json``) for ``--baseline``: its ``median_ms``,
+    ``p95_ms`` and ``n``, with ``path`` and the file's ``sha256``.
+
+    The file is read and checked by :func:`tracker.load_photodiode_result` (format, version,
+    finite non-negative figures, ``median_ms <= p95_ms``, flash counts, pairing rate); any
+    fault is a :class:`BaselineFileError` with its one-line message (naming the file and the
+    field).
+    """
+    p = Path(path)
+    try:
+        doc = load_photodiode_result(p)
+        raw = p.read_bytes()
+    except (TrackerError, OSError) as e:
+        msg = str(e) if isinstance(e, TrackerError) else f"{p}: {e.strerror or e}"
+        raise BaselineFileError(msg) from None
+    return {"median_ms": float(doc["median_ms"]), "p95_ms": float(doc["p95_ms"]),
+            "n": int(doc["n"]), "path": str(p.resolve()),
+            "sha256": hashlib.sha256(raw).hexdigest()}
+
+
+def fit_vblank(times_ns: Sequence[int], period_hint_ns: float) -> tuple[float, int] | None:
+    """The refresh period and a vertical blank's time from swap-return times.
+
+    ``times_ns`` are the host times at which vsync'd swaps returned (each at a vertical
+    blank, some perhaps one or more refreshes apart); ``period_hint_ns`` the expected
+    period. Each return is numbered by the refreshes since the first (its gap over the hint,
+    rounded), and a line ``t = vblank + k * period`` is fitted by least squares. Returns
+    ``(period_ns, vblank_ns)`` -- the fitted period, and the fitted time of the last
+    return's vblank -- or None from fewer than 8 returns or returns that are not periodic
+    (gaps far below the hint: the swaps did not wait).
+    """
+    t = np.asarray(times_ns, dtype=np.int64)
+    if t.size < 8 or not period_hint_ns > 0:
+        return None
+    d = np.diff(t).astype(np.float64)
+    k = np.rint(d / period_hint_ns)
+    if np.count_nonzero(k < 1) > 0.25 * d.size:
+        return None  # the swaps did not wait for a refresh
+    keep = np.concatenate([[True], k >= 1])  # a return in the same refresh is dropped
+    n = np.concatenate([[0.0], np.cumsum(np.maximum(k, 0))])[keep]
+    rel = (t[keep] - t[0]).astype(np.float64)
+    period, icept = np.polyfit(n, rel, 1)
+    return float(period), int(t[0] + round(float(icept + period * n[-1])))
 
 
 def text_frame(text: str, width: int, height: int, *, size: int = 26) -> np.ndarray:
@@ -174,6 +289,31 @@ class _Dropout(Exception):
     pass
 
 
+def baseline_spread(lag_ms: list[float], flips_ns: list[int], mode_hz: float
+                    ) -> dict[str, Any]:
+    """The baseline's spread and the display's refresh rate, for ``session.json``:
+    ``baseline_iqr_ms`` (75th minus 25th percentile), ``baseline_sd_ms`` (ddof 1),
+    ``baseline_min_ms``/``baseline_max_ms``, and ``display_refresh_hz``: from the median
+    interval between present times where there are at least two presents, else the video
+    mode's (``display_refresh_source`` says which)."""
+    v = np.asarray(lag_ms, dtype=np.float64)
+    out: dict[str, Any] = {
+        "baseline_iqr_ms": (float(np.percentile(v, 75) - np.percentile(v, 25)) if v.size
+                            else None),
+        "baseline_sd_ms": float(v.std(ddof=1)) if v.size > 1 else None,
+        "baseline_min_ms": float(v.min()) if v.size else None,
+        "baseline_max_ms": float(v.max()) if v.size else None,
+    }
+    d = np.diff(np.asarray(flips_ns, dtype=np.float64))
+    d = d[d > 0]
+    if d.size:
+        out.update(display_refresh_hz=1e9 / float(np.median(d)),
+                   display_refresh_source="the median interval between present times")
+    else:
+        out.update(display_refresh_hz=float(mode_hz), display_refresh_source="the video mode")
+    return out
+
+
 class LivePresenter:
     """The session's presenter: live tracker -> pose pump -> JIT simulator -> window.
 
@@ -196,6 +336,15 @@ class LivePresenter:
         Host monotonic nanoseconds, and waiting for seconds.
     echo : callable
         Where the messages for an operator go (headless).
+    present : str
+        ``vsync``, ``frameslices:N`` or ``auto`` (module notes; :func:`parse_present`).
+    baseline : dict, optional
+        A photodiode result from :func:`load_baseline`, recorded as the baseline instead of
+        the loop's own estimate.
+    stage : latency_lab.stimulus.Stage, optional
+        The study's light field and geometry (default: the built-in light field), recorded in
+        ``display_info`` (``stimulus``, ``geometry``); its video mode and host loop go in
+        ``renderer_config``.
     """
 
     def __init__(self, url: str, *, renderer_config: dict[str, Any] | None = None,
@@ -203,8 +352,12 @@ class LivePresenter:
                  wait_for_keys: bool = False, dropout_ms: float = 300.0,
                  recover_s: float = 10.0, clock: Clock = time.monotonic_ns,
                  sleep: Sleep = time.sleep, echo: Callable[[str], Any] = print,
-                 save_traces: bool = True):
+                 save_traces: bool = True, present: str = "vsync",
+                 baseline: dict[str, Any] | None = None, stage: Stage | None = None):
         self.url = url
+        self.stage = stage
+        self.present_kind, self.slices = parse_present(present)
+        self.baseline_file = baseline
         self.window = window
         self.keys = keys
         self.wait_for_keys = wait_for_keys
@@ -217,10 +370,20 @@ class LivePresenter:
         self.renderer_config = dict(renderer_config or {})
         RenderConfig(**self.renderer_config)  # a bad policy fails now, not after the tracker
         self.display_info: dict[str, Any] = {}
+        #: What ``present_mode_interval*`` records: how frames reach the display.
+        self.present_mode = "vsync" if window is not None else "headless"
         self.notices: list[str] = []
         self._reader: TrackerReader | None = None
         self._esc = 0  # Escapes pressed and not yet acted on
         self._responding = False
+        #: The FrameTiming of every frame or slice presented in the current interval.
+        self._interval_timings: list[FrameTiming] = []
+        self._present_infos: list[PresentInfo] = []  # the baseline run's
+        self._draw_ns: collections.deque[int] = collections.deque(maxlen=DRAW_HISTORY)
+        self._done: tuple[int, int] = (-(2**62), 0)  # the last (frame, slice) drawn
+        self._shown_pose_ns: np.ndarray | None = None  # per drawn line, on the display
+        self.present_mode = "vsync"
+        self._aligned = False  # the raster is fitted to a real display's vertical blanks
 
     # -- set-up ---------------------------------------------------------------------------
     def open(self, *, first_sample_timeout_s: float = 10.0) -> None:
@@ -244,9 +407,11 @@ class LivePresenter:
             self._pump()
             self.sleep(0.01)
         cfg = RenderConfig(**self.renderer_config)
-        self.renderer = JITRenderer(default_lightfield(), cfg, t0_ns=self.clock())
         self.sink: Sink = self.window if self.window is not None else HeadlessSink(keep=1)
-        self.live = LiveRenderer(self.renderer, self.sink, clock=self.clock)
+        mode, why = self._choose_present()
+        raster, t0 = self._align_raster(cfg)
+        self._aligned = raster.startswith("display")
+        self._setup_renderer(cfg, t0)
         self.pump.begin()
         if self.window is not None:
             self.window.on_key(self._on_key)
@@ -254,12 +419,84 @@ class LivePresenter:
             "mode": "window" if self.window is not None else "headless",
             "video_mode": cfg.mode.name, "refresh_hz": cfg.mode.refresh_hz,
             "policy": str(cfg.policy), "tracker": self.url, "tracker_rate_hz": self.rate_hz,
+            "present_mode": mode, "present_mode_reason": why, "raster": raster,
         }
+        self.display_info.update(self.stage.info() if self.stage is not None
+                                 else stage_info(self.renderer))
         if self.window is not None:
             self.display_info.update(window_refresh_hz=self.window.refresh_hz,
                                      gl_renderer=self.window.gl_renderer,
                                      timer_queries=self.window.timer_queries)
         self.display_info.update(self.measure_baseline())
+        self.display_info["baseline_source"] = "swap"
+        if self.baseline_file is not None:
+            b = self.baseline_file
+            self.display_info.update(
+                swap_baseline_ms=self.display_info["baseline_latency_ms"],
+                swap_baseline_p95_ms=self.display_info["baseline_p95_ms"],
+                baseline_latency_ms=b["median_ms"], baseline_p95_ms=b["p95_ms"],
+                baseline_n=b["n"], baseline_source="file", baseline_file=b["path"],
+                baseline_sha256=b["sha256"],
+                baseline_method="photodiode: the median of flash-to-light-sensor times "
+                                "(latency-lab calibrate photodiode)")
+
+    def _setup_renderer(self, cfg: RenderConfig, t0_ns: int) -> None:
+        """The renderer on the raster that starts at ``t0_ns``, and the loop's state."""
+        lf = self.stage.lightfield if self.stage is not None else default_lightfield()
+        self.renderer = JITRenderer(lf, cfg, t0_ns=t0_ns)
+        self.live = LiveRenderer(self.renderer, self.sink, clock=self.clock)
+        n = self.slices if self.present_mode != "vsync" else 1
+        self._bounds = self.live.slice_bounds(min(n, int(self.renderer.lines.size)))
+        self._done = (-(2**62), 0)
+        self._shown_pose_ns = None
+
+    def _choose_present(self) -> tuple[str, str]:
+        """The present mode that runs, and why (``auto``); the window's vsync set to it."""
+        kind, n = self.present_kind, self.slices
+        why = "asked for"
+        if kind == "auto":
+            if self.window is None:
+                kind, why = "vsync", "auto: headless, nothing is shown and nothing can tear"
+            elif self.window.refresh_hz is None:
+                kind, why = "vsync", ("auto: the display reports no refresh rate (Xvfb or "
+                                      "another virtual display): there is no scan-out to race")
+            else:
+                kind, n = "frameslices", AUTO_SLICES
+                why = (f"auto: the display refreshes at {self.window.refresh_hz:g} Hz and "
+                       f"tears with vsync off")
+        self.slices = n
+        self.present_mode = "vsync" if kind == "vsync" else f"frameslices:{n}"
+        if self.window is not None:
+            self.window.set_vsync(kind == "vsync")
+        return self.present_mode, why
+
+    def _align_raster(self, cfg: RenderConfig) -> tuple[str, int]:
+        """Where the raster starts: on a display's vertical blanks (vsync swaps timed while
+        blank frames are shown) or, with no refresh to see, a virtual raster from now."""
+        now = self.clock()
+        w = self.window
+        if w is None:
+            return "virtual: headless", now
+        if w.refresh_hz is None:
+            return "virtual: the display reports no refresh rate (Xvfb?)", now
+        m = cfg.mode
+        vsync = w.vsync
+        w.set_vsync(True)
+        blank = np.zeros((m.v_active, m.h_active), dtype=np.uint8)
+        times = [w.present(blank).t_flip_done_ns for _ in range(30)]
+        w.set_vsync(vsync)
+        fit = fit_vblank(times, m.frame_ns)
+        if fit is None:
+            return "virtual: the swaps did not wait for the vertical blank", now
+        period, vb = fit
+        if abs(period / m.frame_ns - 1) > REFRESH_TOLERANCE:
+            self.notices.append(f"the display refreshes every {period / 1e6:.3f} ms, the "
+                                f"video mode {m.name} every {m.frame_ns / 1e6:.3f} ms: "
+                                "photon times are the mode's (choose a matching mode)")
+            return f"virtual: the display's period {period / 1e6:.3f} ms is not the mode's", now
+        # The mode's vertical blank before frame 1 starts at tick v_active * h_total.
+        return "display: fitted to vsync swap returns", vb - int(m.ticks_to_ns(
+            m.v_active * m.h_total))
 
     def close(self) -> None:
         if self._reader is not None:
@@ -283,8 +520,95 @@ class LivePresenter:
                 n += self.pump.feed(s, t_read, self.clock())
         return n
 
+    def _draw_estimate(self) -> int:
+        """How long a draw and its present take: the 90th percentile of the last draws."""
+        if not self._draw_ns:
+            return FIRST_DRAW_NS
+        return int(np.percentile(np.fromiter(self._draw_ns, dtype=np.int64), 90))
+
+    def _deadline(self, frame: int, k: int) -> int:
+        """When frame ``frame``'s slice ``k`` must be presented: the vertical blank before
+        the frame (vsync), or the photon time of the slice's first line (frameslices)."""
+        if self.present_mode == "vsync":
+            return self.live.vblank_ns(frame)
+        return int(self.live.line_photon_ns(frame, self._bounds[k][0]))
+
+    def _plan(self, now: int) -> tuple[int, int, int, int]:
+        """The next draw: ``(frame, slice, deadline_ns, start_ns)``, the first slot after the
+        last one drawn whose start (deadline - draw time - MARGIN_NS) is not yet past."""
+        lead = self._draw_estimate() + MARGIN_NS
+        f = max(self.live.complete_frame(now), self._done[0])
+        while True:
+            for k in range(len(self._bounds)):
+                if (f, k) <= self._done:
+                    continue
+                dl = self._deadline(f, k)
+                if dl - lead >= now:
+                    return f, k, dl, dl - lead
+            f += 1
+
+    def _wait_until(self, t_ns: int) -> None:
+        """Sleep until ``t_ns``, keeping the tracker pipeline and the window going."""
+        while True:
+            left = t_ns - self.clock()
+            if left <= 0:
+                return
+            if left > 3_000_000:
+                self._pump()
+                if self.window is not None:
+                    self.window.dispatch_events()
+            self.sleep(min(left, 2_000_000) / 1e9)
+
+    def _draw_slot(self, frame: int, k: int, deadline: int, from_ns: int,
+                   collect: list[dict[str, float]] | None,
+                   timing: list[FrameTiming] | None = None) -> None:
+        """Draw and present one frame or slice now, and account for what it shows."""
+        t_wake = self.clock()
+        self._pump()
+        res, info = self.live.draw_now(self.pump.buffer, frame)
+        t_end = self.clock()
+        vsync = self.present_mode == "vsync"
+        # When the picture was out: the present's return. On a display-aligned raster a
+        # vsync swap returns at the vertical blank that shows it, so the draw is timed to the
+        # submit, and a return within half a refresh of the blank is on time.
+        t_out = info.t_flip_done_ns if info else t_end
+        blocking = vsync and self._aligned and info is not None
+        self._draw_ns.append(max((info.t_submit_ns if blocking and info else t_out)
+                                 - t_wake, 0))
+        if blocking:
+            t_out = min(t_out, max(deadline, t_out - int(self.renderer.config.mode.frame_ns / 2)))
+        self._done = (frame, k)
+        log = res.log
+        pose = log.sample_t_ns + log.injected_latency_ns  # the time of each line's pose
+        ph0 = log.photon_t_ns
+        ph_mid = ph0 + 0.5 * ((log.latency_last_ns + log.sample_t_ns) - ph0)
+        visible = (self.live.vblank_ns(frame) if t_out <= deadline else 2**62) if vsync \
+            else t_out
+        shown = pose if self._shown_pose_ns is None else self._shown_pose_ns
+        a, b = self._bounds[k]
+        part = slice(a, b)
+        lag = np.where(ph0[part] >= visible, ph_mid[part] - pose[part],
+                       ph_mid[part] - shown[part])
+        self._shown_pose_ns = pose
+        if info is not None:
+            self._present_infos.append(info)
+        if collect is None or int(pose[part].min()) < from_ns:
+            return
+        record = FrameTiming(t_present_ns=int(info.t_flip_done_ns if info else t_end),
+                             lag_ns=round(float(lag.mean())), missed=t_out > deadline,
+                             slice=k, render_ns=int(t_end - t_wake))
+        self._interval_timings.append(record)
+        if timing is not None:
+            timing.append(record)
+        collect.append(slice_result(res, a, b).summary)
+
     def _frames(self, until_ns: int, collect: list[dict[str, float]] | None,
-                from_ns: int, check_dropout: bool = True) -> None:
+                from_ns: int, check_dropout: bool = True, *,
+                timing: list[FrameTiming] | None = None) -> None:
+        """Present frames (or slices) until ``until_ns``, each drawn just before its deadline
+        (module notes); with ``collect``, the summaries of those drawn from poses at or after
+        ``from_ns`` go there and their FrameTiming into :attr:`_interval_timings` (and into
+        ``timing``, where given)."""
         while True:
             now = self.clock()
             if now >= until_ns:
@@ -293,63 +617,64 @@ class LivePresenter:
             if check_dropout and (self._tracker_error is not None
                                   or self.pump.silent_ns(now) > self.dropout_ns):
                 raise _Dropout
-            out = (self.live.step(self.pump.buffer, now_ns=now - RENDER_MARGIN_NS)
-                   if len(self.pump.buffer) else None)
-            if out is None:
+            if not len(self.pump.buffer):
                 if self.window is not None:
                     self.window.dispatch_events()
                 self.sleep(0.001)
-            elif collect is not None:
-                res, _ = out
-                if int(res.log.latch_t_ns.min()) >= from_ns:
-                    collect.append(res.summary)
+                continue
+            frame, k, deadline, start = self._plan(now)
+            if start >= until_ns:
+                self._wait_until(until_ns)
+                return
+            self._wait_until(start)
+            self._draw_slot(frame, k, deadline, from_ns, collect, timing)
             if self._esc:
                 self._esc -= 1
                 self._pause()
 
     # -- baseline -------------------------------------------------------------------------
     def measure_baseline(self, seconds: float = 1.0) -> dict[str, Any]:
-        """Run the loop for ``seconds`` and measure what the real display adds (module notes).
+        """Run the loop for ``seconds`` and measure the session's own latency (module notes).
 
         One frame is drawn first and not counted: it compiles the kernels (seconds on a busy
         machine), which is start-up, not the display's latency.
         """
         warm_until = self.clock() + int(max(seconds, 10.0) * 1e9)
-        while self.clock() < warm_until:
+        while self.clock() < warm_until and not len(self.pump.buffer):
             self._pump()
-            if len(self.pump.buffer) and self.live.step(
-                    self.pump.buffer, now_ns=self.clock() - RENDER_MARGIN_NS) is not None:
-                break
             self.sleep(0.001)
-        end = self.clock() + int(seconds * 1e9)
-        lag, present, gpu, render = [], [], [], []
-        while self.clock() < end:
-            self._pump()
-            now = self.clock()
-            out = (self.live.step(self.pump.buffer, now_ns=now - RENDER_MARGIN_NS)
-                   if len(self.pump.buffer) else None)
-            if out is None:
-                self.sleep(0.001)
-                continue
-            res, info = out
-            render.append((self.clock() - now) / 1e6)
-            if info is not None:
-                lag.append((info.t_flip_done_ns - float(res.log.photon_t_ns.mean())) / 1e6)
-                present.append((info.t_flip_done_ns - info.t_submit_ns) / 1e6)
-                if info.gpu_elapsed_ns is not None:
-                    gpu.append(info.gpu_elapsed_ns / 1e6)
+        if len(self.pump.buffer):
+            self.live.draw_now(self.pump.buffer, self.live.complete_frame(self.clock()) + 1)
+        self._draw_ns.clear()
+        self._done = (-(2**62), 0)
+        self._interval_timings = []
+        self._present_infos = []
+        summaries: list[dict[str, float]] = []
+        start = self.clock()
+        self._frames(start + int(seconds * 1e9), summaries, start, check_dropout=False)
+        rec, infos = self._interval_timings, self._present_infos
+        self._interval_timings = []
+        lag = [r.lag_ns / 1e6 for r in rec if r.lag_ns is not None]
+        present = [(i.t_flip_done_ns - i.t_submit_ns) / 1e6 for i in infos]
+        gpu = [i.gpu_elapsed_ns / 1e6 for i in infos if i.gpu_elapsed_ns is not None]
+        render = [r.render_ns / 1e6 for r in rec]
 
         def med(v: list[float]) -> float | None:
             return float(np.median(v)) if v else None
 
+        # One present per refresh in vsync mode: their spacing is the refresh.
+        flips = [i.t_flip_done_ns for i in infos] if self.present_mode == "vsync" else []
         return {
+            **baseline_spread(lag, flips, self.renderer.config.mode.refresh_hz),
             "baseline_latency_ms": med(lag), "baseline_p95_ms": (float(np.percentile(lag, 95))
                                                                  if lag else None),
-            "baseline_frames": len(lag), "present_ms": med(present), "gpu_draw_ms": med(gpu),
-            "render_ms": med(render),
-            "baseline_method": "median of swap completion minus the frame's mean simulated "
-                               "photon time, over one second of frames (latency-lab session "
-                               "docs: method and limits)",
+            "baseline_frames": len(lag), "baseline_missed": sum(r.missed for r in rec),
+            "present_ms": med(present), "gpu_draw_ms": med(gpu), "render_ms": med(render),
+            "baseline_method": "median over one second of presented frames (or slices) of "
+                               "the mean over their lines of photon time minus the time of "
+                               "the pose shown, beyond the injected latency; photon times "
+                               "from the raster model (latency-lab session docs: method and "
+                               "limits)",
         }
 
     # -- keys and screens -----------------------------------------------------------------
@@ -458,10 +783,12 @@ class LivePresenter:
             start = self.clock()
             self.pump.set_latency(lat_ns, now_ns=start)
             summaries: list[dict[str, float]] = []
+            timing: list[FrameTiming] = []
             if self.save_traces:
                 self.pump.start_capture(start)
             try:
-                self._frames(start + round(info.duration_s * 1e9), summaries, start)
+                self._frames(start + round(info.duration_s * 1e9), summaries, start,
+                             timing=timing)
             except _Dropout:
                 self.pump.stop_capture()  # the interval starts again, and so does its trace
                 self._recover(info)
@@ -482,9 +809,13 @@ class LivePresenter:
         run = self.renderer.run_summary(summaries)  # lines before the first pose left out
         measured = run["latency_mean_ms"]
         swim = float(np.sqrt(np.mean([s["swim_rms_px"] ** 2 for s in summaries])))
+        ft = summarize_frames(timing, self.present_mode)
+        render = [r.render_ns for r in timing if r.render_ns]
         return IntervalResult(info.latency_ms, measured, swim, trace,
                               {"frames": len(summaries), "no_pose_lines": run["no_pose_lines"],
-                               "clamped_lines": run["clamped_lines"]})
+                               "clamped_lines": run["clamped_lines"]}, **ft,
+                              render_median_ms=(float(np.median(render)) / 1e6 if render
+                                                else None))
 
     def _recover(self, info: IntervalInfo) -> None:
         err = self._tracker_error

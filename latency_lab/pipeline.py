@@ -19,6 +19,7 @@ raster starts there. The renderer needs poses up to each line's latch, so an int
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from collections.abc import Callable
@@ -31,19 +32,24 @@ import numpy as np
 
 from latency_lab._version import __version__
 from protocols import IntervalInfo, IntervalResult
+from protocols.config import DEFAULT_CAPTURE_Z_M
 from renderer_sim import (
     FrameResult,
+    HostLoop,
     JITRenderer,
     LightField,
+    LightFieldGeometry,
     PoseTimeline,
     RenderConfig,
     intensity_rmse,
     synthetic_lightfield,
 )
+from renderer_sim.timing import VideoMode
 from tracker import DelayLine, Rig, Samples, TraceWriter, open_source
 
-__all__ = ["EyeTrack", "SimulatedDisplay", "default_lightfield", "default_renderer", "drawn",
-           "frame_strip", "interval_timelines", "write_interval_trace"]
+__all__ = ["BUILTIN_GEOMETRY", "EyeTrack", "SimulatedDisplay", "builtin_lightfield",
+           "default_lightfield", "default_renderer", "drawn", "frame_strip", "geometry_info",
+           "interval_timelines", "stage_info", "write_interval_trace"]
 
 #: Called after each simulated interval with ``(info, delayed, truth, metrics)``.
 IntervalHook = Callable[[IntervalInfo, PoseTimeline, PoseTimeline, dict[str, np.ndarray]], Any]
@@ -119,10 +125,50 @@ def interval_timelines(track: EyeTrack, start: int, n: int, latency_ns: int, *,
     return delayed, truth, np.arange(start, start + n)
 
 
+#: The built-in light field's geometry: the paper's 128 views of 512 x 512 over a 0.3 m
+#: view, cameras 5 mm apart, on a capture line at 0.45 m, nearer than the default viewer at
+#: 0.6 m (a real lab's rail and chair do not coincide, and where they do the per-pixel step
+#: δ is 0: see "The default geometry" in :mod:`protocols.config`).
+BUILTIN_GEOMETRY = LightFieldGeometry(capture_z_m=DEFAULT_CAPTURE_Z_M)
+
+
 @cache
+def builtin_lightfield(geometry: LightFieldGeometry = BUILTIN_GEOMETRY) -> LightField:
+    """The built-in analytic scene's light field for ``geometry`` (made once, then shared)."""
+    return synthetic_lightfield(geometry=geometry)
+
+
 def default_lightfield() -> LightField:
-    """The built-in analytic scene's light field at the paper's size (made once, then shared)."""
-    return synthetic_lightfield()
+    """The built-in analytic scene's light field at the paper's size (made once, then shared),
+    on the default geometry (:data:`BUILTIN_GEOMETRY`)."""
+    return builtin_lightfield(BUILTIN_GEOMETRY)
+
+
+def geometry_info(lf: LightField, mode: VideoMode, host: HostLoop,
+                  viewing_distance_m: float | None) -> dict[str, Any]:
+    """The geometry that a session header and replay's summary record (``geometry``)."""
+    g = lf.geometry
+    return {
+        "video_mode": mode.name, "pixel_clock_hz": mode.pixel_clock_hz,
+        "refresh_hz": mode.refresh_hz, "h_active": mode.h_active, "v_active": mode.v_active,
+        "viewing_distance_m": viewing_distance_m, "capture_z_m": g.capture_z_m,
+        "pixel_pitch_m": g.pixel_pitch_m, "camera_spacing_m": g.camera_spacing_m,
+        "display_width_m": g.pixel_pitch_m * mode.h_active,
+        "display_height_m": g.pixel_pitch_m * mode.v_active,
+        "host_phase_ns": int(host.phase_ns), "host_period_ns": int(host.period_ns),
+        "host_delay_ns": int(host.delay_ns),
+    }
+
+
+def stage_info(renderer: JITRenderer, viewing_distance_m: float | None = None
+               ) -> dict[str, Any]:
+    """``stimulus`` (the light field's name, shape and geometry) and ``geometry`` of a
+    renderer, for a header's ``display`` (a session's stage adds the file and its sha256)."""
+    lf = renderer.lf
+    return {"stimulus": {"name": lf.name, "shape": list(lf.data.shape),
+                         "lightfield_geometry": dataclasses.asdict(lf.geometry)},
+            "geometry": geometry_info(lf, renderer.config.mode, renderer.config.host,
+                                      viewing_distance_m)}
 
 
 def default_renderer(lightfield: LightField | None = None, **config: Any) -> JITRenderer:
@@ -184,7 +230,10 @@ class SimulatedDisplay:
             "tracker_rate_hz": self.track.rate_hz, "metrics_only": True,
             "baseline_latency_ms": host.delay_ns / 1e6,
             "baseline_method": "the simulator's host-loop delay (no physical display)",
+            "baseline_iqr_ms": 0.0, "baseline_sd_ms": 0.0,
+            "display_refresh_hz": m.refresh_hz, "display_refresh_source": "the video mode",
         }
+        self.display_info.update(stage_info(self.renderer))
 
     # -- the presenter protocol -----------------------------------------------------------
     def show(self, kind: str, text: str) -> None:
@@ -220,10 +269,15 @@ class SimulatedDisplay:
                                  source=self.track.url, info=info)
         if self.on_interval is not None:
             self.on_interval(info, delayed, truth, met)
+        # Frame timing: every simulated frame is "presented" exactly at its simulated photon
+        # times (there is no physical display), so none misses and the lag is 0.
         return IntervalResult(info.latency_ms, measured, swim, trace,
                               {"frames": n_frames, "latency_max_ms": run["latency_max_ms"],
                                "no_pose_lines": run["no_pose_lines"],
-                               "clamped_lines": run["clamped_lines"]})
+                               "clamped_lines": run["clamped_lines"]},
+                              frames_presented=n_frames, frames_missed=0,
+                              present_lag_median_ms=0.0, present_lag_p95_ms=0.0,
+                              present_mode="simulated")
 
 
 def frame_strip(track: EyeTrack, latencies_ms: list[float], path: str | os.PathLike[str], *,

@@ -28,8 +28,37 @@ A study file is TOML::
     practice_latency_ms = 40
     break_every = 40        # trials between breaks (0: none)
     instructions = "..."
+    max_dropped_frames = 3  # an interval that missed more frames flags its trial
+    repeat_dropped = false  # true: a flagged trial's intervals are presented again
+
+    [stimulus]              # the light field shown (default: the built-in analytic one)
+    lightfield = "views.npy"  # an .npy (N, H, W[, 3]) uint8 file, a folder of images (one
+                            # view each, sorted by name), or the lightfield.npy/.json pair
+                            # that `latency-lab render --lightfield` writes (its folder, its
+                            # .npy or its .json); relative to this file
+    pattern = "*.png"       # the image folder's files
+    camera_spacing_m = 0.005  # an .npy or image folder's camera spacing (a pair has its own)
+
+    [geometry]
+    mode = "vga60"          # the video mode: vga60 (25.175 MHz), vga60-25.000 (the paper's
+                            # 25.000 MHz clock), 1080p60, 1080p144, 1080p240
+    viewing_distance_m = 0.6  # the viewer's distance (a synthetic tracker's centre_z_m)
+    capture_z_m = 0.45      # depth of the light field's capture line (a pair has its own)
+    display_width_m = 0.375 # the active area's width (default: the light field's pitch)
+    host_phase_ns = 0       # host time of the host loop's update 0
 
 Every error names the file, the table and the field, and for a choice the allowed values.
+
+The default geometry
+--------------------
+The viewer sits at 0.6 m (a seated lab viewer, the synthetic tracker's rest distance) and the
+built-in light field was captured on a line at 0.45 m. A real lab's light field is captured
+once, on a camera rail at whatever depth its rig allows, and its participants sit where the
+room puts them: the two depths coincide only by accident. And only where they coincide is the
+per-pixel step of the camera coordinate, ``δ = (p/Δ)(1 - D/z)``, zero: with both at 0.6 m
+every line showed one view (δ within ±3 LSB of 0) and the per-pixel ``s += δ`` path went
+untested by the demo, replays and sessions. At 0.45 m and 0.6 m, δ is about 0.029 views per
+pixel (1900 LSB of the 16-bit fraction): a 512-pixel line spans 15 views.
 
 The default design
 ------------------
@@ -64,13 +93,22 @@ from protocols._errors import ConfigError
 from protocols.staircase import StaircaseConfig
 
 __all__ = [
+    "DEFAULT_CAPTURE_Z_M",
     "DEFAULT_STAIRCASE",
+    "DEFAULT_VIEWING_DISTANCE_M",
     "ConfigError",
+    "GeometryConfig",
     "SessionConfig",
+    "StimulusConfig",
     "StudyConfig",
     "TrialConfig",
     "load_study",
 ]
+
+#: The default viewing distance and capture-line depth (see "The default geometry" above:
+#: they differ, as a real lab's do, so that the per-pixel step δ is exercised).
+DEFAULT_VIEWING_DISTANCE_M = 0.6
+DEFAULT_CAPTURE_Z_M = 0.45
 
 #: The default staircase of the default design (see the module notes).
 DEFAULT_STAIRCASE = StaircaseConfig(
@@ -113,9 +151,11 @@ class SessionConfig:
         "Each trial has two intervals. One of them has latency: the object swims. "
         "Press 1 (or the left arrow) if it was the first interval, 2 (or the right arrow) "
         "if it was the second. Press Escape to pause.")
+    max_dropped_frames: int = 3
+    repeat_dropped: bool = False
 
     def __post_init__(self) -> None:
-        for name in ("practice_trials", "break_every"):
+        for name in ("practice_trials", "break_every", "max_dropped_frames"):
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < 0:
                 raise ConfigError(f"session.{name} must be an integer >= 0, got {v!r}")
@@ -124,6 +164,81 @@ class SessionConfig:
             raise ConfigError(f"session.practice_latency_ms must be >= 0, got {v!r}")
         if not isinstance(self.instructions, str):
             raise ConfigError("session.instructions must be text")
+        if not isinstance(self.repeat_dropped, bool):
+            raise ConfigError(f"session.repeat_dropped must be true or false, got "
+                              f"{self.repeat_dropped!r}")
+
+
+def _number(v: Any) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+
+
+@dataclass(frozen=True)
+class StimulusConfig:
+    """The light field a session shows: None for the built-in analytic one, else a path
+    (an ``.npy``, an image folder, or a ``lightfield.npy``/``lightfield.json`` pair),
+    relative to ``base_dir`` (the config file's folder; not part of the design's hash)."""
+
+    lightfield: str | None = None
+    pattern: str = "*.png"
+    camera_spacing_m: float | None = None
+    base_dir: str = field(default="", compare=False)
+
+    def __post_init__(self) -> None:
+        if self.lightfield is not None and (not isinstance(self.lightfield, str)
+                                            or not self.lightfield):
+            raise ConfigError(f"stimulus.lightfield must be a path (text), got "
+                              f"{self.lightfield!r}")
+        if not isinstance(self.pattern, str) or not self.pattern:
+            raise ConfigError(f"stimulus.pattern must be a glob pattern such as '*.png', got "
+                              f"{self.pattern!r}")
+        v = self.camera_spacing_m
+        if v is not None and not (_number(v) and v > 0):
+            raise ConfigError(f"stimulus.camera_spacing_m must be a number of metres > 0, got "
+                              f"{v!r}")
+
+    def path(self) -> str | None:
+        """The light field's path, resolved against ``base_dir``; None for the built-in."""
+        if self.lightfield is None:
+            return None
+        return os.path.join(self.base_dir, os.path.expanduser(self.lightfield))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"lightfield": self.lightfield, "pattern": self.pattern,
+                "camera_spacing_m": self.camera_spacing_m}
+
+
+@dataclass(frozen=True)
+class GeometryConfig:
+    """Viewing distance, display size, capture-line depth, video mode and host-loop phase
+    (see "The default geometry" in the module notes). None: taken from the light field."""
+
+    mode: str = "vga60"
+    viewing_distance_m: float = DEFAULT_VIEWING_DISTANCE_M
+    capture_z_m: float | None = None
+    display_width_m: float | None = None
+    display_height_m: float | None = None
+    host_phase_ns: int = 0
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.mode, str) or not self.mode:
+            raise ConfigError(f"geometry.mode must be a video mode's name such as 'vga60', got "
+                              f"{self.mode!r}")
+        v = self.viewing_distance_m
+        if not (_number(v) and v > 0.05):
+            raise ConfigError(f"geometry.viewing_distance_m must be a number of metres > 0.05 "
+                              f"(in front of the screen), got {v!r}")
+        for name in ("capture_z_m", "display_width_m", "display_height_m"):
+            v = getattr(self, name)
+            if v is not None and not (_number(v) and v > 0):
+                raise ConfigError(f"geometry.{name} must be a number of metres > 0, got {v!r}")
+        v = self.host_phase_ns
+        if not isinstance(v, int) or isinstance(v, bool):
+            raise ConfigError(f"geometry.host_phase_ns must be an integer number of ns, got "
+                              f"{v!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
 
 
 def _default_staircases() -> tuple[StaircaseConfig, ...]:
@@ -140,6 +255,8 @@ class StudyConfig:
     trial: TrialConfig = field(default_factory=TrialConfig)
     session: SessionConfig = field(default_factory=SessionConfig)
     reversals_used: int = 10
+    stimulus: StimulusConfig = field(default_factory=StimulusConfig)
+    geometry: GeometryConfig = field(default_factory=GeometryConfig)
 
     def __post_init__(self) -> None:
         if not self.staircases:
@@ -163,6 +280,12 @@ class StudyConfig:
             "trial": dataclasses.asdict(self.trial),
             "session": dataclasses.asdict(self.session),
             "reversals_used": self.reversals_used,
+            # Only where they are not the defaults: the default design's dict and hash stay
+            # those of the logs written before these tables existed (which resume).
+            **({"stimulus": self.stimulus.to_dict()}
+               if self.stimulus != StimulusConfig() else {}),
+            **({"geometry": self.geometry.to_dict()}
+               if self.geometry != GeometryConfig() else {}),
         }
 
     @classmethod
@@ -170,7 +293,9 @@ class StudyConfig:
         return cls(
             staircases=tuple(StaircaseConfig.from_dict(s) for s in d["staircases"]),
             order=d["order"], seed=d["seed"], trial=TrialConfig(**d["trial"]),
-            session=SessionConfig(**d["session"]), reversals_used=d.get("reversals_used", 10))
+            session=SessionConfig(**d["session"]), reversals_used=d.get("reversals_used", 10),
+            stimulus=StimulusConfig(**d.get("stimulus", {})),
+            geometry=GeometryConfig(**d.get("geometry", {})))
 
     @property
     def stimulus_range_ms(self) -> tuple[float, float]:
@@ -218,7 +343,8 @@ def load_study(path: str | os.PathLike[str]) -> StudyConfig:
 
 def study_from_mapping(raw: dict[str, Any], *, source: str = "<config>") -> StudyConfig:
     """Build a StudyConfig from the TOML mapping (the tables of the module notes)."""
-    tables = {"staircase", "staircases", "interleave", "trial", "session", "analysis"}
+    tables = {"staircase", "staircases", "interleave", "trial", "session", "analysis",
+              "stimulus", "geometry"}
     _known(source, "top level", raw, tables)
     sc_fields = {f.name for f in dataclasses.fields(StaircaseConfig)}
     base = raw.get("staircase", {})
@@ -249,10 +375,18 @@ def study_from_mapping(raw: dict[str, Any], *, source: str = "<config>") -> Stud
     _known(source, "session", sess, {f.name for f in dataclasses.fields(SessionConfig)})
     ana = raw.get("analysis", {})
     _known(source, "analysis", ana, {"reversals_used"})
+    stim = raw.get("stimulus", {})
+    _known(source, "stimulus", stim, {"lightfield", "pattern", "camera_spacing_m"})
+    geo = raw.get("geometry", {})
+    _known(source, "geometry", geo, {f.name for f in dataclasses.fields(GeometryConfig)})
+    # Paths in the file are relative to the file (a mapping from elsewhere: to the cwd).
+    base = os.path.dirname(source) if os.path.isfile(source) else ""
     try:
         return StudyConfig(staircases=tuple(scs), order=inter.get("order", "shuffled"),
                            seed=inter.get("seed"), trial=TrialConfig(**trial),
                            session=SessionConfig(**sess),
-                           reversals_used=ana.get("reversals_used", 10))
+                           reversals_used=ana.get("reversals_used", 10),
+                           stimulus=StimulusConfig(**stim, base_dir=base),
+                           geometry=GeometryConfig(**geo))
     except ConfigError as e:
         raise ConfigError(f"{source}: {e}") from None

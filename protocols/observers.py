@@ -59,6 +59,15 @@ class IntervalResult:
     trace_path : str or None
         The interval's tracker trace, relative to the session folder.
     extra : dict
+    frames_presented, frames_missed : int or None
+        Frames (or frameslices) presented, and those done after their deadline (None: not
+        counted, e.g. a presenter that does not draw).
+    present_lag_median_ms, present_lag_p95_ms : float or None
+        The measured presentation lag (``renderer_sim.frame_timing.summarize_frames``).
+    present_mode : str or None
+        ``vsync``, ``frameslices:N``, ``headless``, ``simulated``, ...
+    render_median_ms : float or None
+        Median time to draw a frame (the render budget is the refresh period).
     """
 
     requested_latency_ms: float
@@ -66,6 +75,12 @@ class IntervalResult:
     swim_rms_px: float | None = None
     trace_path: str | None = None
     extra: dict[str, Any] = field(default_factory=dict)
+    frames_presented: int | None = None
+    frames_missed: int | None = None
+    present_lag_median_ms: float | None = None
+    present_lag_p95_ms: float | None = None
+    present_mode: str | None = None
+    render_median_ms: float | None = None
 
 
 @dataclass(frozen=True)

@@ -9,7 +9,12 @@ A session lives in ``DATA_DIR/sub-<participant>/ses-<session>/``:
     its hash, software version, seeds, display mode, host, start and end times, status
     (``running``, ``completed``, ``aborted``, or ``interrupted`` by a signal, named in
     ``interrupted_by``), ``ended_utc`` and ``last_trial`` (the last trial in the log) once it
-    ended, and ``resumes``. Rewritten atomically (write, fsync, rename).
+    ended, and ``resumes``. Rewritten atomically (write, fsync, rename). Its ``display``
+    holds the presenter's record, with ``stimulus`` (the light field: ``kind`` builtin, npy,
+    folder or pair, its ``path`` and ``sha256``, ``shape``, ``lightfield_geometry``) and
+    ``geometry`` (``video_mode``, ``pixel_clock_hz``, ``viewing_distance_m``,
+    ``capture_z_m``, ``display_width_m``, ``pixel_pitch_m``, ``host_phase_ns``, ...); a header
+    written before they were recorded lacks them (:func:`header_stage` reads either).
 ``trials.csv``
     The trial log: a header line, then one row per trial, appended, each row flushed and
     fsynced before the next trial starts. Columns are listed in :data:`TRIAL_COLUMNS` (units
@@ -28,6 +33,10 @@ well, unless the reader asks for ``convert_units=True`` (as ``analysis`` does): 
 converted to the schema's unit and each conversion is listed in :attr:`TrialLog.conversions`,
 so that nothing is mixed silently. The session runner never converts: it must not append
 rows in one unit to a log in another.
+
+Logs written before the per-interval frame-timing columns (:data:`ADDED_COLUMNS`:
+``frames_presented_interval1`` ... ``repeats``) existed are still version 1 and read
+whole: those columns read as empty, and ``--resume`` appends rows in the log's own columns.
 """
 
 from __future__ import annotations
@@ -45,6 +54,7 @@ from labio import fsync_dir, write_text_atomic
 from protocols._errors import ProtocolInputError, TrialLogError
 
 __all__ = [
+    "ADDED_COLUMNS",
     "HEADER_FILE",
     "LOG_FORMAT",
     "LOG_VERSION",
@@ -53,6 +63,7 @@ __all__ = [
     "TrialLog",
     "TrialLogError",
     "TrialLogWriter",
+    "header_stage",
     "read_header",
     "read_trial_log",
     "session_dir",
@@ -65,7 +76,8 @@ LOG_VERSION = 1
 HEADER_FILE = "session.json"
 TRIALS_FILE = "trials.csv"
 
-#: (name, type, description). Types: "int", "float", "float?" (may be empty: not measured),
+#: (name, type, description). Types: "int", "int?" and "float?" (may be empty: not
+#: measured), "float",
 #: "str", "bool" (0/1), "interval" (1/2), "phase" (practice/main).
 TRIAL_COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("participant", "str", "participant ID"),
@@ -91,9 +103,30 @@ TRIAL_COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("t_response_ns", "int", "host monotonic clock at the response"),
     ("trace_interval1", "str", "interval 1's tracker trace, relative to the session folder"),
     ("trace_interval2", "str", "interval 2's tracker trace, relative to the session folder"),
+    *(col for i in (1, 2) for col in (
+        (f"frames_presented_interval{i}", "int?",
+         f"frames (or frameslices) presented in interval {i}"),
+        (f"frames_missed_interval{i}", "int?",
+         f"frames or slices of interval {i} done after their deadline"),
+        (f"present_lag_median_ms_interval{i}", "float?",
+         f"median presentation lag in interval {i} (present done minus simulated photon time)"),
+        (f"present_lag_p95_ms_interval{i}", "float?",
+         f"95th percentile of the presentation lag in interval {i}"),
+        (f"present_mode_interval{i}", "str",
+         f"how interval {i} was presented (vsync, frameslices:N, headless, simulated)"),
+    )),
+    ("flags", "str", "why the trial is suspect, ';'-separated (dropped_frames:interval1, ...); "
+                     "empty: none"),
+    ("repeats", "int?", "times the trial's intervals were presented again before the "
+                        "response because frames dropped (repeat_dropped)"),
     ("crc32", "crc", "CRC-32 of the other fields"),
 )
 COLUMN_NAMES = tuple(c[0] for c in TRIAL_COLUMNS)
+
+#: Columns added to version 1 after its first release (issue 13's frame timing). A log whose
+#: header lacks them is still version 1: they read as empty (None, or "" for text), and a
+#: resumed session appends rows in the log's own columns (:class:`TrialLogWriter`).
+ADDED_COLUMNS = frozenset(COLUMN_NAMES[COLUMN_NAMES.index("frames_presented_interval1"):-1])
 
 
 def session_dir(data_dir: str | os.PathLike[str], participant: str, session: int) -> Path:
@@ -114,6 +147,31 @@ def write_header(folder: str | os.PathLike[str], header: dict[str, Any]) -> None
     """Write ``session.json`` atomically (a crash leaves the old or the new, never half)."""
     write_text_atomic(Path(folder) / HEADER_FILE,
                       json.dumps(header, indent=2, sort_keys=True) + "\n")
+
+
+#: What the sessions recorded before ``display.stimulus``/``display.geometry`` existed
+#: showed: the built-in light field on its first geometry (capture line at 0.6 m) on VGA at
+#: 25.175 MHz, with the host loop's phase 0.
+_OLD_STAGE: dict[str, dict[str, Any]] = {
+    "stimulus": {"kind": "builtin", "name": "synthetic:planes", "path": None, "sha256": None,
+                 "shape": [128, 512, 512]},
+    "geometry": {"video_mode": "vga60", "pixel_clock_hz": 25_175_000, "capture_z_m": 0.6,
+                 "pixel_pitch_m": 0.3 / 512, "camera_spacing_m": 0.005,
+                 "display_width_m": 0.375, "host_phase_ns": 0},
+}
+
+
+def header_stage(header: dict[str, Any]) -> dict[str, Any]:
+    """``{"stimulus": ..., "geometry": ..., "recorded": bool}`` of a session header; for a
+    header written before they were recorded, what those sessions showed (``recorded``
+    False)."""
+    disp = header.get("display") or {}
+    if isinstance(disp, dict) and isinstance(disp.get("stimulus"), dict) and isinstance(
+            disp.get("geometry"), dict):
+        return {"stimulus": dict(disp["stimulus"]), "geometry": dict(disp["geometry"]),
+                "recorded": True}
+    return {"stimulus": dict(_OLD_STAGE["stimulus"]), "geometry": dict(_OLD_STAGE["geometry"]),
+            "recorded": False}
 
 
 def read_header(folder: str | os.PathLike[str]) -> dict[str, Any]:
@@ -151,6 +209,8 @@ def _fmt(v: Any, kind: str) -> str:
         return repr(float(v))
     if kind == "bool":
         return "1" if v else "0"
+    if kind == "int?":
+        return "" if v is None else str(int(v))
     if kind in ("int", "interval"):
         return str(int(v))
     s = "" if v is None else str(v)
@@ -160,9 +220,14 @@ def _fmt(v: Any, kind: str) -> str:
     return s
 
 
-def format_row(row: dict[str, Any]) -> str:
-    """The CSV line (with its line end) for a row dict holding every column but crc32."""
-    cells = [_fmt(row[name], kind) for name, kind, _ in TRIAL_COLUMNS[:-1]]
+def format_row(row: dict[str, Any], columns: tuple[str, ...] | None = None) -> str:
+    """The CSV line (with its line end) for a row dict holding every column but crc32 (the
+    :data:`ADDED_COLUMNS` may be left out: empty). ``columns``: write only these (a log
+    written before columns were added keeps its own), in this order, crc32 last."""
+    kinds = {c[0]: c[1] for c in TRIAL_COLUMNS}
+    names = COLUMN_NAMES if columns is None else columns
+    cells = [_fmt(row.get(name) if name in ADDED_COLUMNS else row[name], kinds[name])
+             for name in names if name != "crc32"]
     body = ",".join(cells)
     return f"{body},{zlib.crc32(body.encode('utf-8')):08x}\n"
 
@@ -182,6 +247,8 @@ def _parse(cell: str, kind: str) -> Any:
         return v
     if kind == "int":
         return int(cell)
+    if kind == "int?":
+        return None if cell == "" else int(cell)
     if kind == "bool":
         if cell not in ("0", "1"):
             raise ValueError("must be 0 or 1")
@@ -198,11 +265,22 @@ def _parse(cell: str, kind: str) -> Any:
 
 
 class TrialLogWriter:
-    """Appends rows to ``trials.csv``; each is flushed and fsynced before ``write`` returns."""
+    """Appends rows to ``trials.csv``; each is flushed and fsynced before ``write`` returns.
+
+    A log that exists keeps its own columns: one written before the :data:`ADDED_COLUMNS`
+    gets rows without them (:attr:`columns`), so that every row matches its header.
+    """
 
     def __init__(self, folder: str | os.PathLike[str]):
         self.path = Path(folder) / TRIALS_FILE
         new = not self.path.exists() or self.path.stat().st_size == 0
+        self.columns: tuple[str, ...] = COLUMN_NAMES
+        if not new:
+            with open(self.path, encoding="utf-8") as fh:
+                got = tuple(fh.readline().rstrip("\n").split(","))
+            if got != COLUMN_NAMES and set(COLUMN_NAMES) - set(got) <= ADDED_COLUMNS \
+                    and set(got) <= set(COLUMN_NAMES) and got[-1:] == ("crc32",):
+                self.columns = got
         self._fh = open(self.path, "a", encoding="utf-8", newline="\n")  # noqa: SIM115
         if new:
             self._fh.write(",".join(COLUMN_NAMES) + "\n")
@@ -214,7 +292,7 @@ class TrialLogWriter:
         os.fsync(self._fh.fileno())
 
     def write(self, row: dict[str, Any]) -> None:
-        self._fh.write(format_row(row))
+        self._fh.write(format_row(row, None if self.columns == COLUMN_NAMES else self.columns))
         self._sync()
 
     def close(self) -> None:
@@ -266,7 +344,7 @@ def _map_header(p: Path, got: list[str], convert_units: bool
         names.append(v[0])
         factors[v[0]] = v[1]
         notes.append(f"{g} -> {v[0]} (x {v[1]:g})")
-    missing = [c for c in COLUMN_NAMES if c not in names]
+    missing = [c for c in COLUMN_NAMES if c not in names and c not in ADDED_COLUMNS]
     dup = sorted({n for n in names if names.count(n) > 1})
     parts = []
     if missing:
@@ -350,17 +428,18 @@ def read_trial_log(folder: str | os.PathLike[str], *, convert_units: bool = Fals
     names, factors, notes = _map_header(p, lines[0].split(","), convert_units)
     kinds = {c[0]: c[1] for c in TRIAL_COLUMNS}
     cols = [(name, kinds[name]) for name in names[:-1]]
+    absent = {c: "" if kinds[c] == "str" else None for c in ADDED_COLUMNS if c not in names}
     rows = []
     for i, line in enumerate(lines[1:], start=2):
         cells = line.split(",")
-        if len(cells) != len(TRIAL_COLUMNS):
-            raise TrialLogError(p, f"expected {len(TRIAL_COLUMNS)} fields, found {len(cells)}",
+        if len(cells) != len(names):
+            raise TrialLogError(p, f"expected {len(names)} fields, found {len(cells)}",
                                 line=i)
         body = line[: line.rfind(",")]
         if f"{zlib.crc32(body.encode('utf-8')):08x}" != cells[-1]:
             raise TrialLogError(p, "the row's CRC does not match: the line is corrupt",
                                 line=i, field="crc32")
-        row: dict[str, Any] = {}
+        row: dict[str, Any] = dict(absent)
         for (name, kind), cell in zip(cols, cells[:-1], strict=True):
             try:
                 row[name] = _parse(cell, kind)

@@ -78,6 +78,10 @@ __all__ = [
 ]
 
 
+#: How many times a trial whose frames dropped is presented again (``repeat_dropped``).
+MAX_DROPPED_REPEATS = 3
+
+
 class Interrupted(KeyboardInterrupt):
     """A session interrupted by a signal; ``signal_name`` is recorded in the header.
 
@@ -259,12 +263,29 @@ class SessionRunner:
     software_version : str, optional
         The version recorded in a new session's header (the application passes its own);
         default: the installed latency-lab's version.
+    warn : callable, optional
+        Called with one line whenever an interval exceeded the render budget (more frames
+        missed than ``[session] max_dropped_frames``, or a median render time above the
+        refresh period); the application prints it on the terminal. The lines are kept in
+        :attr:`warnings` too.
+
+    Frame timing
+    ------------
+    Each interval's frame timing (:class:`IntervalResult` ``frames_presented`` ...) goes into
+    the trial's ``*_interval1``/``*_interval2`` columns. An interval that missed more than
+    ``max_dropped_frames`` frames flags its trial (``flags``: ``dropped_frames:interval1``);
+    with ``repeat_dropped`` the trial's two intervals are presented again, before the
+    response and with the same latency and order (the staircase sees only the last
+    presentation: nothing is logged or updated for the dropped one), at most
+    :data:`MAX_DROPPED_REPEATS` times; ``repeats`` counts them, and a trial still dropping
+    after them is logged flagged.
     """
 
     def __init__(self, study: StudyConfig, *, participant: str, session: int = 1,
                  data_dir: str | os.PathLike[str], observer: Observer, presenter: Presenter,
                  clock: Callable[[], int] = time.monotonic_ns, seed: int | None = None,
-                 software_version: str | None = None):
+                 software_version: str | None = None,
+                 warn: Callable[[str], Any] | None = None):
         check_session_ids(participant, session)
         self.study = study
         self.participant = participant
@@ -288,6 +309,8 @@ class SessionRunner:
         self.inter = Interleaved(study.staircases, seed=self.seed, order=study.order)
         self._practice_rng = np.random.default_rng([self.seed, 2])
         self.notices: list[str] = []
+        self.warn = warn
+        self.warnings: list[str] = []
 
     # -- files -----------------------------------------------------------------------------
     def _new_header(self) -> dict[str, Any]:
@@ -314,19 +337,29 @@ class SessionRunner:
                staircase: int, staircase_trial: int, level_index: int) -> dict[str, Any]:
         cfg = self.study.trial
         trial_no = self._trial_no + 1
-        results: list[IntervalResult] = []
-        t_start = self.clock()
-        traces = []
-        for interval in (1, 2):
-            if cfg.cue:
-                self.presenter.show("cue", f"Interval {interval}")
-            lat = latency_ms if interval == latency_interval else 0.0
-            trace = f"traces/trial-{trial_no:04d}_int-{interval}.trace.csv"
-            info = IntervalInfo(trial_no, phase, interval, lat, cfg.interval_s, cfg.isi_s,
-                                trace, self.folder)
-            res = self.presenter.present_interval(info)
-            results.append(res)
-            traces.append(res.trace_path or "")
+        repeats = 0
+        while True:
+            results: list[IntervalResult] = []
+            t_start = self.clock()
+            traces = []
+            for interval in (1, 2):
+                if cfg.cue:
+                    self.presenter.show("cue", f"Interval {interval}")
+                lat = latency_ms if interval == latency_interval else 0.0
+                trace = f"traces/trial-{trial_no:04d}_int-{interval}.trace.csv"
+                info = IntervalInfo(trial_no, phase, interval, lat, cfg.interval_s, cfg.isi_s,
+                                    trace, self.folder)
+                res = self.presenter.present_interval(info)
+                self._check_budget(trial_no, interval, res)
+                results.append(res)
+                traces.append(res.trace_path or "")
+            flags = self._dropped(results)
+            if not (flags and self.study.session.repeat_dropped
+                    and repeats < MAX_DROPPED_REPEATS):
+                break
+            repeats += 1
+            self.notices.append(f"trial {trial_no}: frames dropped ({', '.join(flags)}); its "
+                                f"intervals are presented again (repeat {repeats})")
         prompt = self.clock()
         self.presenter.show("respond", "Which interval had the latency? 1 or 2")
         ctx = TrialContext(latency_ms, latency_interval, (results[0], results[1]), trial_no,
@@ -345,7 +378,37 @@ class SessionRunner:
             "swim_latency_px": lat_res.swim_rms_px, "swim_reference_px": ref_res.swim_rms_px,
             "t_trial_start_ns": t_start, "t_response_ns": resp.t_ns,
             "trace_interval1": traces[0], "trace_interval2": traces[1],
+            **{f"{k}_interval{i}": getattr(r, k) for i, r in enumerate(results, start=1)
+               for k in ("frames_presented", "frames_missed", "present_lag_median_ms",
+                         "present_lag_p95_ms", "present_mode")},
+            "flags": ";".join(flags), "repeats": repeats,
         }
+
+    def _dropped(self, results: list[IntervalResult]) -> list[str]:
+        """``dropped_frames:intervalN`` for each interval that missed more frames than
+        ``[session] max_dropped_frames``."""
+        limit = self.study.session.max_dropped_frames
+        return [f"dropped_frames:interval{i}" for i, r in enumerate(results, start=1)
+                if r.frames_missed is not None and r.frames_missed > limit]
+
+    def _check_budget(self, trial: int, interval: int, res: IntervalResult) -> None:
+        """Warn (one line) when the interval exceeded the render budget."""
+        limit = self.study.session.max_dropped_frames
+        why = []
+        if res.frames_missed is not None and res.frames_missed > limit:
+            why.append(f"{res.frames_missed} of {res.frames_presented} frames missed their "
+                       f"deadline (more than [session] max_dropped_frames = {limit})")
+        hz = (getattr(self.presenter, "display_info", None) or {}).get("refresh_hz")
+        if (res.render_median_ms is not None and isinstance(hz, int | float) and hz > 0
+                and res.render_median_ms > 1e3 / hz):
+            why.append(f"the median render time {res.render_median_ms:.1f} ms is above the "
+                       f"{1e3 / hz:.1f} ms refresh period")
+        if why:
+            msg = (f"trial {trial} interval {interval}: render budget exceeded: "
+                   f"{'; '.join(why)}; close other programs or lower the load")
+            self.warnings.append(msg)
+            if self.warn is not None:
+                self.warn(msg)
 
     def _practice_trial(self) -> None:
         interval = 1 + int(self._practice_rng.integers(2))
@@ -456,6 +519,8 @@ class SessionRunner:
                                 f"{self.session}")
         mine = self.study.to_dict()
         theirs = dict(header["config"])
+        with contextlib.suppress(Exception):  # settings added since take their defaults
+            theirs = StudyConfig.from_dict(theirs).to_dict()
         mine.pop("seed", None)
         theirs.pop("seed", None)
         diff = _config_difference(theirs, mine)

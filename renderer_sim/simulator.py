@@ -31,14 +31,17 @@ frames the right eye (green).
 
 from __future__ import annotations
 
+import contextlib
+import importlib.util
+import weakref
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
 from renderer_sim import _linetable as _lt
 from renderer_sim import kernels
-from renderer_sim._errors import RendererInputError
+from renderer_sim._errors import MissingDependencyError, RendererInputError
 from renderer_sim.geometry import FixedPoint, eye_coefficients
 from renderer_sim.lightfield import LightField, raster_offsets
 from renderer_sim.timeline import HostLoop, Policy, PoseTimeline, parse_policy
@@ -74,7 +77,10 @@ class RenderConfig:
         The hardware's fixed-point arithmetic, or None for the float64 reference.
     blend : {"linear", "nearest"}
     host : HostLoop
-    kernel : {"numba", "numpy"}
+    kernel : {"numba", "numpy", "gl"}
+        ``gl`` draws latched policies with the GLSL kernel of :mod:`renderer_sim.gl_kernel`
+        (bit-exact with numpy; needs moderngl); the pixel policy and the line tables of
+        :meth:`JITRenderer.line_table` are numba's where it is installed.
     min_eye_z_m : float
     reuse_lines : bool
         Skip lines whose latched coefficients equal those of the previous frame.
@@ -88,7 +94,7 @@ class RenderConfig:
     fixed: FixedPoint | None = field(default_factory=FixedPoint)
     blend: Literal["linear", "nearest"] = "linear"
     host: HostLoop = field(default_factory=HostLoop)
-    kernel: Literal["numba", "numpy"] = "numba" if kernels.HAVE_NUMBA else "numpy"
+    kernel: Literal["numba", "numpy", "gl"] = "numba" if kernels.HAVE_NUMBA else "numpy"
     min_eye_z_m: float = 0.05
     reuse_lines: bool = True
     swim_depth_m: float = -0.1
@@ -100,11 +106,15 @@ class RenderConfig:
             raise RendererInputError(f"stereo must be None, 'line' or 'field', got {self.stereo!r}")
         if self.blend not in ("linear", "nearest"):
             raise RendererInputError(f"blend must be 'linear' or 'nearest', got {self.blend!r}")
-        if self.kernel not in ("numba", "numpy"):
-            raise RendererInputError(f"kernel must be 'numba' or 'numpy', got {self.kernel!r}")
+        if self.kernel not in ("numba", "numpy", "gl"):
+            raise RendererInputError(f"kernel must be 'numba', 'numpy' or 'gl', got "
+                                     f"{self.kernel!r}")
+        if self.kernel == "gl" and importlib.util.find_spec("moderngl") is None:
+            raise MissingDependencyError("kernel='gl' needs moderngl, which is not installed: "
+                                         "pip install 'latency-lab[render]'")
         if self.kernel == "numba" and not kernels.HAVE_NUMBA:
             raise RendererInputError("kernel='numba' needs numba, which is not installed")
-        if self.fixed is None and self.kernel == "numba":
+        if self.fixed is None and self.kernel in ("numba", "gl"):
             object.__setattr__(self, "kernel", "numpy")  # the float reference is numpy only
         if not isinstance(self.mode, VideoMode):
             raise RendererInputError(f"mode must be a VideoMode, got {type(self.mode).__name__}")
@@ -198,10 +208,13 @@ class JITRenderer:
         Host time of tick 0 (frame 0's first pixel).
     truth : PoseTimeline, optional
         The true head path for the metrics; default: the rendered timeline by sample time.
+    gl_ctx : moderngl.Context, optional
+        The GL context of ``kernel="gl"`` (a window's); default: a shared headless one, made
+        on the first frame drawn.
     """
 
     def __init__(self, lightfield: LightField, config: RenderConfig | None = None, *,
-                 t0_ns: int = 0):
+                 t0_ns: int = 0, gl_ctx: Any = None):
         if not isinstance(lightfield, LightField):
             raise RendererInputError("lightfield must be a LightField, got "
                                      f"{type(lightfield).__name__}")
@@ -229,6 +242,9 @@ class JITRenderer:
         self._prev: tuple[np.ndarray, ...] | None = None
         self._x = np.arange(self.xa, self.xb, dtype=np.float64)
         self._truth_cache: tuple | None = None
+        self._gl_ctx = gl_ctx
+        self._gl: list[Any] = []  # kernel="gl": one GLKernel per plane, made on first use
+        weakref.finalize(self, _release_gl, self._gl)
         # The config's policy, as the Policy that RenderConfig made of it (str or Policy).
         self._policy = pol = parse_policy(cfg.policy)
         fx = cfg.fixed
@@ -275,7 +291,7 @@ class JITRenderer:
         fr = np.atleast_1d(np.asarray(frames, dtype=np.int64))
         args = (self._spec, fr, timeline.t_ns, timeline.sample_t_ns, timeline.left_m,
                 timeline.right_m, key, tl, tr)
-        if self.config.kernel == "numba":
+        if _cpu_kernel(self.config.kernel) == "numba":
             table, _ = _lt.line_table_numba(*args)
             assert table is not None  # made with lines=True
             return table
@@ -523,11 +539,16 @@ class JITRenderer:
                     c = kernels.render_pixels_fixed(
                         lf, buf3, self.lines[idx], self.rows[idx], s_px[idx], ch, self.x_off,
                         self.xa, self.xb, cfg.fixed.frac_bits, cfg.fixed.weight_bits,
-                        nearest, cfg.kernel)
+                        nearest, _cpu_kernel(cfg.kernel))
                 else:
                     c = kernels.render_lines_float(lf, buf3, self.lines[idx], self.rows[idx],
                                                    s_px[idx], ch, self.x_off, self.xa,
                                                    self.xb, nearest)
+            elif cfg.fixed is not None and cfg.kernel == "gl":
+                c = self._gl_kernel(plane_i).draw_lines(
+                    buf3, self.lines[idx], self.rows[idx], s0_fx[idx], ds_fx[idx], ch,
+                    self.x_off, self.xa, self.xb, cfg.fixed.frac_bits, cfg.fixed.weight_bits,
+                    nearest)
             elif cfg.fixed is not None:
                 c = kernels.render_lines_fixed(
                     lf, buf3, self.lines[idx], self.rows[idx], s0_fx[idx], ds_fx[idx], ch,
@@ -541,6 +562,15 @@ class JITRenderer:
         if own:
             self._prev = (out, key[0].copy(), key[1].copy(), key[2].copy())
         return out, clamped, reused
+
+    def _gl_kernel(self, plane: int) -> Any:
+        """The GL kernel of light-field plane ``plane`` (made, and the field uploaded, on
+        first use)."""
+        if not self._gl:
+            from renderer_sim.gl_kernel import GLKernel
+
+            self._gl.extend(GLKernel(p, self._gl_ctx) for p in self._planes)
+        return self._gl[plane]
 
     def render(self, timeline: PoseTimeline, frames: range | int, *,
                truth: PoseTimeline | None = None, metrics_only: bool = False):
@@ -609,6 +639,20 @@ class JITRenderer:
         mask = np.zeros((m.v_active, m.h_active), dtype=bool)
         mask[self.lines[:, None], np.arange(self.xa, self.xb)[None, :] + self.x_off] = True
         return mask
+
+
+def _cpu_kernel(kernel: str) -> str:
+    """The CPU kernel for what the GL kernel does not draw (the pixel policy's per-pixel s)."""
+    if kernel != "gl":
+        return kernel
+    return "numba" if kernels.HAVE_NUMBA else "numpy"
+
+
+def _release_gl(gl: list[Any]) -> None:
+    for k in gl:
+        with contextlib.suppress(Exception):  # the context may be gone at interpreter exit
+            k.release()
+    gl.clear()
 
 
 def intensity_rmse(image: np.ndarray, ideal: np.ndarray, mask: np.ndarray) -> float:

@@ -126,3 +126,14 @@ def one_line_error(capsys, code, args, *needles):
     for n in needles:
         assert n in lines[0], lines[0]
     return lines[0]
+
+
+#: A session's warning that the machine's load made it miss frames (protocols.session): a
+#: true message, but about the machine, not the input, so the one-line checks of a session's
+#: errors leave it out.
+LOAD_WARNING = "render budget exceeded"
+
+
+def error_lines(err: str) -> list[str]:
+    """The lines of ``err``, less the render-budget warnings of a loaded machine."""
+    return [ln for ln in err.strip().splitlines() if LOAD_WARNING not in ln]

@@ -36,6 +36,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from helpers import error_lines
 
 ROOT = Path(__file__).resolve().parents[1]
 CATALOGUE = Path(__file__).with_name("data") / "bad_inputs.toml"
@@ -356,7 +357,7 @@ def test_bad_input(case, tmp_path, trees, zygote):
         out, err = proc.communicate()
         pytest.fail(f"ran past {timeout} s; stderr: {err[-2000:]}")
     after = {**tree_state(work), **{f"$XDG/{k}": v for k, v in tree_state(xdg).items()}}
-    lines = err.splitlines()
+    lines = error_lines(err)  # a loaded machine's render-budget warnings are not the input's
     problems = []
     if proc.returncode != case["exit"]:
         problems.append(f"exit status {proc.returncode}, expected {case['exit']}")

@@ -69,20 +69,43 @@ def test_draw_now_takes_the_newest_pose_for_every_line_and_presents(lf):
         live.draw_now(PoseBuffer(), 3)
 
 
-def test_window_vsync_can_be_turned_off_and_on_and_frames_still_show(xvfb, lf):
-    from renderer_sim.window import Window
+_VSYNC_SCRIPT = """
+import numpy as np
+from renderer_sim import JITRenderer, RenderConfig, synthetic_lightfield
+from renderer_sim.live import LiveRenderer, PoseBuffer
+from renderer_sim.window import Window
 
-    win = Window(640, 480, title="latency-lab-vsync-toggle", vsync=True)
-    try:
-        assert win.vsync
-        win.set_vsync(False)  # frameslices: a swap shows at once, wherever the raster is
-        assert not win.vsync
-        live = LiveRenderer(JITRenderer(lf, RenderConfig(), t0_ns=0), win)
-        _res, info = live.draw_now(_buffer(40_000_000), 3)
-        assert info is not None and info.t_flip_done_ns >= info.t_submit_ns
-        win.set_vsync(True)
-        assert win.vsync
-    finally:
-        win.close()
-    with pytest.raises(RuntimeError, match="closed"):
-        win.set_vsync(False)
+buf = PoseBuffer()
+t = np.arange(0, 40_000_001, 200_000, dtype=np.int64)
+c = np.column_stack([0.1 * np.sin(np.pi * t / 1e9), np.zeros(t.size), np.full(t.size, 0.6)])
+buf.push(t, c - [0.03, 0, 0], c + [0.03, 0, 0], sample_t_ns=t - 5_000_000)
+lf = synthetic_lightfield(n_views=32, height=512, width=512)
+win = Window(640, 480, title="latency-lab-vsync-toggle", vsync=True)
+try:
+    assert win.vsync
+    win.set_vsync(False)  # frameslices: a swap shows at once, wherever the raster is
+    assert not win.vsync
+    live = LiveRenderer(JITRenderer(lf, RenderConfig(), t0_ns=0), win)
+    _res, info = live.draw_now(buf, 3)
+    assert info is not None and info.t_flip_done_ns >= info.t_submit_ns
+    win.set_vsync(True)
+    assert win.vsync
+finally:
+    win.close()
+try:
+    win.set_vsync(False)
+except RuntimeError as e:
+    assert "closed" in str(e)
+    print("ok")
+"""
+
+
+def test_window_vsync_can_be_turned_off_and_on_and_frames_still_show(xvfb):
+    # In a process of its own: pyglet keeps its first X connection for the process, and an
+    # earlier module's Xvfb (a fixture of its own) is gone by now.
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-c", _VSYNC_SCRIPT], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0 and r.stdout.strip() == "ok", r.stderr[-3000:]

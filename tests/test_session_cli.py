@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 
 import pytest
-from helpers import find_window, xdotool
+from helpers import error_lines, find_window, xdotool
 
 from protocols import (
     NullPresenter,
@@ -112,14 +112,20 @@ def test_headless_session_with_a_simulated_observer(short, tmp_path):
     rows = read_trial_log(folder).rows
     assert [r["trial"] for r in rows] == list(range(1, len(rows) + 1))
     assert rows[0]["phase"] == "practice" and len(rows) >= 8
-    # The renderer measured each interval: the injected latency plus its own ~0.35 ms, more
-    # in an interval where the tracker's samples arrived late (a loaded machine): it measures
-    # what the pipeline did, so the typical trial is tight and every trial is bounded.
+    # Each interval is measured: the injected latency plus the session's own motion to
+    # photon (each frame drawn just before the virtual 60 Hz refresh: the blank and half a
+    # scan-out, the draw and the tracker's batching; more on a loaded machine). The injected
+    # latency adds exactly: the latency interval's extra is the reference interval's figure.
     extra = [r["measured_latency_ms"] - r["latency_ms"] for r in rows]
-    assert 0.1 < sorted(extra)[len(extra) // 2] < 1.5, extra
-    assert all(0.1 < e < 15 for e in extra), extra
+    ref = [r["measured_reference_ms"] for r in rows]
+
+    def med(v):
+        return sorted(v)[len(v) // 2]
+
+    assert 3 < med(ref) < 40, ref
+    assert abs(med(extra) - med(ref)) < 3, (extra, ref)
+    assert all(1 < e < 150 for e in extra + ref), (extra, ref)
     for r in rows:
-        assert 0.1 < r["measured_reference_ms"] < 15
         for k in (1, 2):
             assert (folder / r[f"trace_interval{k}"]).exists()
     from tracker import read_trace
@@ -153,7 +159,7 @@ def test_bad_arguments_say_why(tmp_path, extra, needle):
     rc, _out, err = _run("--participant", "P", "--display", "headless", "--data",
                         str(tmp_path), *extra, timeout=60)
     assert rc == 2, err
-    lines = err.strip().splitlines()
+    lines = error_lines(err)
     assert len(lines) == 1 and needle in lines[0] and "Traceback" not in err
 
 
@@ -306,7 +312,7 @@ def test_a_signal_mid_session_is_recorded_as_interrupted(short, tmp_path, sig, r
     p.send_signal(sig)
     _out, err = p.communicate(timeout=60)
     assert p.returncode == rc, err
-    lines = err.strip().splitlines()
+    lines = error_lines(err)
     assert len(lines) == 1 and "Traceback" not in err, err
     name = signal.Signals(sig).name
     assert f"interrupted ({name})" in lines[0] and "--resume" in lines[0]
@@ -346,7 +352,7 @@ def test_arguments_are_checked_before_anything_opens(tmp_path, extra, needle):
                         "serial:///dev/no-such-tty?protocol=stream", *extra, "--force",
                         timeout=60)
     assert rc == 2, err
-    lines = err.strip().splitlines()
+    lines = error_lines(err)
     assert len(lines) == 1 and needle in lines[0] and "Traceback" not in err, err
     assert "no-such-tty" not in err and "baseline" not in out
     assert time.monotonic() - t0 < 30
@@ -361,7 +367,7 @@ def test_a_data_folder_in_a_git_work_tree_is_warned_of(tmp_path):
     bad_tracker = ("--tracker", "serial:///dev/no-such-tty?protocol=stream")
     rc, _out, err = _run("--participant", "P", "--display", "headless", *bad_tracker,
                          timeout=60, cwd=repo)
-    lines = err.strip().splitlines()
+    lines = error_lines(err)
     assert rc == 2 and len(lines) == 2, err
     assert "warning" in lines[0] and "git work tree" in lines[0] and str(repo) in lines[0]
     assert "--data" in lines[0] and "no-such-tty" in lines[1]

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import io
 import json
 import os
@@ -45,7 +46,9 @@ from matplotlib.figure import Figure
 from labio import write_atomic
 from latency_lab.errors import CLIError, user_path
 from latency_lab.outdir import OutputFolder, add_force_argument, refuse_data_tree
-from latency_lab.pipeline import default_lightfield, drawn
+from latency_lab.pipeline import default_lightfield, drawn, stage_info
+from latency_lab.stimulus import Stage, resolve_stage
+from protocols import StudyConfig, load_study
 from renderer_sim import (
     JITRenderer,
     LineLog,
@@ -88,6 +91,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--stereo", choices=("line", "field"), default=None,
                    help="red/green anaglyph stereo, interlaced per line or per field")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.add_argument("--kernel", choices=("numpy", "numba", "gl"), default=None,
+                   help="the pixel kernel for --save-frames/--video (default numba where "
+                        "installed, else numpy; gl: the GLSL kernel, bit-exact, needs "
+                        "moderngl)")
+    p.add_argument("--config", metavar="study.toml",
+                   help="take the light field and the geometry from this study config's "
+                        "[stimulus] and [geometry] (default: the built-in ones)")
+    p.add_argument("--video-mode", metavar="NAME",
+                   help="the video mode (default: the config's, else vga60 at 25.175 MHz); "
+                        "vga60-25.000 is the paper's 25.000 MHz VGA clock")
+    p.add_argument("--lightfield", metavar="PATH",
+                   help="the light field (default: the config's [stimulus], else the built-in "
+                        "one): an .npy, a folder of images, or what render --lightfield wrote")
     p.add_argument("--allow-truncated", action="store_true",
                    help="replay a trace whose last line was cut off, dropping that line "
                         "(as tracker inspect does); without it such a trace is refused")
@@ -117,8 +133,16 @@ def replay(trace: str | os.PathLike[str], latency_ms: float, *, update: str = "s
            duration_s: float | None = None, out_dir: str | os.PathLike[str] = "replay-out",
            save_frames: bool = False, video: str | None = None, per_line: bool = False,
            stereo: Literal["line", "field"] | None = None, plots: bool = True,
-           allow_truncated: bool = False, force: bool = False) -> dict[str, Any]:
+           allow_truncated: bool = False, force: bool = False,
+           kernel: Literal["numpy", "numba", "gl"] | None = None,
+           config: str | os.PathLike[str] | None = None, video_mode: str | None = None,
+           lightfield: str | os.PathLike[str] | None = None) -> dict[str, Any]:
     """Replay ``trace`` at ``latency_ms`` (see the module notes); returns the summary.
+
+    The light field and the geometry are the study ``config``'s (``[stimulus]``,
+    ``[geometry]``; default the built-in ones), with ``video_mode`` and ``lightfield`` over
+    them; they are checked before anything is written, and the summary records them
+    (``stimulus``, ``geometry``).
 
     ``out_dir`` follows the output-folder policy (:mod:`latency_lab.outdir`): it is checked
     before the replay, written whole and renamed into place; ``force`` moves a foreign folder
@@ -128,7 +152,8 @@ def replay(trace: str | os.PathLike[str], latency_ms: float, *, update: str = "s
     args = {"trace": str(trace), "latency_ms": latency_ms, "update": update,
             "duration": duration_s, "out": str(out_dir), "save_frames": save_frames,
             "video": video, "per_line": per_line, "stereo": stereo, "plots": plots,
-            "allow_truncated": allow_truncated, "force": force}
+            "allow_truncated": allow_truncated, "force": force, "kernel": kernel}
+    stage = _stage(config, video_mode, lightfield)
     folder = OutputFolder(out_dir, "replay", force=force, arguments=args)
     if video:
         refuse_data_tree(video, "replay", what="--video")
@@ -137,7 +162,7 @@ def replay(trace: str | os.PathLike[str], latency_ms: float, *, update: str = "s
                            out_dir=tmp, save_frames=save_frames,
                            video=str(folder.staged(video)) if video else None,
                            per_line=per_line, stereo=stereo, plots=plots,
-                           allow_truncated=allow_truncated)
+                           allow_truncated=allow_truncated, kernel=kernel, stage=stage)
         res["files"] = {k: str(folder.final(v)) for k, v in res["files"].items()}
     return res
 
@@ -146,7 +171,9 @@ def _replay_into(trace: str | os.PathLike[str], latency_ms: float, *, update: st
                  duration_s: float | None = None, out_dir: str | os.PathLike[str] = "replay-out",
                  save_frames: bool = False, video: str | None = None, per_line: bool = False,
                  stereo: Literal["line", "field"] | None = None, plots: bool = True,
-                 allow_truncated: bool = False) -> dict[str, Any]:
+                 allow_truncated: bool = False,
+                 kernel: Literal["numpy", "numba", "gl"] | None = None,
+                 stage: Stage | None = None) -> dict[str, Any]:
     """Replay ``trace`` at ``latency_ms`` into ``out_dir`` as it is; returns the summary.
 
     A trace whose last line was cut off is refused unless ``allow_truncated``; what was cut
@@ -173,7 +200,11 @@ def _replay_into(trace: str | os.PathLike[str], latency_ms: float, *, update: st
     t, left, right = t[keep], tr.left[keep], tr.right[keep]
     if np.any(np.diff(t) <= 0):
         raise CLIError(f"{trace}: sample times must increase")
-    cfg = RenderConfig(policy=update, stereo=stereo)  # the policy string is checked here
+    # the policy string is checked here; kernel None keeps RenderConfig's default
+    cfg = (RenderConfig(policy=update, stereo=stereo) if kernel is None else
+           RenderConfig(policy=update, stereo=stereo, kernel=kernel))
+    if stage is not None:  # the study's video mode and host loop
+        cfg = dataclasses.replace(cfg, **stage.renderer_config())
     lat_ns = round(latency_ms * 1e6)
     dl = DelayLine(6, lat_ns, max_latency_ns=lat_ns + 1)
     dl.push(t, np.hstack([left, right]))
@@ -187,7 +218,7 @@ def _replay_into(trace: str | os.PathLike[str], latency_ms: float, *, update: st
     t0 = int(q[0]) + cfg_host.delay_ns + cfg_host.period_ns
     delayed = PoseTimeline(q - t0, d.pose[:, :3], d.pose[:, 3:], sample_t_ns=d.sample_t_ns - t0)
     truth = PoseTimeline(q - t0, d.true_pose[:, :3], d.true_pose[:, 3:])
-    r = JITRenderer(default_lightfield(), cfg)
+    r = JITRenderer(stage.lightfield if stage is not None else default_lightfield(), cfg)
     m = cfg.mode
     n_frames = int(m.ns_to_ticks(int(delayed.t_ns[-1]))) // m.frame_ticks
     if n_frames < 1:
@@ -278,7 +309,36 @@ def _replay_into(trace: str | os.PathLike[str], latency_ms: float, *, update: st
         "s_err_rms": float(np.sqrt(np.mean(np.asarray(met["s_err_rms"]) ** 2))),
         "files": {k: str(v) for k, v in files.items()},
         "warnings": warnings,
+        **_stage_summary(r, stage, mid_log, left, right),
     }
+
+
+def _stage(config: str | os.PathLike[str] | None, video_mode: str | None,
+           lightfield: str | os.PathLike[str] | None) -> Stage:
+    """The light field and geometry of a replay (checked before anything is written)."""
+    study = StudyConfig()
+    if config is not None:
+        with user_path(config):
+            study = load_study(config)
+    return resolve_stage(study, source=str(config) if config else "the built-in study design",
+                         video_mode_name=video_mode,
+                         lightfield=None if lightfield is None else str(lightfield))
+
+
+def _stage_summary(r: JITRenderer, stage: Stage | None, mid_log: LineLog | None,
+                   left: np.ndarray, right: np.ndarray) -> dict[str, Any]:
+    """``stimulus`` and ``geometry`` of the summary: the viewing distance is the trace's
+    median eye depth; ``ds_median_lsb``/``ds_p10_lsb`` the median and 10th percentile of
+    the per-pixel step |δ| over the middle frame's lines, in fixed-point LSB."""
+    info = stage.info() if stage is not None else stage_info(r)
+    geo = info["geometry"]
+    geo["viewing_distance_m"] = float(np.median(np.concatenate([left[:, 2], right[:, 2]])))
+    geo["viewing_distance_source"] = "the trace's median eye depth"
+    if mid_log is not None and r.config.fixed is not None:
+        ds = np.abs(np.asarray(mid_log.ds_fx, dtype=np.float64))
+        geo["ds_median_lsb"] = float(np.median(ds)) if ds.size else None
+        geo["ds_p10_lsb"] = float(np.percentile(ds, 10)) if ds.size else None
+    return info
 
 
 def _plots(out: Path, log: LineLog, met: dict[str, np.ndarray], latency_ms: float,
@@ -317,7 +377,8 @@ def _cmd(args: argparse.Namespace) -> int:
     res = replay(args.trace, args.latency_ms, update=args.update, duration_s=args.duration,
                  out_dir=args.out, save_frames=args.save_frames, video=args.video,
                  per_line=args.per_line, stereo=args.stereo,
-                 allow_truncated=args.allow_truncated, force=args.force)
+                 allow_truncated=args.allow_truncated, force=args.force, kernel=args.kernel,
+                 config=args.config, video_mode=args.video_mode, lightfield=args.lightfield)
     for w in res["warnings"]:
         print(f"latency-lab replay: warning: {w}", file=sys.stderr)
     if args.json:
@@ -329,6 +390,11 @@ def _cmd(args: argparse.Namespace) -> int:
           f"{res['latency_max_ms']:.3f} ms; swim RMS {res['swim_rms_px']:.3f} px")
     print(f"lines latched before the first pose (left out of the latency): "
           f"{res['no_pose_lines']}; lines clamped to an edge view: {res['clamped_lines']}")
+    st, geo = res["stimulus"], res["geometry"]
+    print(f"stimulus: {st.get('path') or st['name']} ({'x'.join(map(str, st['shape']))}, "
+          f"sha256 {str(st.get('sha256'))[:12]}); video mode {geo['video_mode']} "
+          f"({geo['pixel_clock_hz'] / 1e6:.3f} MHz), capture line {geo['capture_z_m']:g} m, "
+          f"eyes at {geo['viewing_distance_m']:.3f} m")
     print(f"simulated seconds: {res['simulated_s']:.3f}")
     print(f"wall seconds: {res['wall_s']:.3f} (kernels loaded in {res['warmup_s']:.2f} s "
           f"before, not counted)")

@@ -10,6 +10,7 @@ session folder (refused if it exists, unless ``--resume`` or ``--force``).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import os
 import shutil
@@ -24,7 +25,14 @@ from typing import Any
 
 from latency_lab._version import __version__
 from latency_lab.errors import CLIError, user_path
-from latency_lab.live import LivePresenter
+from latency_lab.live import (
+    BaselineFileError,
+    LivePresenter,
+    PresentError,
+    load_baseline,
+    parse_present,
+)
+from latency_lab.stimulus import resolve_stage, tracker_url, video_mode
 from protocols import (
     ConfigError,
     KeyboardObserver,
@@ -105,8 +113,24 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fullscreen", action="store_true")
     p.add_argument("--update", default="scanline", metavar="POLICY",
                    help="viewpoint update policy (default scanline, the hardware)")
+    p.add_argument("--video-mode", metavar="NAME",
+                   help="the video mode (default: the config's [geometry] mode, else vga60 "
+                        "at 25.175 MHz); vga60-25.000 is the paper's 25.000 MHz VGA clock")
+    p.add_argument("--lightfield", metavar="PATH",
+                   help="the light field shown (default: the config's [stimulus], else the "
+                        "built-in one): an .npy, a folder of images, or what render "
+                        "--lightfield wrote")
     p.add_argument("--dropout-ms", type=float, default=300.0)
     p.add_argument("--recover-s", type=float, default=10.0)
+    p.add_argument("--present", default="vsync", metavar="MODE",
+                   help="vsync (default: whole frames at the vertical blank), frameslices:N "
+                        "(vsync off, each of N slices drawn just before the raster reaches "
+                        "it: a real display tears there) or auto (frameslices where the "
+                        "display can tear, vsync headless and under Xvfb); the mode that "
+                        "ran is printed and recorded as display.present_mode")
+    p.add_argument("--baseline", metavar="FILE",
+                   help="a photodiode.json (latency-lab calibrate photodiode) recorded as the "
+                        "baseline latency instead of the session's own estimate")
     p.set_defaults(func=_cmd)
 
 
@@ -154,8 +178,37 @@ def _check_early(args: argparse.Namespace) -> None:
     except RendererError as exc:
         raise CLIError(f"session --update: {exc}") from None
     parse_observer(args.observer)  # a bad spec fails before anything opens
+    try:
+        parse_present(args.present)
+    except PresentError as exc:
+        raise CLIError(f"session {exc}") from None
+    args.baseline_result = None
+    if args.baseline is not None:
+        try:
+            args.baseline_result = load_baseline(args.baseline)
+        except BaselineFileError as exc:
+            raise CLIError(f"session --baseline {exc}") from None
+    if args.video_mode is not None:
+        video_mode(args.video_mode, what="session --video-mode")
     if os.path.exists(args.data) and not os.path.isdir(args.data):
         raise CLIError(f"session --data {args.data}: not a folder; name the data folder")
+
+
+def _warn_budget(msg: str) -> None:
+    """An interval over its render budget: one line on the terminal, during the session."""
+    print(f"latency-lab session: warning: {msg}", file=sys.stderr, flush=True)
+
+
+def _with_overrides(study: StudyConfig, args: argparse.Namespace) -> StudyConfig:
+    """The study with ``--video-mode`` and ``--lightfield`` in its geometry and stimulus (so
+    that they are logged, hashed and checked on ``--resume`` as the config's own are)."""
+    if args.video_mode is not None:
+        study = dataclasses.replace(
+            study, geometry=dataclasses.replace(study.geometry, mode=args.video_mode))
+    if args.lightfield is not None:
+        study = dataclasses.replace(study, stimulus=dataclasses.replace(
+            study.stimulus, lightfield=os.path.abspath(args.lightfield), base_dir=""))
+    return study
 
 
 def _interrupted(signum: int, frame: FrameType | None) -> None:
@@ -194,6 +247,10 @@ def _session(args: argparse.Namespace) -> int:
     if args.config:
         with user_path(args.config):
             study = load_study(args.config)
+    study = _with_overrides(study, args)
+    # The light field and the geometry, checked against each other before anything opens.
+    stage = resolve_stage(study, source=args.config or "the built-in study design",
+                          video_mode_name=args.video_mode, lightfield=args.lightfield)
     if args.observer.partition(":")[0] == "simulated":
         probe, _ = parse_observer(args.observer)
         assert isinstance(probe, SimulatedObserver)
@@ -223,26 +280,41 @@ def _session(args: argparse.Namespace) -> int:
     keys = None
     if args.display == "window":
         window = Window(640, 480, title=f"latency-lab session {args.participant}",
-                        fullscreen=args.fullscreen)
+                        fullscreen=args.fullscreen,
+                        vsync=not args.present.startswith("frameslices"))
         keys = QueueKeySource()
     try:
-        pres = LivePresenter(args.tracker, window=window, keys=keys,
+        pres = LivePresenter(tracker_url(args.tracker, stage.viewing_distance_m),
+                             window=window, keys=keys,
                              wait_for_keys=args.observer == "keyboard" and window is not None,
                              dropout_ms=args.dropout_ms, recover_s=args.recover_s,
-                             renderer_config={"policy": args.update})
+                             renderer_config={"policy": args.update,
+                                              **stage.renderer_config()},
+                             stage=stage, present=args.present,
+                             baseline=args.baseline_result)
         if keys is not None:
             keys.pump = pres.idle
         observer, _ = parse_observer(args.observer, keys=keys, on_pause=pres.paused_screen,
                                      on_resume=pres.respond_screen)
         try:
             pres.open()
+            di = pres.display_info
+            if args.present != "vsync" or args.baseline is not None:  # say what ran
+                print(f"latency-lab session: present mode: {di['present_mode']} "
+                      f"({di['present_mode_reason']}); raster: {di['raster']}; baseline "
+                      f"from {'the session' if di['baseline_source'] == 'swap' else args.baseline}",
+                      file=sys.stderr, flush=True)
             b = pres.display_info.get("baseline_latency_ms")
+            iqr = pres.display_info.get("baseline_iqr_ms")
+            hz = pres.display_info.get("display_refresh_hz")
             print(f"baseline latency of this display: "
                   f"{'n/a' if b is None else f'{b:.2f} ms'} "
-                  f"({pres.display_info.get('baseline_frames', 0)} frames)", flush=True)
+                  f"({pres.display_info.get('baseline_frames', 0)} frames"
+                  f"{'' if iqr is None else f', IQR {iqr:.2f} ms'}"
+                  f"{'' if hz is None else f', refresh {hz:.1f} Hz'})", flush=True)
             runner = SessionRunner(study, participant=args.participant, session=args.session,
                                    data_dir=args.data, observer=observer, presenter=pres,
-                                   software_version=__version__)
+                                   software_version=__version__, warn=_warn_budget)
             with user_path(args.data):  # the log and the traces go under --data
                 res = runner.resume() if args.resume else runner.run()
         finally:

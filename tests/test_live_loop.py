@@ -1,0 +1,334 @@
+"""The live loop of ``latency-lab session`` (issue 13): frames and frameslices drawn just before
+they are shown, their deadlines on an injected clock, the baseline they give, ``--present`` and
+``--baseline``, and real sessions (headless, and a window under Xvfb) that record it."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import subprocess
+import sys
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from hyp import examples
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from latency_lab.live import (
+    MARGIN_NS,
+    BaselineFileError,
+    LivePresenter,
+    PresentError,
+    fit_vblank,
+    load_baseline,
+    parse_present,
+)
+from protocols import read_header, read_trial_log
+from renderer_sim import RenderConfig
+from renderer_sim.live import PoseBuffer
+from renderer_sim.sinks import HeadlessSink, PresentInfo
+
+URL = "synthetic://sway?amplitude_m=0.15&freq_hz=0.5&rate_hz=5000"
+
+
+# --------------------------------------------------------------------------- parsing
+@pytest.mark.parametrize(("spec", "want"), [("vsync", ("vsync", 1)), ("auto", ("auto", 0)),
+                                        ("frameslices:1", ("frameslices", 1)),
+                                        ("frameslices:16", ("frameslices", 16))])
+def test_parse_present_forms(spec, want):
+    assert parse_present(spec) == want
+
+
+@pytest.mark.parametrize("spec", ["frameslices:0", "frameslices:-2", "frameslices:1.5",
+                                  "frameslices:", "frameslices:481", "vsync:2", "tear", ""])
+def test_parse_present_refuses(spec):
+    with pytest.raises(PresentError, match=r"--present .*frameslices:N") as e:
+        parse_present(spec)
+    assert "\n" not in str(e.value)
+
+
+def _photodiode(**kw):
+    doc = {"format": "latency-lab photodiode", "version": 1, "median_ms": 11.5,
+           "p95_ms": 14.0, "iqr_ms": 1.0, "sd_ms": 0.8, "n": 120, "n_flashes": 121,
+           "pairing_rate": 0.99}
+    doc.update(kw)
+    return json.dumps({k: v for k, v in doc.items() if v is not None})
+
+
+def test_load_baseline_reads_a_photodiode_result_with_its_hash(tmp_path):
+    p = tmp_path / "photodiode.json"
+    p.write_text(_photodiode())
+    b = load_baseline(p)
+    assert (b["median_ms"], b["p95_ms"], b["n"]) == (11.5, 14.0, 120)
+    assert b["sha256"] == hashlib.sha256(p.read_bytes()).hexdigest()
+    assert b["path"] == str(p.resolve())
+
+
+@pytest.mark.parametrize(("text", "match"), [
+    (None, "no such photodiode result"), ("{", "not JSON"), ("[1]", "JSON object"),
+    (_photodiode(median_ms="x"), "median_ms"), (_photodiode(p95_ms=None), "p95_ms"),
+    (_photodiode(n=None), "'n'"), (_photodiode(median_ms=15.0), "below median_ms"),
+    (_photodiode(format="other"), "format")])
+def test_load_baseline_refuses_bad_files(tmp_path, text, match):
+    p = tmp_path / "photodiode.json"
+    if text is not None:
+        p.write_text(text)
+    with pytest.raises(BaselineFileError, match=match) as e:
+        load_baseline(p)
+    assert str(p) in str(e.value) and "\n" not in str(e.value)
+
+
+# --------------------------------------------------------------------------- the vblank fit
+@settings(max_examples=examples(20), deadline=None)
+@given(period=st.floats(4e6, 20e6), phase=st.integers(0, 10**9),
+       jitter=st.integers(0, 150_000), skip=st.integers(2, 30), seed=st.integers(0, 99))
+def test_fit_vblank_recovers_period_and_phase_with_jitter_and_a_missed_vblank(
+        period, phase, jitter, skip, seed):
+    rng = np.random.default_rng(seed)
+    k = np.arange(40)
+    k = np.concatenate([k[:skip], k[skip + 1:]])  # one vblank missed
+    t = np.rint(phase + k * period + rng.integers(-jitter, jitter + 1, k.size)).astype(np.int64)
+    fit = fit_vblank(t.tolist(), period * 1.002)
+    assert fit is not None
+    p, vb = fit
+    assert abs(p - period) < jitter / 20 + 100
+    assert abs(vb - (phase + k[-1] * period)) < jitter / 2 + 1e3
+
+
+def test_fit_vblank_refuses_returns_that_did_not_wait():
+    assert fit_vblank(list(range(0, 40_000_000, 1_000_000)), 16.7e6) is None  # no vsync
+    assert fit_vblank([0, 16_700_000], 16.7e6) is None  # too few
+
+
+# --------------------------------------------------------------------------- the loop
+class FakeClock:
+    """Host time that moves only when the loop sleeps (or a sink says a present took time)."""
+
+    def __init__(self, t: int = 5_000_000_000):
+        self.t = t
+        self.sleeps: list[int] = []
+
+    def __call__(self) -> int:
+        return self.t
+
+    def sleep(self, s: float) -> None:
+        self.t += max(round(s * 1e9), 1)
+
+
+class SlowSink(HeadlessSink):
+    """A headless sink whose n-th present takes ``costs_ns[n]`` (then 0) on the fake clock."""
+
+    def __init__(self, clock: FakeClock, costs_ns: list[int]):
+        super().__init__(keep=1, clock=clock)
+        self.fake, self.costs = clock, list(costs_ns)
+
+    def present(self, frame):
+        t0 = self.fake.t
+        self.fake.t += self.costs.pop(0) if self.costs else 0
+        info = super().present(frame)
+        return PresentInfo(info.index, t0, self.fake.t)
+
+
+def _presenter(present: str, costs_ns: list[int] | None = None, latency_ns: int = 0):
+    """A presenter on a fake clock: the tracker is a pose every 0.2 ms up to now, delayed by
+    ``latency_ns`` (no reader thread)."""
+    clock = FakeClock()
+    pres = LivePresenter(URL, clock=clock, sleep=clock.sleep, echo=lambda s: None,
+                         present=present, save_traces=False)
+    buf = PoseBuffer()
+    step = 200_000
+    state = {"next": clock.t - 100 * step}
+
+    def pump() -> int:
+        t = np.arange(state["next"], clock.t + 1, step, dtype=np.int64)
+        if t.size:
+            x = 0.1 * np.sin(2 * np.pi * 0.5 * t / 1e9)
+            c = np.column_stack([x, np.zeros_like(x), np.full_like(x, 0.6)])
+            buf.push(t, c - [0.03, 0, 0], c + [0.03, 0, 0], sample_t_ns=t - latency_ns)
+            state["next"] = int(t[-1]) + step
+        return int(t.size)
+
+    pres._pump = pump
+    pres.pump = SimpleNamespace(buffer=buf, silent_ns=lambda now: 0)
+    pres.sink = SlowSink(clock, costs_ns or [])
+    pres._choose_present()
+    pres._setup_renderer(RenderConfig(), clock.t)
+    pump()
+    return pres, clock, step
+
+
+def _expected_lag(pres, frame: int, rows: slice, pose_t: int) -> float:
+    live = pres.live
+    r = live.renderer
+    m = r.config.mode
+    lines = r.lines[rows]
+    ph0 = r.t0_ns + m.ticks_to_ns(m.pixel_tick(frame, lines, r.xa + r.x_off))
+    ph1 = r.t0_ns + m.ticks_to_ns(m.pixel_tick(frame, lines, r.xb - 1 + r.x_off))
+    return float(np.mean(ph0 + 0.5 * (ph1 - ph0) - pose_t))
+
+
+def test_vsync_frames_start_at_the_deadline_less_draw_time_and_margin():
+    pres, clock, step = _presenter("vsync", latency_ns=7_500_000)
+    start = clock.t
+    summaries: list = []
+    pres._frames(start + 300_000_000, summaries, start)
+    rec = pres._interval_timings
+    assert len(rec) == len(summaries) >= 16 and not any(r.missed for r in rec)
+    live = pres.live
+    f0 = live.complete_frame(rec[0].t_present_ns) + 2  # the blank ends the frame before
+    for i, r in enumerate(rec):
+        f = f0 + i
+        # The first draw waits with the first-draw estimate; then draws take no time here.
+        lead = (3_000_000 if i == 0 else 0) + MARGIN_NS
+        assert r.t_present_ns == live.vblank_ns(f) - lead and r.slice == 0
+        pose_t = r.t_present_ns - (r.t_present_ns - (start - 100 * step)) % step
+        assert r.lag_ns == round(_expected_lag(pres, f, slice(None), pose_t))
+    # The injected latency stays exact: it is the pose's own, beyond the lag.
+    lat = [s["latency_mean_ms"] for s in summaries[1:]]
+    lags = [r.lag_ns / 1e6 for r in rec[1:]]
+    assert np.allclose(np.array(lat) - np.array(lags), 7.5, atol=1e-5)
+    # Whole frames at 60 Hz: the vertical blank and half a scan-out, a little more.
+    assert 9.0 < np.median(lags) < 10.5
+
+
+def test_frameslices_draw_each_slice_just_before_the_raster_reaches_it():
+    pres, clock, step = _presenter("frameslices:4")
+    start = clock.t
+    pres._frames(start + 300_000_000, [], start)
+    rec = pres._interval_timings
+    assert [r.slice for r in rec[:8]] in ([0, 1, 2, 3, 0, 1, 2, 3], [1, 2, 3, 0, 1, 2, 3, 0],
+                                          [2, 3, 0, 1, 2, 3, 0, 1], [3, 0, 1, 2, 3, 0, 1, 2])
+    assert not any(r.missed for r in rec[1:])
+    bounds = pres.live.slice_bounds(4)
+    for r in rec[1:]:
+        f = pres.live.complete_frame(r.t_present_ns + MARGIN_NS) + 1
+        a, b = bounds[r.slice]
+        dl = int(pres.live.line_photon_ns(f, a))
+        assert r.t_present_ns == dl - MARGIN_NS
+        pose_t = r.t_present_ns - (r.t_present_ns - (start - 100 * step)) % step
+        assert r.lag_ns == round(_expected_lag(pres, f, slice(a, b), pose_t))
+    # A quarter of the scan-out instead of half of it and the blank.
+    assert np.median([r.lag_ns for r in rec]) / 1e6 < 3.2
+
+
+def test_a_slow_present_misses_and_its_lines_show_the_previous_pose():
+    # The warm-up draw, four quick ones, then one that takes longer than a refresh.
+    pres, clock, _ = _presenter("vsync", costs_ns=[0] * 5 + [20_000_000])
+    start = clock.t
+    pres._frames(start + 400_000_000, [], start)
+    rec = pres._interval_timings
+    period = pres.renderer.config.mode.frame_ns
+    assert [r.missed for r in rec[:6]] == [False] * 5 + [True]
+    # The missed frame's lines still showed the previous present: one refresh older.
+    assert abs(rec[5].lag_ns - (rec[4].lag_ns + period)) < 0.3e6
+    assert rec[5].render_ns == 20_000_000
+    # The estimate learnt the slow draw: nothing after it misses.
+    assert len(rec) > 15 and not any(r.missed for r in rec[6:])
+
+
+# --------------------------------------------------------------------------- real sessions
+SHORT = """
+[staircase]
+step_sizes_ms = [8, 4]
+n_reversals = 2
+n_trials = 3
+
+[[staircases]]
+start_ms = 20
+
+[trial]
+interval_s = 0.3
+isi_s = 0.1
+cue = false
+
+[session]
+practice_trials = 0
+"""
+
+
+def _session(tmp_path, *args, env=None):
+    cfg = tmp_path / "short.toml"
+    cfg.write_text(SHORT)
+    data = tmp_path / "data"
+    p = subprocess.run([sys.executable, "-m", "latency_lab", "session", "--participant", "L1",
+                        "--observer", "simulated:threshold=12,seed=1", "--config", str(cfg),
+                        "--data", str(data), *args], capture_output=True, text=True,
+                       timeout=240, env=env)
+    return p, data / "sub-L1" / "ses-1"
+
+
+def _timing_columns(rows):
+    for r in rows:
+        for k in (1, 2):
+            if f"frames_presented_interval{k}" in r:
+                assert r[f"frames_presented_interval{k}"] >= 1
+                assert r[f"present_lag_median_ms_interval{k}"] is not None
+
+
+@pytest.mark.subprocess
+@pytest.mark.slow
+def test_headless_session_measures_itself_far_below_the_old_baseline(tmp_path):
+    p, folder = _session(tmp_path, "--display", "headless", "--present", "frameslices:4")
+    assert p.returncode == 0, p.stderr
+    assert "present mode: frameslices:4 (asked for); raster: virtual: headless" in p.stderr
+    disp = read_header(folder)["display"]
+    assert disp["present_mode"] == "frameslices:4" and disp["baseline_source"] == "swap"
+    # The old loop measured 21 to 57 ms (and 23 ms on a loaded 2-core machine where this
+    # loop measured 9 to 13 ms): now each quarter of the (virtual) raster is drawn just
+    # before it, from the newest pose; what is left is an eighth of the scan-out, the draw
+    # time and the tracker's batching. The bound has margin for a loaded machine.
+    assert disp["baseline_frames"] >= 80 and disp["baseline_latency_ms"] < 18
+    rows = read_trial_log(folder).rows
+    assert rows
+    _timing_columns(rows)
+    extra = [r["measured_latency_ms"] - r["latency_ms"] for r in rows]
+    assert all(0 < e < 60 for e in extra), extra
+
+
+@pytest.mark.subprocess
+@pytest.mark.slow
+def test_window_session_under_xvfb_with_frameslices_and_a_photodiode_baseline(tmp_path, xvfb):
+    pd = tmp_path / "photodiode.json"
+    pd.write_text(_photodiode(median_ms=12.25, p95_ms=15.5, n=60))
+    env = dict(os.environ, DISPLAY=xvfb)
+    p, folder = _session(tmp_path, "--display", "window", "--present", "frameslices:2",
+                         "--baseline", str(pd), env=env)
+    assert p.returncode == 0, p.stderr
+    assert "present mode: frameslices:2 (asked for)" in p.stderr
+    disp = read_header(folder)["display"]
+    assert disp["present_mode"] == "frameslices:2"
+    assert disp["raster"].startswith("virtual: the display reports no refresh rate")
+    assert disp["baseline_source"] == "file" and disp["baseline_latency_ms"] == 12.25
+    assert disp["baseline_sha256"] == hashlib.sha256(pd.read_bytes()).hexdigest()
+    assert disp["swap_baseline_ms"] is not None and disp["swap_baseline_ms"] > 0
+    rows = read_trial_log(folder).rows
+    assert rows
+    _timing_columns(rows)
+    assert any(r.get("present_mode_interval1") == "frameslices:2" for r in rows) or \
+        "present_mode_interval1" not in rows[0]
+
+
+class StubWindow:
+    def __init__(self, refresh_hz):
+        self.refresh_hz = refresh_hz
+        self.vsync_calls: list[bool] = []
+
+    def set_vsync(self, on):
+        self.vsync_calls.append(on)
+
+
+@pytest.mark.parametrize(("window", "present", "mode", "why"), [
+    (None, "auto", "vsync", "auto: headless"),
+    (StubWindow(None), "auto", "vsync", "auto: the display reports no refresh rate"),
+    (StubWindow(144.0), "auto", "frameslices:4", "auto: the display refreshes at 144 Hz"),
+    (StubWindow(60.0), "vsync", "vsync", "asked for"),
+    (StubWindow(None), "frameslices:8", "frameslices:8", "asked for")])
+def test_the_present_mode_that_runs_and_why(window, present, mode, why):
+    pres = LivePresenter(URL, window=window, present=present)
+    got, reason = pres._choose_present()
+    assert got == mode == pres.present_mode and reason.startswith(why)
+    if window is not None:
+        assert window.vsync_calls == [mode == "vsync"]
