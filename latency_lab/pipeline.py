@@ -113,7 +113,9 @@ def interval_timelines(track: EyeTrack, start: int, n: int, latency_ns: int, *,
     lo = start - pre
     t = track.t_ns[lo:start + n] - track.t_ns[start]
     poses = np.hstack([track.left_m[lo:start + n], track.right_m[lo:start + n]])
-    dl = DelayLine(6, int(latency_ns), max_latency_ns=max(int(latency_ns), 1) + 1)
+    # Linear: the pose of t - L exactly (hold biases odd multiples of 0.1 ms by 0.1 ms).
+    dl = DelayLine(6, int(latency_ns), mode="linear",
+                   max_latency_ns=max(int(latency_ns), 1) + 1)
     dl.push(t, poses)
     q = t[pre:]
     d = dl.query(q)

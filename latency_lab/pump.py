@@ -75,7 +75,9 @@ class PosePump:
 
     def __init__(self, rig: Rig, *, max_latency_ns: int = 2_000_000_000):
         self.rig = rig
-        self.delay = DelayLine(6, 0, max_latency_ns=max_latency_ns)
+        # Linear: the delayed pose is that of time t - L exactly. Hold would take the sample
+        # before it: on the 5 kHz grid an odd multiple of 0.1 ms then comes out 0.1 ms long.
+        self.delay = DelayLine(6, 0, mode="linear", max_latency_ns=max_latency_ns)
         self.buffer = PoseBuffer()
         self.last_t_ns = -(2**62)
         self.last_rx_ns = 0

@@ -206,7 +206,7 @@ def _replay_into(trace: str | os.PathLike[str], latency_ms: float, *, update: st
     if stage is not None:  # the study's video mode and host loop
         cfg = dataclasses.replace(cfg, **stage.renderer_config())
     lat_ns = round(latency_ms * 1e6)
-    dl = DelayLine(6, lat_ns, max_latency_ns=lat_ns + 1)
+    dl = DelayLine(6, lat_ns, mode="linear", max_latency_ns=lat_ns + 1)  # the pose of t - L
     dl.push(t, np.hstack([left, right]))
     # The simulated raster starts once the delayed pose exists.
     q = t[t >= t[0] + lat_ns]
