@@ -52,6 +52,7 @@ class PoseBuffer:
         self._s = np.zeros(0, dtype=np.int64)
         self._l = np.zeros((0, 3))
         self._r = np.zeros((0, 3))
+        self._timeline: PoseTimeline | None = None  # made on demand, until the next push
 
     def push(self, t_ns: np.ndarray, left_m: np.ndarray, right_m: np.ndarray,
              sample_t_ns: np.ndarray | None = None) -> None:
@@ -66,6 +67,7 @@ class PoseBuffer:
             raise RendererInputError(f"pose times must increase: {t[0]} after {self._t[-1]}")
         # Validate through PoseTimeline (monotonic, finite, sample <= t) before keeping.
         PoseTimeline(t, left, right, sample_t_ns=s)
+        self._timeline = None
         self._t = np.concatenate([self._t, t])
         self._s = np.concatenate([self._s, s])
         self._l = np.concatenate([self._l, left])
@@ -83,10 +85,12 @@ class PoseBuffer:
         return int(self._t[-1]) if self._t.size else None
 
     def timeline(self) -> PoseTimeline:
-        """The poses held, as a timeline."""
+        """The poses held, as a timeline (the same object until the next :meth:`push`)."""
         if not self._t.size:
             raise RendererInputError("the pose buffer is empty")
-        return PoseTimeline(self._t, self._l, self._r, sample_t_ns=self._s)
+        if self._timeline is None:  # checked once per push: a frameslice loop asks often
+            self._timeline = PoseTimeline(self._t, self._l, self._r, sample_t_ns=self._s)
+        return self._timeline
 
 
 class LiveRenderer:
@@ -172,15 +176,16 @@ class LiveRenderer:
         Every line whose latch time lies after the newest pose in ``buffer`` takes the newest
         pose (under the ``scanline`` policy: all of them, when called before the frame's
         scan-out). ``lines`` = ``(start, stop)`` (drawn-line indices, e.g. from
-        :meth:`slice_bounds`) names the frameslice this draw is for: the whole frame is still
-        drawn and presented (the back buffer then holds a whole picture, so a tear shows the
-        slice wherever the raster is), but the result's log and summary cover those lines
-        only. Returns ``(FrameResult, PresentInfo or None)``; :attr:`last_frame` is updated.
+        :meth:`slice_bounds`) names the frameslice this draw is for: only its lines are drawn
+        (the others keep what earlier slices drew, so the picture presented is whole and a
+        tear shows the new slice wherever the raster is), and the result's log and summary
+        cover those lines only. Returns ``(FrameResult, PresentInfo or None)``;
+        :attr:`last_frame` is updated.
         """
         if not len(buffer):
             raise RendererInputError("the pose buffer is empty: nothing to draw from")
         res = self.renderer.render_frame(buffer.timeline(), int(frame),
-                                         metrics_only=self.metrics_only)
+                                         metrics_only=self.metrics_only, lines=lines)
         info = None
         if self.sink is not None and res.image is not None:
             info = self.sink.present(res.image)

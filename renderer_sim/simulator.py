@@ -365,7 +365,8 @@ class JITRenderer:
     # -- rendering --------------------------------------------------------------------------
     def render_frame(self, timeline: PoseTimeline, frame: int, *,
                      truth: PoseTimeline | None = None, metrics_only: bool = False,
-                     out: np.ndarray | None = None) -> FrameResult:
+                     out: np.ndarray | None = None,
+                     lines: tuple[int, int] | None = None) -> FrameResult:
         """Render one frame.
 
         Parameters
@@ -382,6 +383,10 @@ class JITRenderer:
             Frame buffer to draw into. By default an internal buffer is reused and returned:
             it is overwritten by the next call (copy it to keep it). Lines whose
             coefficients did not change since the previous frame are not redrawn.
+        lines : (start, stop), optional
+            Draw only the drawn lines ``start:stop`` (indices into :attr:`lines`: a
+            frameslice); the other lines keep what the buffer held. The log and summary
+            cover every line; undrawn lines are marked ``reused``.
         """
         if not isinstance(timeline, PoseTimeline):
             raise RendererInputError("timeline must be a PoseTimeline, got "
@@ -404,7 +409,7 @@ class JITRenderer:
         image = None
         if not metrics_only:
             image, clamped, reused = self._draw(eye, d["s0"], d["ds"], d["s0_fx"], d["ds_fx"],
-                                                s_px_draw, out)
+                                                s_px_draw, out, self._only(lines))
         log = LineLog(
             frame=frame, line=self.lines.copy(), row=self.rows.copy(), eye=eye,
             s0=d["s0"], ds=d["ds"], s0_fx=d["s0_fx"], ds_fx=d["ds_fx"],
@@ -496,9 +501,25 @@ class JITRenderer:
             "ph_first": ph[:, 0], "ph_last": ph[:, -1], "s_px_draw": s_draw,
         }
 
+    def _only(self, lines: tuple[int, int] | None) -> np.ndarray | None:
+        """A mask of the drawn lines ``start:stop``, or None for all of them."""
+        if lines is None:
+            return None
+        try:
+            a, b = (int(v) for v in lines)
+        except (TypeError, ValueError):
+            raise RendererInputError(f"lines must be (start, stop), got {lines!r}") from None
+        if not 0 <= a < b <= self.lines.size:
+            raise RendererInputError(f"lines must be (start, stop) within 0..{self.lines.size}"
+                                     f", got {lines!r}")
+        mask = np.zeros(self.lines.size, dtype=bool)
+        mask[a:b] = True
+        return mask
+
     def _draw(self, eye: np.ndarray, s0: np.ndarray, ds: np.ndarray,
               s0_fx: np.ndarray, ds_fx: np.ndarray, s_px: np.ndarray | None,
-              out: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+              out: np.ndarray | None, only: np.ndarray | None = None
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         cfg = self.config
         own = out is None
         if out is None:
@@ -518,6 +539,8 @@ class JITRenderer:
                 and self._prev[0] is out):
             _, p0, p1, pc = self._prev
             todo = ~((key[0] == p0) & (key[1] == p1) & (key[2] == pc))
+        if only is not None:
+            todo &= only
         reused = ~todo
         if cfg.stereo is not None:
             # A line shows one eye only. Where its channel changed since this buffer was last
@@ -560,7 +583,15 @@ class JITRenderer:
                                                ch, self.x_off, self.xa, self.xb, nearest)
             clamped[idx] += c
         if own:
-            self._prev = (out, key[0].copy(), key[1].copy(), key[2].copy())
+            if only is None:
+                self._prev = (out, key[0].copy(), key[1].copy(), key[2].copy())
+            else:  # undrawn lines hold what they held: their old keys, or none yet
+                if self._prev is not None and self._prev[0] is out:
+                    olds = self._prev[1:]
+                else:
+                    olds = tuple(_never_equal(k) for k in key)
+                self._prev = (out, *(np.where(todo, k, o) for k, o in zip(key, olds,
+                                                                          strict=True)))
         return out, clamped, reused
 
     def _gl_kernel(self, plane: int) -> Any:
@@ -664,6 +695,13 @@ def intensity_rmse(image: np.ndarray, ideal: np.ndarray, mask: np.ndarray) -> fl
         a, ideal = a.sum(axis=2), ideal.sum(axis=2)  # a line shows one channel only
     d = (a - ideal)[mask]
     return float(np.sqrt(np.mean(d**2))) if d.size else 0.0
+
+
+def _never_equal(a: np.ndarray) -> np.ndarray:
+    """Keys that match no line's (a line not drawn yet must be drawn when its turn comes)."""
+    if np.issubdtype(a.dtype, np.floating):
+        return np.full(a.shape, np.nan)
+    return np.full(a.shape, np.iinfo(a.dtype).min, dtype=a.dtype)
 
 
 def _screen_x(eye: np.ndarray, cfg: RenderConfig) -> np.ndarray:

@@ -69,6 +69,34 @@ def test_draw_now_takes_the_newest_pose_for_every_line_and_presents(lf):
         live.draw_now(PoseBuffer(), 3)
 
 
+def test_a_frameslice_draws_only_its_lines_and_the_rest_keep_the_earlier_slices(lf):
+    r = JITRenderer(lf, RenderConfig(), t0_ns=0)
+    live = LiveRenderer(r, HeadlessSink(keep=1))
+    early, late = _buffer(20_000_000), _buffer(40_000_000)  # the head has moved between
+    whole_early = r.render_frame(early.timeline(), 3, out=np.zeros(r.shape, np.uint8)).image
+    whole_late = r.render_frame(late.timeline(), 3, out=np.zeros(r.shape, np.uint8)).image
+    a, b = 100, 200
+    y = r.lines  # raster rows of the drawn lines
+    assert not np.array_equal(whole_early[y[a:b]], whole_late[y[a:b]])
+    live.draw_now(early, 3)  # every line, from the early pose
+    res, _ = live.draw_now(late, 3, lines=(a, b))  # one slice, from the late pose
+    assert np.array_equal(res.image[y[a:b]], whole_late[y[a:b]])
+    others = np.r_[y[:a], y[b:]]
+    assert np.array_equal(res.image[others], whole_early[others])
+    assert res.log.line.size == b - a and not res.log.reused.any()
+    # The next slice draws its own lines, and a slice into lines never drawn draws them.
+    res2, _ = live.draw_now(late, 3, lines=(b, b + 50))
+    assert np.array_equal(res2.image[y[a:b + 50]], whole_late[y[a:b + 50]])
+    fresh = LiveRenderer(JITRenderer(lf, RenderConfig(), t0_ns=0), HeadlessSink(keep=1))
+    res3, _ = fresh.draw_now(late, 3, lines=(a, b))
+    assert np.array_equal(res3.image[y[a:b]], whole_late[y[a:b]])
+    assert not res3.image[others].any()  # nothing drawn there yet
+    res4, _ = fresh.draw_now(late, 3, lines=(0, a))  # same pose: never drawn, so drawn
+    assert np.array_equal(res4.image[y[:a]], whole_late[y[:a]]) and not res4.log.reused.any()
+    with pytest.raises(RendererInputError, match="lines"):
+        r.render_frame(late.timeline(), 3, lines=(0, r.lines.size + 1))
+
+
 _VSYNC_SCRIPT = """
 import numpy as np
 from renderer_sim import JITRenderer, RenderConfig, synthetic_lightfield
