@@ -281,3 +281,27 @@ def test_a_session_records_its_stimulus_and_geometry(tmp_path):
     assert hdr["config"]["geometry"]["mode"] == "vga60-25.000"
     assert dataclasses.asdict(StudyConfig.from_dict(hdr["config"]).geometry)["mode"] == \
         "vga60-25.000"
+
+
+def test_resuming_a_session_recorded_before_the_stage_was_goes_on_with_its_old_light_field(
+        monkeypatch, tmp_path):
+    # Sessions before the [stimulus]/[geometry] tables showed the built-in light field
+    # captured at 0.6 m; today's default is 0.45 m. A resumed old session must not change
+    # its stimulus half-way.
+    import argparse
+
+    import latency_lab.commands.session as cmd
+    from latency_lab.stimulus import resolve_stage
+    from protocols import StudyConfig
+
+    study = StudyConfig()
+    today = resolve_stage(study)
+    args = argparse.Namespace(config=None, video_mode=None, lightfield=None)
+    monkeypatch.setattr(cmd, "read_header", lambda folder: {"display": {"mode": "headless"}})
+    old = cmd._stage_of_old_session(tmp_path, study, today, args)
+    assert today.geometry["capture_z_m"] == pytest.approx(0.45)
+    assert old.geometry["capture_z_m"] == pytest.approx(0.6)
+    assert old.lightfield.geometry.capture_z_m == pytest.approx(0.6)
+    # A header that records its stage, or a study that sets its own, keeps what it says.
+    monkeypatch.setattr(cmd, "read_header", lambda folder: {"display": today.info()})
+    assert cmd._stage_of_old_session(tmp_path, study, today, args) is today

@@ -36,6 +36,7 @@ from latency_lab.stimulus import resolve_stage, tracker_url, video_mode
 from protocols import (
     ConfigError,
     KeyboardObserver,
+    ProtocolError,
     ProtocolInputError,
     QueueKeySource,
     SessionRunner,
@@ -47,6 +48,7 @@ from protocols import (
     session_dir,
 )
 from protocols.observers import KeySource
+from protocols.schema import header_stage
 from protocols.session import Interrupted, check_session_ids
 from protocols.simulate import check_threshold
 from renderer_sim import RenderConfig, RendererError
@@ -242,6 +244,25 @@ def _cmd(args: argparse.Namespace) -> int:
         signal.signal(signal.SIGTERM, old)
 
 
+def _stage_of_old_session(folder: Path, study: Any, stage: Any,
+                          args: argparse.Namespace) -> Any:
+    """The stage a resumed session goes on with: a session recorded before the stimulus and
+    geometry were (no ``display.stimulus`` in its header) showed the built-in light field
+    captured at 0.6 m, so it goes on with that, not with today's default."""
+    try:
+        hdr = read_header(folder)
+    except ProtocolError:
+        return stage  # the runner reports a broken header, naming it
+    old = header_stage(hdr)
+    if (old["recorded"] or stage.stimulus.get("kind") != "builtin"
+            or study.geometry.capture_z_m is not None):
+        return stage
+    then = dataclasses.replace(study, geometry=dataclasses.replace(
+        study.geometry, capture_z_m=float(old["geometry"]["capture_z_m"])))
+    return resolve_stage(then, source=args.config or "the built-in study design",
+                         video_mode_name=args.video_mode, lightfield=args.lightfield)
+
+
 def _session(args: argparse.Namespace) -> int:
     study = StudyConfig()
     if args.config:
@@ -265,6 +286,8 @@ def _session(args: argparse.Namespace) -> int:
                        f"continue it with --resume or start over with --force")
     if args.resume and not exists:
         raise CLIError(f"{folder}: no session to resume")
+    if args.resume and exists:
+        stage = _stage_of_old_session(folder, study, stage, args)
     if args.force and exists:
         aside = folder.with_name(f"{folder.name}.replaced-{time.strftime('%Y%m%dT%H%M%S')}")
         with user_path(folder):
