@@ -418,7 +418,8 @@ class LivePresenter:
         self.display_info = {
             "mode": "window" if self.window is not None else "headless",
             "video_mode": cfg.mode.name, "refresh_hz": cfg.mode.refresh_hz,
-            "policy": str(cfg.policy), "tracker": self.url, "tracker_rate_hz": self.rate_hz,
+            "policy": str(cfg.policy), "kernel": cfg.kernel, "tracker": self.url,
+            "tracker_rate_hz": self.rate_hz,
             "present_mode": mode, "present_mode_reason": why, "raster": raster,
         }
         self.display_info.update(self.stage.info() if self.stage is not None

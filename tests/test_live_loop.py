@@ -332,3 +332,23 @@ def test_the_present_mode_that_runs_and_why(window, present, mode, why):
     assert got == mode == pres.present_mode and reason.startswith(why)
     if window is not None:
         assert window.vsync_calls == [mode == "vsync"]
+
+
+@pytest.mark.slow
+def test_a_headless_session_on_the_gl_kernel_records_it(tmp_path):
+    short = tmp_path / "short.toml"
+    short.write_text("[staircase]\nstep_sizes_ms = [8, 4]\nn_reversals = 2\nn_trials = 3\n"
+                     "[[staircases]]\nstart_ms = 20\n[trial]\ninterval_s = 0.2\n"
+                     "isi_s = 0.05\ncue = false\n[session]\npractice_trials = 0\n")
+    data = tmp_path / "data"
+    r = subprocess.run([sys.executable, "-m", "latency_lab", "session", "--participant", "G1",
+                        "--display", "headless", "--observer", "simulated:threshold=12,seed=4",
+                        "--config", str(short), "--data", str(data), "--kernel", "gl"],
+                       capture_output=True, text=True, timeout=180)
+    assert r.returncode == 0, r.stderr
+    disp = read_header(data / "sub-G1" / "ses-1")["display"]
+    assert disp["kernel"] == "gl" and disp["baseline_frames"] > 10
+    bad = subprocess.run([sys.executable, "-m", "latency_lab", "session", "--participant", "G1",
+                          "--display", "headless", "--kernel", "vulkan"],
+                         capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1

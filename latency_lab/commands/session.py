@@ -115,6 +115,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fullscreen", action="store_true")
     p.add_argument("--update", default="scanline", metavar="POLICY",
                    help="viewpoint update policy (default scanline, the hardware)")
+    p.add_argument("--kernel", choices=("numpy", "numba", "gl"), default=None,
+                   help="the pixel kernel (default numba where installed, else numpy; gl: "
+                        "the GLSL kernel, bit-exact, the light field on the GPU)")
     p.add_argument("--video-mode", metavar="NAME",
                    help="the video mode (default: the config's [geometry] mode, else vga60 "
                         "at 25.175 MHz); vga60-25.000 is the paper's 25.000 MHz VGA clock")
@@ -179,6 +182,11 @@ def _check_early(args: argparse.Namespace) -> None:
         RenderConfig(policy=args.update)
     except RendererError as exc:
         raise CLIError(f"session --update: {exc}") from None
+    if args.kernel is not None:
+        try:
+            RenderConfig(kernel=args.kernel)
+        except RendererError as exc:  # gl without moderngl: the line says what to install
+            raise CLIError(f"session --kernel: {exc}") from None
     parse_observer(args.observer)  # a bad spec fails before anything opens
     try:
         parse_present(args.present)
@@ -312,6 +320,8 @@ def _session(args: argparse.Namespace) -> int:
                              wait_for_keys=args.observer == "keyboard" and window is not None,
                              dropout_ms=args.dropout_ms, recover_s=args.recover_s,
                              renderer_config={"policy": args.update,
+                                              **({"kernel": args.kernel} if args.kernel
+                                                 else {}),
                                               **stage.renderer_config()},
                              stage=stage, present=args.present,
                              baseline=args.baseline_result)
