@@ -53,6 +53,7 @@ positions into a given normalised framebuffer (a window's), writing only each en
 
 from __future__ import annotations
 
+import contextlib
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -63,7 +64,8 @@ from renderer_sim._optional import require
 if TYPE_CHECKING:
     import moderngl
 
-__all__ = ["GL_HINT", "GLKernel", "check_ranges", "latch_table", "pack_table", "shared_context"]
+__all__ = ["GL_HINT", "GLKernel", "check_ranges", "latch_table", "pack_table", "release_kernels",
+           "shared_context"]
 
 GL_HINT = "pip install 'latency-lab[render]'"
 _S_BOUND = 1 << 61
@@ -491,3 +493,12 @@ class GLKernel:
                 obj.release()
         self._objs, self._fbo, self._target, self._table_buf = [], None, None, None
         self._programs = {}
+
+
+def release_kernels(made: list[Any]) -> None:
+    """Release the kernels in ``made`` and empty it (a renderer's finalizer: the context may
+    be gone at interpreter exit, so a failure to release is ignored)."""
+    for k in made:
+        with contextlib.suppress(Exception):
+            k.release()
+    made.clear()

@@ -41,6 +41,7 @@ __all__ = [
     "HAVE_NUMBA",
     "THREADS_ENV",
     "available_cpus",
+    "cpu_kernel",
     "kernel_chunk_lines",
     "kernel_threads",
     "render_lines_fixed",
@@ -461,3 +462,11 @@ def render_pixels_fixed(lf, out, lines_y, rows, s, chan, x_off, xa, xb, frac_bit
             np.int64(weight_bits), bool(nearest)))
     return render_pixels_fixed_numpy(lf, out, lines_y, rows, s, chan, x_off, xa, xb,
                                      frac_bits, weight_bits, nearest)
+
+
+def cpu_kernel(kernel: str) -> str:
+    """The CPU kernel for what the GL kernel does not draw (the pixel policy's per-pixel s):
+    ``kernel`` itself unless it is ``"gl"``."""
+    if kernel != "gl":
+        return kernel
+    return "numba" if HAVE_NUMBA else "numpy"

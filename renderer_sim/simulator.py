@@ -31,7 +31,6 @@ frames the right eye (green).
 
 from __future__ import annotations
 
-import contextlib
 import importlib.util
 import weakref
 from dataclasses import dataclass, field
@@ -43,6 +42,7 @@ from renderer_sim import _linetable as _lt
 from renderer_sim import kernels
 from renderer_sim._errors import MissingDependencyError, RendererInputError
 from renderer_sim.geometry import FixedPoint, eye_coefficients
+from renderer_sim.gl_kernel import release_kernels
 from renderer_sim.lightfield import LightField, raster_offsets
 from renderer_sim.timeline import HostLoop, Policy, PoseTimeline, parse_policy
 from renderer_sim.timing import VGA_60, VideoMode
@@ -244,7 +244,7 @@ class JITRenderer:
         self._truth_cache: tuple | None = None
         self._gl_ctx = gl_ctx
         self._gl: list[Any] = []  # kernel="gl": one GLKernel per plane, made on first use
-        weakref.finalize(self, _release_gl, self._gl)
+        weakref.finalize(self, release_kernels, self._gl)
         # The config's policy, as the Policy that RenderConfig made of it (str or Policy).
         self._policy = pol = parse_policy(cfg.policy)
         fx = cfg.fixed
@@ -291,7 +291,7 @@ class JITRenderer:
         fr = np.atleast_1d(np.asarray(frames, dtype=np.int64))
         args = (self._spec, fr, timeline.t_ns, timeline.sample_t_ns, timeline.left_m,
                 timeline.right_m, key, tl, tr)
-        if _cpu_kernel(self.config.kernel) == "numba":
+        if kernels.cpu_kernel(self.config.kernel) == "numba":
             table, _ = _lt.line_table_numba(*args)
             assert table is not None  # made with lines=True
             return table
@@ -562,7 +562,7 @@ class JITRenderer:
                     c = kernels.render_pixels_fixed(
                         lf, buf3, self.lines[idx], self.rows[idx], s_px[idx], ch, self.x_off,
                         self.xa, self.xb, cfg.fixed.frac_bits, cfg.fixed.weight_bits,
-                        nearest, _cpu_kernel(cfg.kernel))
+                        nearest, kernels.cpu_kernel(cfg.kernel))
                 else:
                     c = kernels.render_lines_float(lf, buf3, self.lines[idx], self.rows[idx],
                                                    s_px[idx], ch, self.x_off, self.xa,
@@ -670,20 +670,6 @@ class JITRenderer:
         mask = np.zeros((m.v_active, m.h_active), dtype=bool)
         mask[self.lines[:, None], np.arange(self.xa, self.xb)[None, :] + self.x_off] = True
         return mask
-
-
-def _cpu_kernel(kernel: str) -> str:
-    """The CPU kernel for what the GL kernel does not draw (the pixel policy's per-pixel s)."""
-    if kernel != "gl":
-        return kernel
-    return "numba" if kernels.HAVE_NUMBA else "numpy"
-
-
-def _release_gl(gl: list[Any]) -> None:
-    for k in gl:
-        with contextlib.suppress(Exception):  # the context may be gone at interpreter exit
-            k.release()
-    gl.clear()
 
 
 def intensity_rmse(image: np.ndarray, ideal: np.ndarray, mask: np.ndarray) -> float:
