@@ -23,6 +23,7 @@ The light field is one of
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import glob
 import hashlib
@@ -44,8 +45,8 @@ from renderer_sim.geometry import FixedPoint, eye_coefficients
 from renderer_sim.lightfield import raster_offsets
 from renderer_sim.timing import MODES, VideoMode, get_mode
 
-__all__ = ["MODE_ALIASES", "Stage", "check_fits", "file_sha256", "resolve_stage",
-           "tracker_url", "video_mode"]
+__all__ = ["MODE_ALIASES", "Stage", "add_stage_arguments", "check_fits", "file_sha256",
+           "resolve_stage", "tracker_url", "video_mode"]
 
 #: Names of the VGA modes by their pixel clock: the paper's 25.000 MHz and the standard
 #: 25.175 MHz (the presets ``vga60-paper`` and ``vga60``).
@@ -279,3 +280,19 @@ def tracker_url(url: str, viewing_distance_m: float) -> str:
         return url
     sep = "&" if parts.query else "?"
     return f"{url}{sep}centre_z_m={viewing_distance_m:g}"
+
+
+def add_stage_arguments(p: argparse.ArgumentParser, *, frames: str = "the frames") -> None:
+    """``--kernel``, ``--video-mode`` and ``--lightfield``: what ``session`` and ``replay``
+    draw with, and on; ``frames`` says what the kernel draws (for the help)."""
+    p.add_argument("--kernel", choices=("numpy", "numba", "gl"), default=None,
+                   help=f"the pixel kernel for {frames} (default numba where installed, else "
+                        "numpy; gl: the GLSL kernel, bit-exact, the light field on the GPU, "
+                        "needs moderngl)")
+    p.add_argument("--video-mode", metavar="NAME",
+                   help="the video mode (default: the config's [geometry] mode, else vga60 "
+                        "at 25.175 MHz); vga60-25.000 is the paper's 25.000 MHz VGA clock")
+    p.add_argument("--lightfield", metavar="PATH",
+                   help="the light field (default: the config's [stimulus], else the "
+                        "built-in one): an .npy, a folder of images, or what render "
+                        "--lightfield wrote")

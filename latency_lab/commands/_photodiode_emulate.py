@@ -5,11 +5,10 @@ from __future__ import annotations
 import argparse
 import json
 import signal
-from types import FrameType
 
-from latency_lab.errors import CLIError, user_path
+from latency_lab.commands._emulate_port import open_port, sigterm_stops
+from latency_lab.errors import CLIError
 from tracker._xscreen import ScreenRegion, ScreenUnavailable
-from tracker.emulator import PtyPort, SerialPort, open_pty
 from tracker.photodiode_emulator import SensorEmulator
 
 __all__ = ["emulate_photodiode", "parse_region"]
@@ -51,22 +50,9 @@ def emulate_photodiode(args: argparse.Namespace) -> int:
     except ScreenUnavailable as exc:
         raise CLIError(f"{prog}: {exc}", 1) from None
 
-    stop = {"now": False}
-
-    def _on_signal(signum: int, frame: FrameType | None) -> None:
-        stop["now"] = True
-        raise KeyboardInterrupt
-
-    old = signal.signal(signal.SIGTERM, _on_signal)
+    stop, old = sigterm_stops()
     try:
-        port: PtyPort | SerialPort
-        if not args.pty:
-            port = SerialPort(args.url, baud)
-        elif args.link:
-            with user_path(args.link):
-                port = open_pty(args.link)
-        else:
-            port = open_pty()
+        port = open_port(args, baud)
     except BaseException:
         signal.signal(signal.SIGTERM, old)
         screen.close()

@@ -47,7 +47,7 @@ from labio import write_atomic
 from latency_lab.errors import CLIError, user_path
 from latency_lab.outdir import OutputFolder, add_force_argument, refuse_data_tree
 from latency_lab.pipeline import default_lightfield, drawn, stage_info
-from latency_lab.stimulus import Stage, resolve_stage
+from latency_lab.stimulus import Stage, add_stage_arguments, resolve_stage
 from protocols import StudyConfig, load_study
 from renderer_sim import (
     JITRenderer,
@@ -91,19 +91,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--stereo", choices=("line", "field"), default=None,
                    help="red/green anaglyph stereo, interlaced per line or per field")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
-    p.add_argument("--kernel", choices=("numpy", "numba", "gl"), default=None,
-                   help="the pixel kernel for --save-frames/--video (default numba where "
-                        "installed, else numpy; gl: the GLSL kernel, bit-exact, needs "
-                        "moderngl)")
     p.add_argument("--config", metavar="study.toml",
                    help="take the light field and the geometry from this study config's "
                         "[stimulus] and [geometry] (default: the built-in ones)")
-    p.add_argument("--video-mode", metavar="NAME",
-                   help="the video mode (default: the config's, else vga60 at 25.175 MHz); "
-                        "vga60-25.000 is the paper's 25.000 MHz VGA clock")
-    p.add_argument("--lightfield", metavar="PATH",
-                   help="the light field (default: the config's [stimulus], else the built-in "
-                        "one): an .npy, a folder of images, or what render --lightfield wrote")
+    add_stage_arguments(p, frames="--save-frames/--video")
     p.add_argument("--allow-truncated", action="store_true",
                    help="replay a trace whose last line was cut off, dropping that line "
                         "(as tracker inspect does); without it such a trace is refused")

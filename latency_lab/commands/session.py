@@ -32,7 +32,7 @@ from latency_lab.live import (
     load_baseline,
     parse_present,
 )
-from latency_lab.stimulus import resolve_stage, tracker_url, video_mode
+from latency_lab.stimulus import add_stage_arguments, resolve_stage, tracker_url, video_mode
 from protocols import (
     ConfigError,
     KeyboardObserver,
@@ -115,16 +115,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fullscreen", action="store_true")
     p.add_argument("--update", default="scanline", metavar="POLICY",
                    help="viewpoint update policy (default scanline, the hardware)")
-    p.add_argument("--kernel", choices=("numpy", "numba", "gl"), default=None,
-                   help="the pixel kernel (default numba where installed, else numpy; gl: "
-                        "the GLSL kernel, bit-exact, the light field on the GPU)")
-    p.add_argument("--video-mode", metavar="NAME",
-                   help="the video mode (default: the config's [geometry] mode, else vga60 "
-                        "at 25.175 MHz); vga60-25.000 is the paper's 25.000 MHz VGA clock")
-    p.add_argument("--lightfield", metavar="PATH",
-                   help="the light field shown (default: the config's [stimulus], else the "
-                        "built-in one): an .npy, a folder of images, or what render "
-                        "--lightfield wrote")
+    add_stage_arguments(p, frames="the live frames")
     p.add_argument("--dropout-ms", type=float, default=300.0)
     p.add_argument("--recover-s", type=float, default=10.0)
     p.add_argument("--present", default="vsync", metavar="MODE",

@@ -6,16 +6,16 @@ import argparse
 import json
 import signal
 import sys
-from types import FrameType
 from typing import Any
 from urllib.parse import parse_qsl, urlencode, urlsplit, urlunsplit
 
 import numpy as np
 
 from latency_lab._version import __version__
+from latency_lab.commands._emulate_port import open_port, sigterm_stops
 from latency_lab.errors import CLIError, user_path
 from tracker import DisconnectedError, TraceWriter, open_source, read_trace, summarize_trace
-from tracker.emulator import Emulator, Faults, PtyPort, SerialPort, open_pty
+from tracker.emulator import Emulator, Faults
 
 __all__ = ["add_arguments"]
 
@@ -135,23 +135,9 @@ def _emulate(args: argparse.Namespace) -> int:
     with user_path(args.motion):
         motion = open_source(_motion_url(args.motion, args.rate))
 
-    stop = {"now": False}
-
-    def _on_signal(signum: int, frame: FrameType | None) -> None:
-        stop["now"] = True
-        raise KeyboardInterrupt
-
-    # SIGTERM is caught before the link exists, so that it is removed however the run ends.
-    old = signal.signal(signal.SIGTERM, _on_signal)
+    stop, old = sigterm_stops()
     try:
-        port: PtyPort | SerialPort
-        if not args.pty:
-            port = SerialPort(args.url, baud)
-        elif args.link:
-            with user_path(args.link):  # the link's folder may be missing or not writable
-                port = open_pty(args.link)
-        else:
-            port = open_pty()
+        port = open_port(args, baud)
     except BaseException:
         signal.signal(signal.SIGTERM, old)
         raise
