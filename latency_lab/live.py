@@ -17,16 +17,24 @@ everything so far saved (``--resume`` continues).
 
 Drawing just in time
 --------------------
-The simulated raster runs on the host clock; on a real display with vsync it is first
-aligned with the display's refresh (its frame starts put on the vertical blanks that the
-swap-return times show, :func:`fit_vblank`); under Xvfb or headless it is a virtual raster
-with the video mode's timing. Each frame -- or, in frameslice mode, each of its N horizontal
-slices -- has a deadline: the vertical blank before the frame (vsync), or the photon time of
-the slice's first line (frameslices: the swap, with vsync off, must come before the raster
-reaches the slice). The loop sleeps until ``deadline - draw time - MARGIN_NS`` (the draw
-time is the 90th percentile of the last draws, measured), then draws from the newest pose
-available at that moment -- through the delay line, so the injected latency stays exact --
-and presents. The motion to photon of a line is its photon time minus the time of the pose
+Where the scan-out is comes from a :class:`~renderer_sim.raster_clock.RasterClock`, and
+which frame or slice to draw next, when, and by when, from a
+:class:`~renderer_sim.frameslices.SliceScheduler` on it. On a real display the raster clock
+is fitted to the vertical blanks that vsync'd swap returns show (30 blank frames before the
+session, then every vsync present's return; with vsync off, frameslices, the fit is
+extrapolated), and the simulated raster is kept on it (:meth:`JITRenderer.reanchor` when the
+two drift apart by more than ``REANCHOR_NS``: a display's refresh is never exactly the
+mode's). Under Xvfb or headless the display is virtual: the raster clock is fed the video
+mode's own frame starts, as a driver would report them. Each frame -- or, in frameslice mode,
+each of its N horizontal slices -- has a deadline: the vertical blank before the frame
+(vsync), or the raster reaching the slice's first line (frameslices: the swap, with vsync
+off, must come before the raster reaches the slice). The loop sleeps until
+``deadline - draw time - MARGIN_NS`` (the scheduler's draw-time estimate: the 90th
+percentile of the last draws, measured), then draws -- a slice draws only its own lines --
+from the newest pose available at that moment (through the delay line, so the injected
+latency stays exact) and presents. A slice that can no longer be done in time is skipped
+and counted as missed; the scheduler starts afresh after every pause in presenting (a text
+screen, a response). The motion to photon of a line is its photon time minus the time of the pose
 it shows: the pose drawn, or, for a line the raster reached before the present (a missed
 deadline), the pose of the previous present. Every present gives a
 :class:`~renderer_sim.frame_timing.FrameTiming` (the lag beyond the injected latency, the
@@ -67,13 +75,12 @@ Time comes from the injected ``clock`` (host nanoseconds) and waits go through t
 
 from __future__ import annotations
 
-import collections
 import contextlib
 import hashlib
 import queue
 import threading
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -84,11 +91,18 @@ from latency_lab.pipeline import default_lightfield, stage_info, write_interval_
 from latency_lab.pump import PosePump
 from latency_lab.stimulus import Stage
 from protocols import AbortSession, IntervalInfo, IntervalResult, QueueKeySource
-from renderer_sim import JITRenderer, LiveRenderer, RenderConfig, RendererInputError
+from renderer_sim import (
+    JITRenderer,
+    LiveRenderer,
+    RenderConfig,
+    RendererError,
+    RendererInputError,
+)
 from renderer_sim.display import HeadlessSink, Sink, Window
 from renderer_sim.frame_timing import FrameTiming, summarize_frames
+from renderer_sim.frameslices import SlicePlan, SliceScheduler
 from renderer_sim.frameslices import parse_present as _parse_present
-from renderer_sim.live import slice_result
+from renderer_sim.raster_clock import RasterClock
 from renderer_sim.sinks import PresentInfo
 from tracker import (
     Samples,
@@ -100,7 +114,7 @@ from tracker import (
 )
 
 __all__ = ["BaselineFileError", "LivePresenter", "PresentError", "TrackerReader",
-           "baseline_spread", "fit_vblank", "load_baseline", "parse_present", "text_frame"]
+           "baseline_spread", "load_baseline", "parse_present", "text_frame"]
 
 Clock = Callable[[], int]
 Sleep = Callable[[float], object]
@@ -112,8 +126,9 @@ READ_BATCH_S = 0.004
 RENDER_MARGIN_NS = 10_000_000
 #: The loop wakes this long before ``deadline - draw time`` (sleep overshoot, jitter).
 MARGIN_NS = 1_000_000
-#: The draw-time estimate: the 90th percentile of the last this many draws.
+#: The draw-time estimate: the DRAW_QUANTILE of the last DRAW_HISTORY draws.
 DRAW_HISTORY = 32
+DRAW_QUANTILE = 0.9
 #: The draw-time estimate before any draw was measured.
 FIRST_DRAW_NS = 3_000_000
 #: The N that ``--present auto`` takes where it chooses frameslices.
@@ -121,6 +136,13 @@ AUTO_SLICES = 4
 #: A display whose fitted refresh differs from the video mode's by more than this keeps the
 #: virtual raster (the mode's timing cannot be put on it).
 REFRESH_TOLERANCE = 0.005
+#: Vsync'd swaps of a blank frame timed before the session to fit the raster clock.
+ALIGN_SWAPS = 30
+#: The simulated raster is moved onto the display's raster clock when they differ by more.
+REANCHOR_NS = 20_000
+
+
+_NEVER = -(2**62)  # the pose time of a line never shown
 
 
 class PresentError(ValueError):
@@ -162,31 +184,6 @@ def load_baseline(path: str | Path) -> dict[str, Any]:
     return {"median_ms": float(doc["median_ms"]), "p95_ms": float(doc["p95_ms"]),
             "n": int(doc["n"]), "path": str(p.resolve()),
             "sha256": hashlib.sha256(raw).hexdigest()}
-
-
-def fit_vblank(times_ns: Sequence[int], period_hint_ns: float) -> tuple[float, int] | None:
-    """The refresh period and a vertical blank's time from swap-return times.
-
-    ``times_ns`` are the host times at which vsync'd swaps returned (each at a vertical
-    blank, some perhaps one or more refreshes apart); ``period_hint_ns`` the expected
-    period. Each return is numbered by the refreshes since the first (its gap over the hint,
-    rounded), and a line ``t = vblank + k * period`` is fitted by least squares. Returns
-    ``(period_ns, vblank_ns)`` -- the fitted period, and the fitted time of the last
-    return's vblank -- or None from fewer than 8 returns or returns that are not periodic
-    (gaps far below the hint: the swaps did not wait).
-    """
-    t = np.asarray(times_ns, dtype=np.int64)
-    if t.size < 8 or not period_hint_ns > 0:
-        return None
-    d = np.diff(t).astype(np.float64)
-    k = np.rint(d / period_hint_ns)
-    if np.count_nonzero(k < 1) > 0.25 * d.size:
-        return None  # the swaps did not wait for a refresh
-    keep = np.concatenate([[True], k >= 1])  # a return in the same refresh is dropped
-    n = np.concatenate([[0.0], np.cumsum(np.maximum(k, 0))])[keep]
-    rel = (t[keep] - t[0]).astype(np.float64)
-    period, icept = np.polyfit(n, rel, 1)
-    return float(period), int(t[0] + round(float(icept + period * n[-1])))
 
 
 def text_frame(text: str, width: int, height: int, *, size: int = 26) -> np.ndarray:
@@ -347,6 +344,11 @@ class LivePresenter:
         ``renderer_config``.
     """
 
+    #: Called as ``on_event(name, t_ns, fields)`` at the presenter's events (the session's
+    #: ``--lsl-markers``): ``interval_onset`` (the latency takes effect; again after a
+    #: dropout), ``interval_offset``, ``dropout``, ``tracker_back``, ``pause``, ``resume``.
+    on_event: Callable[[str, int, dict[str, Any]], Any] | None = None
+
     def __init__(self, url: str, *, renderer_config: dict[str, Any] | None = None,
                  window: Window | None = None, keys: QueueKeySource | None = None,
                  wait_for_keys: bool = False, dropout_ms: float = 300.0,
@@ -379,11 +381,10 @@ class LivePresenter:
         #: The FrameTiming of every frame or slice presented in the current interval.
         self._interval_timings: list[FrameTiming] = []
         self._present_infos: list[PresentInfo] = []  # the baseline run's
-        self._draw_ns: collections.deque[int] = collections.deque(maxlen=DRAW_HISTORY)
-        self._done: tuple[int, int] = (-(2**62), 0)  # the last (frame, slice) drawn
         self._shown_pose_ns: np.ndarray | None = None  # per drawn line, on the display
         self.present_mode = "vsync"
         self._aligned = False  # the raster is fitted to a real display's vertical blanks
+        self._virtual_fed = -1  # the last frame whose start the virtual display reported
 
     # -- set-up ---------------------------------------------------------------------------
     def open(self, *, first_sample_timeout_s: float = 10.0) -> None:
@@ -409,9 +410,9 @@ class LivePresenter:
         cfg = RenderConfig(**self.renderer_config)
         self.sink: Sink = self.window if self.window is not None else HeadlessSink(keep=1)
         mode, why = self._choose_present()
-        raster, t0 = self._align_raster(cfg)
-        self._aligned = raster.startswith("display")
-        self._setup_renderer(cfg, t0)
+        raster, clock = self._align_raster(cfg)
+        self._setup_renderer(cfg, self.clock(), clock)
+        mode = self.present_mode
         self.pump.begin()
         if self.window is not None:
             self.window.on_key(self._on_key)
@@ -422,6 +423,10 @@ class LivePresenter:
             "tracker_rate_hz": self.rate_hz,
             "present_mode": mode, "present_mode_reason": why, "raster": raster,
         }
+        if clock is not None:
+            self.display_info.update(raster_refresh_hz=clock.refresh_hz,
+                                     raster_frames_missed=clock.frames_missed,
+                                     raster_outliers=clock.outliers)
         self.display_info.update(self.stage.info() if self.stage is not None
                                  else stage_info(self.renderer))
         if self.window is not None:
@@ -441,15 +446,57 @@ class LivePresenter:
                 baseline_method="photodiode: the median of flash-to-light-sensor times "
                                 "(latency-lab calibrate photodiode)")
 
-    def _setup_renderer(self, cfg: RenderConfig, t0_ns: int) -> None:
-        """The renderer on the raster that starts at ``t0_ns``, and the loop's state."""
+    def _setup_renderer(self, cfg: RenderConfig, now_ns: int,
+                        raster: RasterClock | None = None) -> None:
+        """The renderer, its raster clock and slice scheduler, and the loop's state.
+
+        ``raster`` is a display's fitted raster clock (its frame 0, the frame of its first
+        vblank, is the simulated raster's); None makes a virtual display whose raster starts
+        at ``now_ns``, reported to a raster clock frame by frame."""
         lf = self.stage.lightfield if self.stage is not None else default_lightfield()
-        self.renderer = JITRenderer(lf, cfg, t0_ns=t0_ns)
+        m = cfg.mode
+        self._aligned = raster is not None
+        t0 = raster.frame_start_ns(0) if raster is not None else int(now_ns)
+        self.renderer = JITRenderer(lf, cfg, t0_ns=t0)
         self.live = LiveRenderer(self.renderer, self.sink, clock=self.clock)
-        n = self.slices if self.present_mode != "vsync" else 1
-        self._bounds = self.live.slice_bounds(min(n, int(self.renderer.lines.size)))
-        self._done = (-(2**62), 0)
+        self.raster = raster if raster is not None else RasterClock(m, clock=self.clock)
+        self._virtual_fed = -1
+        if raster is None:
+            self._feed_virtual(t0)
+        lines = self.renderer.lines
+        if self.present_mode != "vsync":
+            self.slices = min(self.slices, int(lines.size))
+            self.present_mode = f"frameslices:{self.slices}"
+        self._lines0 = int(lines[0])
+        self._span = (self._lines0, int(lines[-1]) + 1)  # the drawn lines are contiguous
+        self.scheduler = self._new_scheduler()
         self._shown_pose_ns = None
+
+    def _new_scheduler(self) -> SliceScheduler:
+        """A slice scheduler on the raster clock, with no draw measured yet."""
+        return SliceScheduler(self.raster, self.present_mode, margin_ns=MARGIN_NS,
+                              quantile=DRAW_QUANTILE, history=DRAW_HISTORY,
+                              initial_draw_ns=FIRST_DRAW_NS, clock=self.clock,
+                              span=self._span)
+
+    def _feed_virtual(self, now: int) -> None:
+        """The virtual display reports its vertical blanks as a driver would: the video
+        mode's frame starts from the simulated raster's tick 0, up to ``now`` (the first
+        four at once, to seed the raster clock; after a long pause only the last window)."""
+        m = self.renderer.config.mode
+        last = max(self.live.complete_frame(now) + 1, 3)
+        self._virtual_fed = max(self._virtual_fed, last - 64)
+        while self._virtual_fed < last:
+            self._virtual_fed += 1
+            self.raster.add_vblank(self.renderer.t0_ns
+                                   + int(m.ticks_to_ns(self._virtual_fed * m.frame_ticks)))
+
+    def _reanchor(self, frame: int) -> None:
+        """Keep the simulated raster on a display's raster clock at ``frame``."""
+        m = self.renderer.config.mode
+        want = self.raster.frame_start_ns(frame) - int(m.ticks_to_ns(frame * m.frame_ticks))
+        if abs(want - self.renderer.t0_ns) > REANCHOR_NS:
+            self.renderer.reanchor(want)
 
     def _choose_present(self) -> tuple[str, str]:
         """The present mode that runs, and why (``auto``); the window's vsync set to it."""
@@ -471,33 +518,37 @@ class LivePresenter:
             self.window.set_vsync(kind == "vsync")
         return self.present_mode, why
 
-    def _align_raster(self, cfg: RenderConfig) -> tuple[str, int]:
-        """Where the raster starts: on a display's vertical blanks (vsync swaps timed while
-        blank frames are shown) or, with no refresh to see, a virtual raster from now."""
-        now = self.clock()
+    def _align_raster(self, cfg: RenderConfig) -> tuple[str, RasterClock | None]:
+        """The display's raster clock, fitted to the returns of vsync'd swaps of blank
+        frames (a swap returns at the start of a vertical blank), and what the raster is;
+        None (a virtual raster) headless, with no refresh to see, or where the fit is not
+        the video mode's refresh."""
         w = self.window
         if w is None:
-            return "virtual: headless", now
+            return "virtual: headless", None
         if w.refresh_hz is None:
-            return "virtual: the display reports no refresh rate (Xvfb?)", now
+            return "virtual: the display reports no refresh rate (Xvfb?)", None
         m = cfg.mode
         vsync = w.vsync
         w.set_vsync(True)
         blank = np.zeros((m.v_active, m.h_active), dtype=np.uint8)
-        times = [w.present(blank).t_flip_done_ns for _ in range(30)]
+        clock = RasterClock(m, clock=self.clock, stamp_line=m.v_active)
+        for _ in range(ALIGN_SWAPS):
+            clock.add_vblank(int(w.present(blank).t_flip_done_ns))
         w.set_vsync(vsync)
-        fit = fit_vblank(times, m.frame_ns)
-        if fit is None:
-            return "virtual: the swaps did not wait for the vertical blank", now
-        period, vb = fit
+        try:
+            period = clock.period_exact_ns
+        except RendererError:  # no timestamps agreed with one another
+            return "virtual: the swap returns are not periodic", None
+        if period < m.frame_ns / 2:
+            return "virtual: the swaps did not wait for the vertical blank", None
         if abs(period / m.frame_ns - 1) > REFRESH_TOLERANCE:
             self.notices.append(f"the display refreshes every {period / 1e6:.3f} ms, the "
                                 f"video mode {m.name} every {m.frame_ns / 1e6:.3f} ms: "
                                 "photon times are the mode's (choose a matching mode)")
-            return f"virtual: the display's period {period / 1e6:.3f} ms is not the mode's", now
-        # The mode's vertical blank before frame 1 starts at tick v_active * h_total.
-        return "display: fitted to vsync swap returns", vb - int(m.ticks_to_ns(
-            m.v_active * m.h_total))
+            return (f"virtual: the display's period {period / 1e6:.3f} ms is not the mode's",
+                    None)
+        return "display: raster clock fitted to vsync swap returns", clock
 
     def close(self) -> None:
         if self._reader is not None:
@@ -521,33 +572,6 @@ class LivePresenter:
                 n += self.pump.feed(s, t_read, self.clock())
         return n
 
-    def _draw_estimate(self) -> int:
-        """How long a draw and its present take: the 90th percentile of the last draws."""
-        if not self._draw_ns:
-            return FIRST_DRAW_NS
-        return int(np.percentile(np.fromiter(self._draw_ns, dtype=np.int64), 90))
-
-    def _deadline(self, frame: int, k: int) -> int:
-        """When frame ``frame``'s slice ``k`` must be presented: the vertical blank before
-        the frame (vsync), or the photon time of the slice's first line (frameslices)."""
-        if self.present_mode == "vsync":
-            return self.live.vblank_ns(frame)
-        return int(self.live.line_photon_ns(frame, self._bounds[k][0]))
-
-    def _plan(self, now: int) -> tuple[int, int, int, int]:
-        """The next draw: ``(frame, slice, deadline_ns, start_ns)``, the first slot after the
-        last one drawn whose start (deadline - draw time - MARGIN_NS) is not yet past."""
-        lead = self._draw_estimate() + MARGIN_NS
-        f = max(self.live.complete_frame(now), self._done[0])
-        while True:
-            for k in range(len(self._bounds)):
-                if (f, k) <= self._done:
-                    continue
-                dl = self._deadline(f, k)
-                if dl - lead >= now:
-                    return f, k, dl, dl - lead
-            f += 1
-
     def _wait_until(self, t_ns: int) -> None:
         """Sleep until ``t_ns``, keeping the tracker pipeline and the window going."""
         while True:
@@ -560,48 +584,57 @@ class LivePresenter:
                     self.window.dispatch_events()
             self.sleep(min(left, 2_000_000) / 1e9)
 
-    def _draw_slot(self, frame: int, k: int, deadline: int, from_ns: int,
+    def _draw_slot(self, plan: SlicePlan, from_ns: int,
                    collect: list[dict[str, float]] | None,
                    timing: list[FrameTiming] | None = None) -> None:
-        """Draw and present one frame or slice now, and account for what it shows."""
+        """Draw and present the planned frame or slice now, and account for what it shows."""
         t_wake = self.clock()
         self._pump()
-        res, info = self.live.draw_now(self.pump.buffer, frame)
-        t_end = self.clock()
+        frame, deadline = plan.frame, plan.deadline_ns
+        a, b = plan.first_line - self._lines0, plan.end_line - self._lines0
+        if self._aligned:
+            self._reanchor(frame)
         vsync = self.present_mode == "vsync"
+        res, info = self.live.draw_now(self.pump.buffer, frame,
+                                       lines=None if vsync else (a, b))
+        t_end = self.clock()
         # When the picture was out: the present's return. On a display-aligned raster a
         # vsync swap returns at the vertical blank that shows it, so the draw is timed to the
         # submit, and a return within half a refresh of the blank is on time.
         t_out = info.t_flip_done_ns if info else t_end
         blocking = vsync and self._aligned and info is not None
-        self._draw_ns.append(max((info.t_submit_ns if blocking and info else t_out)
-                                 - t_wake, 0))
-        if blocking:
+        t_drawn = max(info.t_submit_ns if blocking and info else t_out, t_wake)
+        if blocking and info is not None:
             t_out = min(t_out, max(deadline, t_out - int(self.renderer.config.mode.frame_ns / 2)))
-        self._done = (frame, k)
-        log = res.log
+            self.raster.add_vblank(int(info.t_flip_done_ns))  # the display's own vblank
+        rec = self.scheduler.record(plan, t_wake, t_drawn, done_ns=t_out)
+        skipped = [r for r in self.scheduler.drain() if r.start_ns is None]
+        log = res.log  # the slice's lines (frameslices) or the whole frame's
         pose = log.sample_t_ns + log.injected_latency_ns  # the time of each line's pose
         ph0 = log.photon_t_ns
         ph_mid = ph0 + 0.5 * ((log.latency_last_ns + log.sample_t_ns) - ph0)
-        visible = (self.live.vblank_ns(frame) if t_out <= deadline else 2**62) if vsync \
+        visible = (self.live.vblank_ns(frame) if not rec.missed else 2**62) if vsync \
             else t_out
-        shown = pose if self._shown_pose_ns is None else self._shown_pose_ns
-        a, b = self._bounds[k]
-        part = slice(a, b)
-        lag = np.where(ph0[part] >= visible, ph_mid[part] - pose[part],
-                       ph_mid[part] - shown[part])
-        self._shown_pose_ns = pose
+        if self._shown_pose_ns is None:
+            self._shown_pose_ns = np.full(self.renderer.lines.size, _NEVER, dtype=np.int64)
+        prev = self._shown_pose_ns[a:b]
+        prev = np.where(prev == _NEVER, pose, prev)  # a line not shown before: its own pose
+        # A line the raster reached before the picture was out shows its previous present.
+        lag = np.where(ph0 >= visible, ph_mid - pose, ph_mid - prev)
+        self._shown_pose_ns[a:b] = pose
         if info is not None:
             self._present_infos.append(info)
-        if collect is None or int(pose[part].min()) < from_ns:
+        if collect is None or int(pose.min()) < from_ns:
             return
-        record = FrameTiming(t_present_ns=int(info.t_flip_done_ns if info else t_end),
-                             lag_ns=round(float(lag.mean())), missed=t_out > deadline,
-                             slice=k, render_ns=int(t_end - t_wake))
-        self._interval_timings.append(record)
+        records = [FrameTiming(t_present_ns=r.plan.deadline_ns, lag_ns=None, missed=True,
+                               slice=r.plan.slice, presented=False) for r in skipped]
+        records.append(FrameTiming(t_present_ns=int(info.t_flip_done_ns if info else t_end),
+                                   lag_ns=round(float(lag.mean())), missed=rec.missed,
+                                   slice=plan.slice, render_ns=int(t_end - t_wake)))
+        self._interval_timings.extend(records)
         if timing is not None:
-            timing.append(record)
-        collect.append(slice_result(res, a, b).summary)
+            timing.extend(records)
+        collect.append(res.summary)
 
     def _frames(self, until_ns: int, collect: list[dict[str, float]] | None,
                 from_ns: int, check_dropout: bool = True, *,
@@ -609,7 +642,8 @@ class LivePresenter:
         """Present frames (or slices) until ``until_ns``, each drawn just before its deadline
         (module notes); with ``collect``, the summaries of those drawn from poses at or after
         ``from_ns`` go there and their FrameTiming into :attr:`_interval_timings` (and into
-        ``timing``, where given)."""
+        ``timing``, where given), with the slices skipped among them."""
+        self.scheduler.restart()  # what was not presented before now was not missed
         while True:
             now = self.clock()
             if now >= until_ns:
@@ -623,15 +657,18 @@ class LivePresenter:
                     self.window.dispatch_events()
                 self.sleep(0.001)
                 continue
-            frame, k, deadline, start = self._plan(now)
-            if start >= until_ns:
+            if not self._aligned:
+                self._feed_virtual(now)
+            plan = self.scheduler.next_slice(now)
+            if plan.start_ns >= until_ns:
                 self._wait_until(until_ns)
                 return
-            self._wait_until(start)
-            self._draw_slot(frame, k, deadline, from_ns, collect, timing)
+            self._wait_until(plan.start_ns)
+            self._draw_slot(plan, from_ns, collect, timing)
             if self._esc:
                 self._esc -= 1
                 self._pause()
+                self.scheduler.restart()
 
     # -- baseline -------------------------------------------------------------------------
     def measure_baseline(self, seconds: float = 1.0) -> dict[str, Any]:
@@ -646,8 +683,7 @@ class LivePresenter:
             self.sleep(0.001)
         if len(self.pump.buffer):
             self.live.draw_now(self.pump.buffer, self.live.complete_frame(self.clock()) + 1)
-        self._draw_ns.clear()
-        self._done = (-(2**62), 0)
+        self.scheduler = self._new_scheduler()  # the warm-up draw's time is not a draw's
         self._interval_timings = []
         self._present_infos = []
         summaries: list[dict[str, float]] = []
@@ -735,12 +771,24 @@ class LivePresenter:
         return None
 
     def _pause(self) -> None:
+        self._event("pause", None)
         self._screen("Paused. Press any key to go on, or Escape again to stop.")
         if self.window is None and self.keys is None:
             raise AbortSession("aborted with Escape")
         k = self._wait_key()
         if k == "escape":
             raise AbortSession("aborted with a second Escape")
+        self._event("resume", None)
+
+    def _event(self, name: str, info: IntervalInfo | None, at: int | None = None,
+               **fields: Any) -> None:
+        """Tell :attr:`on_event` of ``name`` at host time ``at`` (default: now), with the
+        interval's fields."""
+        if self.on_event is not None:
+            if info is not None:
+                fields = {"trial": info.trial, "phase": info.phase, "interval": info.interval,
+                          "latency_ms": info.latency_ms, **fields}
+            self.on_event(name, self.clock() if at is None else at, fields)
 
     # -- the presenter protocol -----------------------------------------------------------
     def show(self, kind: str, text: str) -> None:
@@ -783,6 +831,7 @@ class LivePresenter:
             self._pump()
             start = self.clock()
             self.pump.set_latency(lat_ns, now_ns=start)
+            self._event("interval_onset", info, at=start)
             summaries: list[dict[str, float]] = []
             timing: list[FrameTiming] = []
             if self.save_traces:
@@ -795,6 +844,7 @@ class LivePresenter:
                 self._recover(info)
                 continue  # no trial is lost
             break
+        self._event("interval_offset", info)
         captured = self.pump.stop_capture()
         trace = None
         if captured is not None:
@@ -826,12 +876,14 @@ class LivePresenter:
         self.notices.append(f"trial {info.trial} interval {info.interval}: tracker dropout "
                             f"({why})")
         self.echo(f"[tracker] {msg}")
+        self._event("dropout", info, reason=why)
         self._screen(msg)
         deadline = self.clock() + round(self.recover_s * 1e9)
         seen = self.pump.last_rx_ns
         while self.clock() < deadline:
             if (self._pump() and self.pump.last_rx_ns > seen
                     and self._tracker_error is None):
+                self._event("tracker_back", info)
                 self.echo("[tracker] back: the interval starts again")
                 self.notices.append(f"trial {info.trial}: tracker back, interval repeated")
                 return

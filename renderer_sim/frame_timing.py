@@ -37,6 +37,9 @@ class FrameTiming:
         0 for a whole frame; the slice number within its frame in frameslice mode.
     render_ns : int
         The time to draw it, ns (0 where not measured).
+    presented : bool
+        False for a slice the scheduler skipped (it could no longer be done in time; its
+        lines kept the previous present): it counts as missed, not as presented.
     """
 
     t_present_ns: int
@@ -44,17 +47,19 @@ class FrameTiming:
     missed: bool = False
     slice: int = 0
     render_ns: int = 0
+    presented: bool = True
 
 
 def summarize_frames(records: Sequence[FrameTiming], mode: str) -> dict[str, Any]:
-    """An interval's records as ``frames_presented``, ``frames_missed``,
+    """An interval's records as ``frames_presented`` (skipped slices left out),
+    ``frames_missed`` (skipped slices included),
     ``present_lag_median_ms``, ``present_lag_p95_ms`` (None without any lag) and
     ``present_mode`` (``mode``, e.g. ``"vsync"`` or ``"frameslices:16"``)."""
     if not isinstance(mode, str) or not mode:
         raise RendererInputError(f"the present mode must be a non-empty string, got {mode!r}")
     lags = np.array([r.lag_ns for r in records if r.lag_ns is not None], dtype=np.float64)
     return {
-        "frames_presented": len(records),
+        "frames_presented": sum(1 for r in records if r.presented),
         "frames_missed": sum(1 for r in records if r.missed),
         "present_lag_median_ms": float(np.median(lags)) / 1e6 if lags.size else None,
         "present_lag_p95_ms": float(np.percentile(lags, 95)) / 1e6 if lags.size else None,

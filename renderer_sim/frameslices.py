@@ -164,8 +164,10 @@ class SliceRecord:
             mid = (p.photon_first_ns + p.photon_last_ns) // 2
             lag = mid + (period_ns if self.missed else 0) - self.pose_ns
         done = self.end_ns if self.end_ns is not None else p.deadline_ns
-        render = 0 if self.start_ns is None or self.end_ns is None else self.end_ns - self.start_ns
-        return FrameTiming(done, lag, self.missed, p.slice, render)
+        drawn = self.start_ns is not None and self.end_ns is not None
+        render = (self.end_ns - self.start_ns
+                  if self.start_ns is not None and self.end_ns is not None else 0)
+        return FrameTiming(done, lag, self.missed, p.slice, render, presented=drawn)
 
 
 def _check_int(name: str, v: object, lo: int) -> int:
@@ -193,20 +195,28 @@ class SliceScheduler:
         The estimate before any draw has been recorded.
     clock : callable () -> int, optional
         For :meth:`next_slice` without a time; default the raster clock's.
+    span : (int, int), optional
+        The raster lines the slices cover, ``first <= y < end`` (default: every active line,
+        ``(0, v_active)``): a picture smaller than the mode is sliced over its own lines.
     """
 
     def __init__(self, raster: RasterClock, present: PresentMode | str, *,
                  margin_ns: int = 100_000, quantile: float = 0.95, history: int = 64,
-                 initial_draw_ns: int = 500_000, clock: Callable[[], int] | None = None
-                 ) -> None:
+                 initial_draw_ns: int = 500_000, clock: Callable[[], int] | None = None,
+                 span: tuple[int, int] | None = None) -> None:
         if isinstance(present, str):
             present = parse_present(present, mode=raster.mode)
         if present.kind == "auto":
             raise RendererInputError("SliceScheduler needs a resolved present mode; call "
                                      "PresentMode.resolve(can_tear=...) on 'auto' first")
-        if present.slices > raster.mode.v_active:
+        first, end = (0, raster.mode.v_active) if span is None else span
+        if not (isinstance(first, int | np.integer) and isinstance(end, int | np.integer)
+                and 0 <= first < end <= raster.mode.v_active):
+            raise RendererInputError(f"span must be (first, end) lines with 0 <= first < end "
+                                     f"<= {raster.mode.v_active}, got {span!r}")
+        if present.slices > end - first:
             raise RendererInputError(f"--present {present}: more slices than the "
-                                     f"{raster.mode.v_active} active lines")
+                                     f"{end - first} active lines")
         if not 0.0 < quantile <= 1.0:
             raise RendererInputError(f"quantile must be in (0, 1], got {quantile!r}")
         self.raster = raster
@@ -216,7 +226,8 @@ class SliceScheduler:
         self._draws: deque[int] = deque(maxlen=_check_int("history", history, 1))
         self._initial = _check_int("initial_draw_ns", initial_draw_ns, 0)
         self._clock = clock if clock is not None else (lambda: raster._now(None))
-        self.bounds = slice_bounds(raster.mode.v_active, present.slices)
+        self.bounds = tuple((int(first) + a, int(first) + b)
+                            for a, b in slice_bounds(int(end - first), present.slices))
         self._estimate = self._initial
         self._last: int | None = None  # global index frame * N + slice of the last plan
         self.records: list[SliceRecord] = []
@@ -291,17 +302,28 @@ class SliceScheduler:
         self._last = g
         return self._plan(g, now)
 
+    def restart(self) -> None:
+        """Forget the last plan (keeping the draw-time estimate): the next
+        :meth:`next_slice` starts a new run of presents, and the slices since the last one
+        are not counted as skipped (a pause, a text screen)."""
+        self._last = None
+
     def record(self, plan: SlicePlan, start_ns: int, end_ns: int, *,
-               pose_ns: int | None = None) -> SliceRecord:
+               pose_ns: int | None = None, done_ns: int | None = None) -> SliceRecord:
         """Record that ``plan`` was drawn from ``start_ns`` to ``end_ns`` (with the pose of
-        time ``pose_ns``, if given); updates the draw-time estimate and the miss count."""
+        time ``pose_ns``, if given); updates the draw-time estimate and the miss count.
+
+        ``done_ns`` is when the slice was out, if not ``end_ns``: a vsync swap that blocks
+        until the vertical blank is drawn by its submit (``end_ns``, which the estimate
+        learns) and out at its return. It missed when out after its deadline."""
         start, end = int(start_ns), int(end_ns)
         if end < start:
             raise RendererInputError(f"slice draw ends ({end}) before it starts ({start})")
         self._draws.append(end - start)
         self._estimate = int(np.quantile(np.fromiter(self._draws, dtype=np.int64),
                                          self.quantile, method="higher"))
-        rec = SliceRecord(plan, start, end, end > plan.deadline_ns,
+        done = end if done_ns is None else int(done_ns)
+        rec = SliceRecord(plan, start, end, done > plan.deadline_ns,
                           None if pose_ns is None else int(pose_ns))
         self.records.append(rec)
         self.drawn += 1

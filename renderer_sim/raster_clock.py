@@ -131,16 +131,13 @@ class RasterClock:
     def mode(self) -> VideoMode:
         return self._mode
 
-    def _line_offset(self, period: float) -> int:
-        return round(period * self._stamp_line / self._mode.v_total)
-
     def add_vblank(self, t_ns: int) -> bool:
         """Feed one vblank (or present) timestamp, ns; True if it was accepted into the fit
         (False: held back as a possible outlier or rate change, or not after the last one)."""
         if isinstance(t_ns, bool) or not isinstance(t_ns, int | np.integer):
             raise RendererInputError(f"RasterClock.add_vblank takes integer ns, got {t_ns!r}")
         self.stamps += 1
-        t = int(t_ns) - self._line_offset(self._period)
+        t = int(t_ns)  # kept as the time of the stamp line: the fitted period places line 0
         if self._pts:
             k_last, t_last = self._pts[-1]
             n = round((t - t_last) / self._period)
@@ -250,7 +247,8 @@ class RasterClock:
         ``v_active`` are the blank) of ``frame``, ns."""
         self._ready()
         return self._anchor_t + round(self._a + self._period * (frame - self._anchor_k)
-                                      + self._period * line / self._mode.v_total)
+                                      + self._period * (line - self._stamp_line)
+                                      / self._mode.v_total)
 
     def frame_start_ns(self, frame: int) -> int:
         """When ``frame``'s first visible line starts, ns."""

@@ -23,17 +23,16 @@ ideal; the true head path is the timeline indexed by sample time unless given):
   ``(x_s(E_used) - x_s(E_true)) / pitch``;
 * **intensity RMSE** against the ideal image (:meth:`JITRenderer.ideal_image`), on request.
 
-Mono displays the cyclopean eye (the midpoint of the two eyes). Red/green stereo is
-interlaced: with ``stereo="line"`` even raster lines show the left eye in red and odd lines
-the right eye in green; with ``stereo="field"`` even frames show the left eye (red) and odd
-frames the right eye (green).
+Mono displays the cyclopean eye (the eyes' midpoint). Red/green stereo is interlaced: even
+raster lines (``stereo="line"``) or even frames (``"field"``) show the left eye in red, odd
+ones the right eye in green.
 """
 
 from __future__ import annotations
 
 import importlib.util
 import weakref
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
 import numpy as np
@@ -342,6 +341,11 @@ class JITRenderer:
         if st == "line":
             return (self.lines % 2).astype(np.int64)
         return np.full(self.lines.size, frame % 2, dtype=np.int64)
+
+    def reanchor(self, t0_ns: int) -> None:
+        """Put tick 0 at host time ``t0_ns`` (a live raster kept on a display's vblanks)."""
+        self.t0_ns = int(t0_ns)
+        self._spec = None if self._spec is None else replace(self._spec, t0_ns=self.t0_ns)
 
     def latch_ns(self, frame: int) -> np.ndarray:
         """Host time at which each drawn line latches its coefficients (latched policies)."""

@@ -181,7 +181,8 @@ def test_records_as_frame_timings():
     timings = [x.timing(clk.period_ns) for x in sch.drain()]
     assert sch.records == []
     s = summarize_frames(timings, str(sch.present))
-    assert s["frames_presented"] == 6 and s["frames_missed"] == 5
+    assert s["frames_presented"] == 2 and s["frames_missed"] == 5  # 4 skipped, not presented
+    assert [t.presented for t in timings] == [True, True] + [False] * 4
     assert s["present_mode"] == "frameslices:4"
     assert timings[0].lag_ns == (plan.photon_first_ns + plan.photon_last_ns) // 2 - plan.start_ns
     with pytest.raises(RendererInputError, match="before it starts"):
@@ -204,3 +205,45 @@ def test_bench_rows(monkeypatch):
         assert r["mean_ms"] > 0 and r["draw_ms"] > 0
     assert "goal_met" in rows[0] and "goal_met" in rows[3] and "goal_met" not in rows[1]
     assert rows[0]["goal_met"] is (rows[0]["mean_ms"] >= 8.0)
+
+
+def test_a_span_slices_only_the_lines_drawn_and_restart_forgets_the_last_plan():
+    r = VirtualRaster(VGA_60)
+    clk = RasterClock(VGA_60, clock=lambda: 0)
+    for f in range(10):
+        clk.add_vblank(r.stamp(f))
+    sch = SliceScheduler(clk, "frameslices:3", margin_ns=0, initial_draw_ns=0,
+                         span=(100, 400))
+    assert sch.bounds == ((100, 200), (200, 300), (300, 400))
+    plan = sch.next_slice(r.line_ns(10, 150))
+    assert (plan.frame, plan.slice, plan.first_line) == (10, 1, 200)
+    assert abs(plan.deadline_ns - r.line_ns(10, 200)) <= 2  # the raster at its first line
+    # Much later, after a pause: without restart every slice between is skipped ...
+    later = r.line_ns(20, 150)
+    sch.next_slice(later)
+    assert sch.skipped == 29 and sch.missed == 29
+    # ... with restart none is: the next run starts where the raster is.
+    sch.restart()
+    again = sch.next_slice(r.line_ns(30, 150))
+    assert (again.frame, again.slice) == (30, 1) and sch.skipped == 29
+    for bad in [(0, 0), (-1, 10), (10, 481), (5.0, 10)]:
+        with pytest.raises(RendererInputError, match="span must be"):
+            SliceScheduler(clk, "frameslices:3", span=bad)
+    with pytest.raises(RendererInputError, match="more slices than the 2 active lines"):
+        SliceScheduler(clk, "frameslices:3", span=(10, 12))
+
+
+def test_a_blocking_swap_is_timed_to_its_submit_and_missed_by_its_return():
+    r = VirtualRaster(VGA_60)
+    clk = RasterClock(VGA_60, clock=lambda: 0, stamp_line=VGA_60.v_active)
+    for f in range(10):
+        clk.add_vblank(r.line_ns(f, VGA_60.v_active))
+    sch = SliceScheduler(clk, "vsync", margin_ns=0, initial_draw_ns=1_000_000)
+    plan = sch.next_slice(r.line_ns(10, 0))
+    submit = plan.start_ns + 400_000
+    # The swap returns at the blank (on time): the estimate learns the 0.4 ms to the submit.
+    rec = sch.record(plan, plan.start_ns, submit, done_ns=plan.deadline_ns)
+    assert not rec.missed and sch.draw_estimate_ns == 400_000
+    nxt = sch.next_slice(plan.deadline_ns)
+    rec = sch.record(nxt, nxt.start_ns, nxt.start_ns + 1, done_ns=nxt.deadline_ns + 1)
+    assert rec.missed and sch.draw_estimate_ns == 400_000

@@ -13,21 +13,20 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from hyp import examples
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 from latency_lab.live import (
+    ALIGN_SWAPS,
     MARGIN_NS,
+    REANCHOR_NS,
     BaselineFileError,
     LivePresenter,
     PresentError,
-    fit_vblank,
     load_baseline,
     parse_present,
 )
 from protocols import read_header, read_trial_log
 from renderer_sim import RenderConfig
+from renderer_sim.frame_timing import summarize_frames
 from renderer_sim.live import PoseBuffer
 from renderer_sim.sinks import HeadlessSink, PresentInfo
 
@@ -79,28 +78,6 @@ def test_load_baseline_refuses_bad_files(tmp_path, text, match):
     with pytest.raises(BaselineFileError, match=match) as e:
         load_baseline(p)
     assert str(p) in str(e.value) and "\n" not in str(e.value)
-
-
-# --------------------------------------------------------------------------- the vblank fit
-@settings(max_examples=examples(20), deadline=None)
-@given(period=st.floats(4e6, 20e6), phase=st.integers(0, 10**9),
-       jitter=st.integers(0, 150_000), skip=st.integers(2, 30), seed=st.integers(0, 99))
-def test_fit_vblank_recovers_period_and_phase_with_jitter_and_a_missed_vblank(
-        period, phase, jitter, skip, seed):
-    rng = np.random.default_rng(seed)
-    k = np.arange(40)
-    k = np.concatenate([k[:skip], k[skip + 1:]])  # one vblank missed
-    t = np.rint(phase + k * period + rng.integers(-jitter, jitter + 1, k.size)).astype(np.int64)
-    fit = fit_vblank(t.tolist(), period * 1.002)
-    assert fit is not None
-    p, vb = fit
-    assert abs(p - period) < jitter / 20 + 100
-    assert abs(vb - (phase + k[-1] * period)) < jitter / 2 + 1e3
-
-
-def test_fit_vblank_refuses_returns_that_did_not_wait():
-    assert fit_vblank(list(range(0, 40_000_000, 1_000_000)), 16.7e6) is None  # no vsync
-    assert fit_vblank([0, 16_700_000], 16.7e6) is None  # too few
 
 
 # --------------------------------------------------------------------------- the loop
@@ -160,6 +137,13 @@ def _presenter(present: str, costs_ns: list[int] | None = None, latency_ns: int 
     return pres, clock, step
 
 
+def _line_start(pres, frame: int, line: int) -> int:
+    """When the mode's raster reaches ``line`` of ``frame`` (the scheduler's deadlines come
+    from a raster clock fed these frame starts: within 2 ns of them)."""
+    m = pres.renderer.config.mode
+    return pres.renderer.t0_ns + (frame * m.v_total + line) * m.h_total * 10**9 // m.pixel_clock_hz
+
+
 def _expected_lag(pres, frame: int, rows: slice, pose_t: int) -> float:
     live = pres.live
     r = live.renderer
@@ -178,12 +162,14 @@ def test_vsync_frames_start_at_the_deadline_less_draw_time_and_margin():
     rec = pres._interval_timings
     assert len(rec) == len(summaries) >= 16 and not any(r.missed for r in rec)
     live = pres.live
+    m = pres.renderer.config.mode
     f0 = live.complete_frame(rec[0].t_present_ns) + 2  # the blank ends the frame before
     for i, r in enumerate(rec):
         f = f0 + i
         # The first draw waits with the first-draw estimate; then draws take no time here.
         lead = (3_000_000 if i == 0 else 0) + MARGIN_NS
-        assert r.t_present_ns == live.vblank_ns(f) - lead and r.slice == 0
+        vblank = _line_start(pres, f - 1, m.v_active)  # the blank before the frame
+        assert abs(r.t_present_ns - (vblank - lead)) <= 2 and r.slice == 0
         pose_t = r.t_present_ns - (r.t_present_ns - (start - 100 * step)) % step
         assert r.lag_ns == round(_expected_lag(pres, f, slice(None), pose_t))
     # The injected latency stays exact: it is the pose's own, beyond the lag.
@@ -201,13 +187,14 @@ def test_frameslices_draw_each_slice_just_before_the_raster_reaches_it():
     rec = pres._interval_timings
     assert [r.slice for r in rec[:8]] in ([0, 1, 2, 3, 0, 1, 2, 3], [1, 2, 3, 0, 1, 2, 3, 0],
                                           [2, 3, 0, 1, 2, 3, 0, 1], [3, 0, 1, 2, 3, 0, 1, 2])
-    assert not any(r.missed for r in rec[1:])
-    bounds = pres.live.slice_bounds(4)
+    assert not any(r.missed for r in rec[1:]) and all(r.presented for r in rec)
+    bounds = [(0, 120), (120, 240), (240, 360), (360, 480)]  # 480 lines, all drawn
+    assert pres.scheduler.bounds == tuple(bounds)
     for r in rec[1:]:
-        f = pres.live.complete_frame(r.t_present_ns + MARGIN_NS) + 1
+        f = pres.live.complete_frame(r.t_present_ns + MARGIN_NS + 1000) + 1  # 1 µs: ns floors
         a, b = bounds[r.slice]
-        dl = int(pres.live.line_photon_ns(f, a))
-        assert r.t_present_ns == dl - MARGIN_NS
+        dl = _line_start(pres, f, a)  # the raster reaching the slice's first line
+        assert abs(r.t_present_ns - (dl - MARGIN_NS)) <= 2
         pose_t = r.t_present_ns - (r.t_present_ns - (start - 100 * step)) % step
         assert r.lag_ns == round(_expected_lag(pres, f, slice(a, b), pose_t))
     # A quarter of the scan-out instead of half of it and the blank.
@@ -225,8 +212,97 @@ def test_a_slow_present_misses_and_its_lines_show_the_previous_pose():
     # The missed frame's lines still showed the previous present: one refresh older.
     assert abs(rec[5].lag_ns - (rec[4].lag_ns + period)) < 0.3e6
     assert rec[5].render_ns == 20_000_000
+    # The refreshes it overran (the blank it was late for, and the next, which the
+    # estimate, now 20 ms, could no longer reach) were skipped: missed, not presented.
+    assert [(r.missed, r.presented, r.lag_ns) for r in rec[6:8]] == [(True, False, None)] * 2
+    assert summarize_frames(rec[:8], "vsync")["frames_presented"] == 6
+    assert summarize_frames(rec[:8], "vsync")["frames_missed"] == 3
     # The estimate learnt the slow draw: nothing after it misses.
-    assert len(rec) > 15 and not any(r.missed for r in rec[6:])
+    assert len(rec) > 15 and not any(r.missed for r in rec[8:])
+
+
+class FakeDisplay:
+    """A window on a display whose vertical blanks start at ``phase + k * period`` on the
+    fake clock: a vsync'd swap returns at the next one, an unsynced one at once."""
+
+    refresh_hz = 60.0
+    gl_renderer = "fake"
+    timer_queries = False
+
+    def __init__(self, clock: FakeClock, period_ns: float, phase_ns: int):
+        self.fake, self.period, self.phase = clock, period_ns, phase_ns
+        self.vsync, self.count, self.returns = True, 0, []
+
+    def blank_after(self, t: int) -> int:
+        k = int(np.ceil((t - self.phase) / self.period))
+        return self.phase + round(k * self.period)
+
+    def set_vsync(self, on: bool) -> None:
+        self.vsync = on
+
+    def present(self, frame) -> PresentInfo:
+        t0 = self.fake.t
+        if self.vsync:
+            self.fake.t = self.blank_after(t0 + 1)
+        self.count += 1
+        self.returns.append(self.fake.t)
+        return PresentInfo(self.count, t0, self.fake.t)
+
+    def dispatch_events(self) -> None:
+        pass
+
+
+def _on_display(period_ns: float, present: str = "vsync"):
+    pres, clock, _ = _presenter(present)
+    disp = FakeDisplay(clock, period_ns, clock.t + 3_000_000)
+    pres.window = pres.sink = disp
+    pres._choose_present()
+    desc, raster = pres._align_raster(RenderConfig())
+    return pres, clock, disp, desc, raster
+
+
+def test_the_raster_clock_is_fitted_to_the_swap_returns_and_kept_on_the_display():
+    m = RenderConfig().mode
+    period = m.frame_ns * 1.003  # a display a little slower than the mode (0.3%)
+    pres, clock, disp, desc, raster = _on_display(period)
+    assert desc.startswith("display: raster clock fitted") and disp.count == ALIGN_SWAPS
+    assert abs(raster.period_exact_ns - period) < 1.0
+    pres._setup_renderer(RenderConfig(), clock.t, raster)
+    r = pres.renderer
+
+    def starts(f):  # frame f's first line: the simulated raster's, and the display's
+        # (raster frame 0 is the frame of the first swap return, at the end of its lines)
+        true = disp.returns[0] + round(f * period - period * m.v_active / m.v_total)
+        return r.t0_ns + int(m.ticks_to_ns(f * m.frame_ticks)), true
+
+    sim, true = starts(0)
+    assert abs(sim - true) <= 2  # the simulated raster starts on the display's
+    start = clock.t
+    pres._frames(start + 3_000_000_000, [], start)
+    rec = pres._interval_timings
+    assert len(rec) > 170 and not any(r.missed for r in rec[1:])
+    # Every present returned at one of the display's blanks, and the loop fed them back.
+    blanks = {disp.phase + round(k * period) for k in range(400)}
+    assert all(r.t_present_ns in blanks for r in rec)
+    assert raster.stamps >= ALIGN_SWAPS + len(rec)
+    # The simulated raster was kept on the display's: without that its photon times would
+    # drift 50 µs a frame (9 ms over the run), and the lag with them.
+    f = pres.live.last_frame  # the last frame drawn: the simulated raster was put there
+    sim, true = starts(f)
+    assert f > 180 and abs(sim - true) <= REANCHOR_NS + 2
+    lags = np.array([r.lag_ns for r in rec[1:]], dtype=np.float64) / 1e6
+    assert abs(np.median(lags[:30]) - np.median(lags[-30:])) < 0.1
+
+
+@pytest.mark.parametrize(("period_scale", "why"), [
+    (0.06, "virtual: the swaps did not wait for the vertical blank"),
+    (1.02, "virtual: the display's period")])
+def test_a_display_that_is_not_the_modes_keeps_the_virtual_raster(period_scale, why):
+    m = RenderConfig().mode
+    pres, _, _, desc, raster = _on_display(m.frame_ns * period_scale)
+    assert raster is None and desc.startswith(why)
+    if period_scale > 1:
+        assert any("choose a matching mode" in n for n in pres.notices)
 
 
 # --------------------------------------------------------------------------- real sessions
