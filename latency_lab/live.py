@@ -422,6 +422,7 @@ class LivePresenter:
             "policy": str(cfg.policy), "kernel": cfg.kernel, "tracker": self.url,
             "tracker_rate_hz": self.rate_hz,
             "present_mode": mode, "present_mode_reason": why, "raster": raster,
+            "draws_in_place": self.live.draws_in_place,
         }
         if clock is not None:
             self.display_info.update(raster_refresh_hz=clock.refresh_hz,
@@ -457,7 +458,10 @@ class LivePresenter:
         m = cfg.mode
         self._aligned = raster is not None
         t0 = raster.frame_start_ns(0) if raster is not None else int(now_ns)
-        self.renderer = JITRenderer(lf, cfg, t0_ns=t0)
+        # The GL kernel in the window's own context draws in place: no readback, no upload.
+        gl_ctx = (getattr(self.window, "gl_context", None)
+                  if self.window is not None and cfg.kernel == "gl" else None)
+        self.renderer = JITRenderer(lf, cfg, t0_ns=t0, gl_ctx=gl_ctx)
         self.live = LiveRenderer(self.renderer, self.sink, clock=self.clock)
         self.raster = raster if raster is not None else RasterClock(m, clock=self.clock)
         self._virtual_fed = -1

@@ -15,6 +15,12 @@ that newest pose, so under the ``scanline`` policy every line is drawn from the 
 available at that moment (``frame:K`` and ``lines:N`` still latch where their policy says).
 The raster helpers (:meth:`~LiveRenderer.vblank_ns`, :meth:`~LiveRenderer.line_photon_ns`,
 :meth:`~LiveRenderer.slice_bounds`) give the deadlines.
+
+With the GL kernel (``RenderConfig(kernel="gl")``) made in a window's context
+(``JITRenderer(gl_ctx=window.gl_context)``), :meth:`~LiveRenderer.draw_now` draws the lines in
+place, into the window's frame target (:meth:`renderer_sim.window.Window.frame_target`), and
+presents that: no pixel comes back to the CPU and none goes up again. The pixels are the same,
+bit for bit (the GL kernel is exact); the result's ``image`` is then None.
 """
 
 from __future__ import annotations
@@ -27,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from renderer_sim._errors import RendererInputError
-from renderer_sim.simulator import FrameResult, JITRenderer, LineLog, _summary
+from renderer_sim.simulator import EYE_RIGHT, FrameResult, JITRenderer, LineLog, _summary
 from renderer_sim.sinks import Clock, PresentInfo, Sink
 from renderer_sim.timeline import PoseTimeline
 
@@ -184,10 +190,15 @@ class LiveRenderer:
         """
         if not len(buffer):
             raise RendererInputError("the pose buffer is empty: nothing to draw from")
+        in_place = self.draws_in_place
         res = self.renderer.render_frame(buffer.timeline(), int(frame),
-                                         metrics_only=self.metrics_only, lines=lines)
+                                         metrics_only=self.metrics_only or in_place,
+                                         lines=lines)
         info = None
-        if self.sink is not None and res.image is not None:
+        if in_place:
+            res = self._draw_in_place(res, lines)
+            info = self.sink.present_target()  # type: ignore[union-attr]
+        elif self.sink is not None and res.image is not None:
             info = self.sink.present(res.image)
         self.last_frame = int(frame)
         if lines is not None:
@@ -197,6 +208,46 @@ class LiveRenderer:
                                          f"{self.renderer.lines.size}, got {lines!r}")
             res = slice_result(res, a, b)
         return res, info
+
+
+    @property
+    def draws_in_place(self) -> bool:
+        """Whether :meth:`draw_now` draws into the sink's frame target (module notes): the
+        GL kernel, in fixed point, on a latched policy, made in the sink's own context."""
+        r, sink = self.renderer, self.sink
+        cfg = r.config
+        return (not self.metrics_only and sink is not None and cfg.kernel == "gl"
+                and cfg.fixed is not None and r._policy.kind != "pixel"
+                and hasattr(sink, "frame_target") and r._gl_ctx is not None
+                and r._gl_ctx is getattr(sink, "gl_context", None))
+
+    def _draw_in_place(self, res: FrameResult, lines: tuple[int, int] | None) -> FrameResult:
+        """Draw the lines of a metrics-only result into the sink's frame target with the
+        renderer's GL kernels (the coefficients are the log's), and count the clamped
+        pixels as a drawn frame does."""
+        r, cfg, log = self.renderer, self.renderer.config, res.log
+        assert cfg.fixed is not None
+        a, b = (0, r.lines.size) if lines is None else (int(lines[0]), int(lines[1]))
+        h, w = r.shape[:2]
+        fbo = self.sink.frame_target(w, h, 1 if r.channels == 1 else 3)  # type: ignore[union-attr]
+        ly = log.line[a:b]
+        if cfg.stereo is not None:  # a line shows one eye: clear the one it showed before
+            top, bottom = int(ly[0]), int(ly[-1])
+            fbo.clear(0.0, 0.0, 0.0, 0.0, viewport=(0, h - 1 - bottom, w, bottom - top + 1))
+        n = b - a
+        chan = (np.where(log.eye[a:b] == EYE_RIGHT, 1, 0).astype(np.int64) if cfg.stereo
+                else np.zeros(n, dtype=np.int64))
+        planes = len(r._planes)
+        clamped = np.zeros(n, dtype=np.int64)
+        for i in range(planes):
+            ch = chan if planes == 1 else np.full(n, i, dtype=np.int64)
+            clamped += r._gl_kernel(i).draw_to(
+                fbo, ly, log.row[a:b], log.s0_fx[a:b], log.ds_fx[a:b], ch, r.x_off, r.xa,
+                r.xb, cfg.fixed.frac_bits, cfg.fixed.weight_bits, cfg.blend == "nearest")
+        log.clamped[a:b] = clamped
+        log.reused[:] = True
+        log.reused[a:b] = False
+        return FrameResult(res.frame, None, log, _summary(log))
 
 
 def slice_result(res: FrameResult, start: int, stop: int) -> FrameResult:

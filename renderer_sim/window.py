@@ -89,10 +89,11 @@ def key_name(symbol: int) -> str:
 _VERTEX_SHADER = """
 #version 330 core
 in vec2 in_pos;
+uniform float v_sign;  // 1: frame row 0 is texture row 0 (an upload); -1: GL's rows (a target)
 out vec2 uv;
 void main() {
     // Frame row 0 (the top) is texture row 0: v runs from 0 at the top to 1 at the bottom.
-    uv = vec2((in_pos.x + 1.0) * 0.5, (1.0 - in_pos.y) * 0.5);
+    uv = vec2((in_pos.x + 1.0) * 0.5, (1.0 - v_sign * in_pos.y) * 0.5);
     gl_Position = vec4(in_pos, 0.0, 1.0);
 }
 """
@@ -189,6 +190,8 @@ class Window:
         self._queries: Any = None
         self._texture: Any = None
         self._texture_key: tuple[int, int, int] | None = None
+        self._target: Any = None  # (texture, framebuffer) of frame_target
+        self._target_key: tuple[int, int, int] | None = None
 
         pyglet = _import_pyglet()
         moderngl = require("moderngl", "moderngl", WINDOW_HINT, "Window")
@@ -259,6 +262,7 @@ class Window:
         if self._texture is not None:
             self._texture.release()
             self._texture = None
+        self._release_target()
         for name in ("_vao", "_vbo", "_prog"):
             obj = getattr(self, name, None)
             if obj is not None:
@@ -374,6 +378,73 @@ class Window:
         self._texture.write(frame, alignment=1)
         return self._texture
 
+    # ---- drawing in the window's context (a renderer's GL kernel, no readback)
+
+    @property
+    def gl_context(self) -> Any:
+        """The window's moderngl context: give it to a renderer (``JITRenderer(gl_ctx=)``) so
+        that its GL kernel draws into :meth:`frame_target` in place."""
+        return self._ctx
+
+    def _release_target(self) -> None:
+        if self._target is not None:
+            for obj in reversed(self._target):
+                obj.release()
+            self._target = None
+            self._target_key = None
+
+    def frame_target(self, width: int, height: int, comps: int = 1) -> Any:
+        """An offscreen framebuffer the size of the frames, in the window's context, kept
+        between presents (remade, black, when the size or channels change): a renderer's GL
+        kernel draws lines into it (:meth:`renderer_sim.gl_kernel.GLKernel.draw_to`, raster
+        line 0 at the top) and :meth:`present_target` shows it. RGBA8; a grey frame
+        (``comps=1``) is its red channel, shown as R = G = B; otherwise R, G, B."""
+        if self._closed:
+            raise RuntimeError("Window is closed")
+        if comps not in (1, 3):
+            raise RendererInputError(f"comps must be 1 or 3, got {comps!r}")
+        w, h = int(width), int(height)
+        if not (0 < w <= self._max_texture and 0 < h <= self._max_texture):
+            raise RendererInputError(f"a frame target must be within the GL texture limit "
+                                     f"{self._max_texture}, got {w}x{h}")
+        key = (w, h, comps)
+        if self._target_key != key:
+            self._release_target()
+            self._win.switch_to()
+            tex = self._ctx.texture((w, h), 4)
+            tex.filter = (self._mgl.NEAREST, self._mgl.NEAREST)
+            tex.repeat_x = tex.repeat_y = False
+            tex.swizzle = "RRR1" if comps == 1 else "RGB1"
+            fbo = self._ctx.framebuffer(color_attachments=[tex])
+            fbo.clear(0.0, 0.0, 0.0, 0.0)
+            self._target, self._target_key = (tex, fbo), key
+        return self._target[1]
+
+    def read_target(self) -> np.ndarray:
+        """The frame target's pixels as a frame: (H, W) uint8 for grey, (H, W, 3) for
+        colour, rows top to bottom (for tests and checks; a present needs no readback)."""
+        if self._target is None or self._target_key is None:
+            raise RuntimeError("no frame target: call frame_target first")
+        w, h, comps = self._target_key
+        self._win.switch_to()
+        data = self._target[1].read(components=4)  # normalised 8-bit: dtype "f1"
+        px = np.frombuffer(data, dtype=np.uint8).reshape(h, w, 4)[::-1]
+        return np.ascontiguousarray(px[..., 0] if comps == 1 else px[..., :3])
+
+    def present_target(self) -> PresentInfo:
+        """Show the frame target (:meth:`frame_target`) as :meth:`present` shows a frame:
+        scaled to fit, swapped, timed. The GPU time covers showing it, not drawing it."""
+        t_submit = self._clock()
+        if self._closed:
+            raise RuntimeError("Window is closed")
+        if self._target is None or self._target_key is None:
+            raise RuntimeError("no frame target: call frame_target first")
+        self._win.switch_to()
+        if self._timer:
+            self._gl.glQueryCounter(self._queries[0], self._gl.GL_TIMESTAMP)
+        w, h, _ = self._target_key
+        return self._show(self._target[0], w, h, t_submit, -1.0)
+
     def present(self, frame: np.ndarray) -> PresentInfo:
         """Draw a frame, swap buffers, dispatch events.
 
@@ -400,13 +471,18 @@ class Window:
         if self._closed:
             raise RuntimeError("Window is closed")
         frame = check_frame(frame)
-        gl, ctx = self._gl, self._ctx
+        gl = self._gl
         self._win.switch_to()
         if self._timer:
             gl.glQueryCounter(self._queries[0], gl.GL_TIMESTAMP)
         tex = self._upload(frame)
-        fb_w, fb_h = self.size
         h, w = frame.shape[:2]
+        return self._show(tex, w, h, t_submit, 1.0)
+
+    def _show(self, tex: Any, w: int, h: int, t_submit: int, v_sign: float) -> PresentInfo:
+        """Draw ``tex`` (a w x h frame) on the window, swap, time it, dispatch events."""
+        gl, ctx = self._gl, self._ctx
+        fb_w, fb_h = self.size
         x, y, dw, dh = fit_rect(w, h, fb_w, fb_h)
         screen = ctx.screen
         screen.use()
@@ -415,6 +491,7 @@ class Window:
         screen.clear(0.0, 0.0, 0.0, 1.0)
         screen.viewport = (x, fb_h - y - dh, dw, dh)  # GL's origin is the bottom left
         tex.use(0)
+        self._prog["v_sign"] = v_sign
         self._vao.render(self._mgl.TRIANGLE_STRIP)
         if self._timer:
             gl.glQueryCounter(self._queries[1], gl.GL_TIMESTAMP)

@@ -779,3 +779,49 @@ def test_simulated_vga_frames_through_a_live_renderer_into_a_real_window(window)
         shown = win.read_pixels()
         expect = as_rgb(res.image) if res.image.ndim == 2 else res.image
         assert np.array_equal(shown, expect)
+
+
+@pytest.mark.parametrize("stereo", [None, "line", "field"])
+def test_the_gl_kernel_draws_in_place_into_a_real_window_bit_exact(window, stereo):
+    """With the GL kernel made in the window's context, draw_now draws the lines straight
+    into the window's frame target (no readback, no upload) and shows it: the pixels are the
+    numpy reference's, whole frames and frameslices alike, and field stereo clears the eye a
+    line showed before."""
+    from renderer_sim import JITRenderer, RenderConfig, synthetic_lightfield
+    from renderer_sim.live import LiveRenderer, PoseBuffer
+
+    lf = synthetic_lightfield(n_views=32, height=512, width=512)
+    buf = PoseBuffer()
+    t = np.arange(0, 400_000_000, 200_000, dtype=np.int64)
+    x = 0.12 * np.sin(2 * np.pi * 0.7 * t / 1e9)
+    c = np.column_stack([x, np.zeros_like(x), np.full_like(x, 0.45)])
+    buf.push(t, c - np.array([0.03, 0, 0]), c + np.array([0.03, 0, 0]))
+    win = window(640, 480, title=f"latency-lab-in-place-{stereo}")
+    r = JITRenderer(lf, RenderConfig(stereo=stereo, kernel="gl"), gl_ctx=win.gl_context)
+    live = LiveRenderer(r, win)
+    assert live.draws_in_place
+    ref = JITRenderer(lf, RenderConfig(stereo=stereo, kernel="numpy"))
+    tl = buf.timeline()
+    res, info = live.draw_now(buf, 10)
+    assert res.image is None and info.t_flip_done_ns >= info.t_submit_ns
+    ref10 = ref.render_frame(tl, 10)
+    want = ref10.image.copy()
+    assert np.array_equal(win.read_target(), want)
+    assert np.array_equal(win.read_pixels(), as_rgb(want) if want.ndim == 2 else want)
+    assert res.summary["clamped_pixels"] == ref10.summary["clamped_pixels"] > 0
+    # Frame 11 in two slices: after the first, the top half is frame 11's and the bottom
+    # still frame 10's; after the second, all of it is frame 11's.
+    n = r.lines.size
+    res, _ = live.draw_now(buf, 11, lines=(0, n // 2))
+    assert res.log.line.size == n // 2
+    want11 = ref.render_frame(tl, 11).image.copy()
+    got = win.read_target()
+    half = int(r.lines[n // 2])
+    assert np.array_equal(got[:half], want11[:half]) and np.array_equal(got[half:], want[half:])
+    live.draw_now(buf, 11, lines=(n // 2, n))
+    assert np.array_equal(win.read_target(), want11)
+    # Without the window's context the renderer draws on the CPU side and uploads.
+    other = LiveRenderer(JITRenderer(lf, RenderConfig(stereo=stereo, kernel="gl")), win)
+    assert not other.draws_in_place
+    res, _ = other.draw_now(buf, 12)
+    assert np.array_equal(res.image, ref.render_frame(tl, 12).image)

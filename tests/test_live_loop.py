@@ -352,6 +352,7 @@ def test_headless_session_measures_itself_far_below_the_old_baseline(tmp_path):
     assert "present mode: frameslices:4 (asked for); raster: virtual: headless" in p.stderr
     disp = read_header(folder)["display"]
     assert disp["present_mode"] == "frameslices:4" and disp["baseline_source"] == "swap"
+    assert disp["draws_in_place"] is False  # headless: nothing to draw into
     # The old loop measured 21 to 57 ms (and 23 ms on a loaded 2-core machine where this
     # loop measured 9 to 13 ms): now each quarter of the (virtual) raster is drawn just
     # before it, from the newest pose; what is left is an eighth of the scan-out, the draw
@@ -371,11 +372,13 @@ def test_window_session_under_xvfb_with_frameslices_and_a_photodiode_baseline(tm
     pd.write_text(_photodiode(median_ms=12.25, p95_ms=15.5, n=60))
     env = dict(os.environ, DISPLAY=xvfb)
     p, folder = _session(tmp_path, "--display", "window", "--present", "frameslices:2",
-                         "--baseline", str(pd), env=env)
+                         "--baseline", str(pd), "--kernel", "gl", env=env)
     assert p.returncode == 0, p.stderr
     assert "present mode: frameslices:2 (asked for)" in p.stderr
     disp = read_header(folder)["display"]
     assert disp["present_mode"] == "frameslices:2"
+    # The GL kernel made in the window's context draws the slices in place.
+    assert disp["kernel"] == "gl" and disp["draws_in_place"] is True
     assert disp["raster"].startswith("virtual: the display reports no refresh rate")
     assert disp["baseline_source"] == "file" and disp["baseline_latency_ms"] == 12.25
     assert disp["baseline_sha256"] == hashlib.sha256(pd.read_bytes()).hexdigest()
