@@ -20,26 +20,27 @@ Drawing just in time
 Where the scan-out is comes from a :class:`~renderer_sim.raster_clock.RasterClock`, and
 which frame or slice to draw next, when, and by when, from a
 :class:`~renderer_sim.frameslices.SliceScheduler` on it. On a real display the raster clock
-is fitted to the vertical blanks that vsync'd swap returns show (30 blank frames before the
-session, then every vsync present's return; with vsync off, frameslices, the fit is
-extrapolated), and the simulated raster is kept on it (:meth:`JITRenderer.reanchor` when the
-two drift apart by more than ``REANCHOR_NS``: a display's refresh is never exactly the
-mode's). Under Xvfb or headless the display is virtual: the raster clock is fed the video
-mode's own frame starts, as a driver would report them. Each frame -- or, in frameslice mode,
-each of its N horizontal slices -- has a deadline: the vertical blank before the frame
-(vsync), or the raster reaching the slice's first line (frameslices: the swap, with vsync
-off, must come before the raster reaches the slice). The loop sleeps until
-``deadline - draw time - MARGIN_NS`` (the scheduler's draw-time estimate: the 90th
-percentile of the last draws, measured), then draws -- a slice draws only its own lines --
-from the newest pose available at that moment (through the delay line, so the injected
-latency stays exact) and presents. A slice that can no longer be done in time is skipped
-and counted as missed; the scheduler starts afresh after every pause in presenting (a text
-screen, a response). The motion to photon of a line is its photon time minus the time of the pose
-it shows: the pose drawn, or, for a line the raster reached before the present (a missed
-deadline), the pose of the previous present. Every present gives a
-:class:`~renderer_sim.frame_timing.FrameTiming` (the lag beyond the injected latency, the
-mean over the frame's or slice's lines; missed deadlines; the draw time); an interval's
-records are kept in ``LivePresenter._interval_timings``.
+is fitted to the driver's own vblank timestamps where it has them (GLX_OML_sync_control,
+:meth:`Window.last_vblank`, polled at every draw), else to the vertical blanks that vsync'd
+swap returns show (30 blank frames before the session, then every vsync present's return;
+with vsync off, frameslices, the fit is extrapolated), and the simulated raster is kept on
+it (:meth:`JITRenderer.reanchor` when the two drift apart by more than ``REANCHOR_NS``: a
+display's refresh is never exactly the mode's). Under Xvfb or headless the display is
+virtual: the raster clock is fed the video mode's own frame starts, as a driver would report
+them. Each frame -- or, in frameslice mode, each of its N horizontal slices -- has a
+deadline: the vertical blank before the frame (vsync), or the raster reaching the slice's
+first line (frameslices: the swap, with vsync off, must come before the raster reaches the
+slice). The loop sleeps until ``deadline - draw time - MARGIN_NS`` (the scheduler's
+draw-time estimate: the 90th percentile of the last draws, measured), then draws -- a slice
+draws only its own lines -- from the newest pose available at that moment (through the delay
+line, so the injected latency stays exact) and presents. A slice that can no longer be done
+in time is skipped and counted as missed; the scheduler starts afresh after every pause in
+presenting (a text screen, a response). The motion to photon of a line is its photon time
+minus the time of the pose it shows: the pose drawn, or, for a line the raster reached
+before the present (a missed deadline), the pose of the previous present of that line. Every
+present gives a :class:`~renderer_sim.frame_timing.FrameTiming` (the lag beyond the injected
+latency, the mean over the frame's or slice's lines; missed deadlines; the draw time); an
+interval's records are kept in ``LivePresenter._interval_timings``.
 
 Present modes (``--present``): ``vsync`` (whole frames, swaps wait for the vertical blank),
 ``frameslices:N`` (vsync off, a whole frame presented N times per refresh, each just before
@@ -385,6 +386,9 @@ class LivePresenter:
         self.present_mode = "vsync"
         self._aligned = False  # the raster is fitted to a real display's vertical blanks
         self._virtual_fed = -1  # the last frame whose start the virtual display reported
+        #: The window's driver vblank timestamps (Window.last_vblank), where it has them.
+        self._vblank_query: Callable[[], tuple[int, int] | None] | None = None
+        self._last_msc: int | None = None
 
     # -- set-up ---------------------------------------------------------------------------
     def open(self, *, first_sample_timeout_s: float = 10.0) -> None:
@@ -536,9 +540,19 @@ class LivePresenter:
         vsync = w.vsync
         w.set_vsync(True)
         blank = np.zeros((m.v_active, m.h_active), dtype=np.uint8)
-        clock = RasterClock(m, clock=self.clock, stamp_line=m.v_active)
+        # The driver's own vblank timestamps where it has them (OML_sync_control: the end of
+        # the blank, line 0), else the returns of vsync'd swaps (the start of the blank).
+        query = getattr(w, "last_vblank", None)
+        self._vblank_query = query if callable(query) and query() is not None else None
+        oml = self._vblank_query is not None
+        clock = RasterClock(m, clock=self.clock, stamp_line=0 if oml else m.v_active)
+        self._last_msc = None
         for _ in range(ALIGN_SWAPS):
-            clock.add_vblank(int(w.present(blank).t_flip_done_ns))
+            t_flip = int(w.present(blank).t_flip_done_ns)
+            if not oml:
+                clock.add_vblank(t_flip)
+            else:
+                self._poll_vblank(clock)
         w.set_vsync(vsync)
         try:
             period = clock.period_exact_ns
@@ -552,7 +566,18 @@ class LivePresenter:
                                 "photon times are the mode's (choose a matching mode)")
             return (f"virtual: the display's period {period / 1e6:.3f} ms is not the mode's",
                     None)
+        if oml:
+            return ("display: raster clock fitted to the driver's vblank timestamps "
+                    "(GLX_OML_sync_control)"), clock
         return "display: raster clock fitted to vsync swap returns", clock
+
+    def _poll_vblank(self, clock: RasterClock) -> None:
+        """Feed ``clock`` the driver's last vblank timestamp if it is a new one."""
+        assert self._vblank_query is not None
+        got = self._vblank_query()
+        if got is not None and got[1] != self._last_msc:
+            self._last_msc = got[1]
+            clock.add_vblank(int(got[0]))
 
     def close(self) -> None:
         if self._reader is not None:
@@ -610,7 +635,10 @@ class LivePresenter:
         t_drawn = max(info.t_submit_ns if blocking and info else t_out, t_wake)
         if blocking and info is not None:
             t_out = min(t_out, max(deadline, t_out - int(self.renderer.config.mode.frame_ns / 2)))
-            self.raster.add_vblank(int(info.t_flip_done_ns))  # the display's own vblank
+            if self._vblank_query is None:
+                self.raster.add_vblank(int(info.t_flip_done_ns))  # the display's own vblank
+        if self._aligned and self._vblank_query is not None:
+            self._poll_vblank(self.raster)
         rec = self.scheduler.record(plan, t_wake, t_drawn, done_ns=t_out)
         skipped = [r for r in self.scheduler.drain() if r.start_ns is None]
         log = res.log  # the slice's lines (frameslices) or the whole frame's

@@ -25,7 +25,7 @@ from renderer_sim._optional import WINDOW_HINT, require
 from renderer_sim.frames import check_frame, fit_rect
 from renderer_sim.sinks import Clock, PresentInfo
 
-__all__ = ["DisplayUnavailable", "Window", "key_name"]
+__all__ = ["DisplayUnavailable", "Window", "key_name", "ust_to_host_ns"]
 
 _DISPLAY_HINT = "set DISPLAY to an X server, or run under xvfb-run (apt-get install xvfb)"
 
@@ -107,6 +107,36 @@ void main() {
     colour = vec4(texture(tex, uv).rgb, 1.0);
 }
 """
+
+
+def ust_to_host_ns(ust_us: int, clock_now_ns: int, monotonic_now_ns: int) -> int:
+    """An OML_sync_control UST (microseconds of CLOCK_MONOTONIC, as Mesa's DRI drivers report
+    it) on a window's clock: ``ust * 1000`` moved by the clock's offset from
+    ``time.monotonic_ns`` (zero for the default clock), both read at the same moment."""
+    return int(ust_us) * 1000 + (int(clock_now_ns) - int(monotonic_now_ns))
+
+
+def _oml_sync_values(context: Any) -> Any:
+    """``(glXGetSyncValuesOML, display, drawable)`` of a pyglet GLX context, or None where
+    the X server's GLX has no GLX_OML_sync_control (Xvfb has none) or anything is missing."""
+    try:
+        from pyglet.gl import glx_info
+
+        dpy = context.x_display
+        if not glx_info.GLXInfo(dpy).have_extension("GLX_OML_sync_control"):
+            return None
+        lib = ctypes.CDLL("libGL.so.1")
+        get = lib.glXGetProcAddressARB
+        get.restype, get.argtypes = ctypes.c_void_p, [ctypes.c_char_p]
+        addr = get(b"glXGetSyncValuesOML")
+        drawable = context.glx_window or context.canvas.x_window
+        if not addr or not drawable:
+            return None
+        i64 = ctypes.POINTER(ctypes.c_int64)
+        fn = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_ulong, i64, i64, i64)(addr)
+        return fn, ctypes.cast(dpy, ctypes.c_void_p), int(drawable)
+    except Exception:  # no GLX, an old pyglet: there is no vblank timestamp to read
+        return None
 
 
 class Window:
@@ -230,6 +260,7 @@ class Window:
             self._release_gl()
             self._win.close()
             raise
+        self._oml = _oml_sync_values(self._win.context)
         self._handlers = {"on_key_press": self._on_key_press}
         self._win.push_handlers(**self._handlers)
 
@@ -379,6 +410,21 @@ class Window:
         return self._texture
 
     # ---- drawing in the window's context (a renderer's GL kernel, no readback)
+
+    def last_vblank(self) -> tuple[int, int] | None:
+        """The display's last vertical blank from the driver: ``(t_ns, count)``, the host
+        time (this window's clock) at which it ended -- the first visible line's scan-out
+        -- and the driver's count of vblanks (MSC), from GLX_OML_sync_control's
+        ``glXGetSyncValuesOML``. None where the driver has no such timestamps (Xvfb), so
+        that a caller fits present times instead."""
+        if self._oml is None or self._closed:
+            return None
+        fn, dpy, drawable = self._oml
+        ust, msc, sbc = ctypes.c_int64(), ctypes.c_int64(), ctypes.c_int64()
+        if not fn(dpy, drawable, ctypes.byref(ust), ctypes.byref(msc), ctypes.byref(sbc)) \
+                or ust.value <= 0:
+            return None
+        return ust_to_host_ns(ust.value, self._clock(), time.monotonic_ns()), int(msc.value)
 
     @property
     def gl_context(self) -> Any:

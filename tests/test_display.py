@@ -825,3 +825,15 @@ def test_the_gl_kernel_draws_in_place_into_a_real_window_bit_exact(window, stere
     assert not other.draws_in_place
     res, _ = other.draw_now(buf, 12)
     assert np.array_equal(res.image, ref.render_frame(tl, 12).image)
+
+
+def test_the_drivers_vblank_timestamps_where_there_are_none(window):
+    """Xvfb's GLX has no GLX_OML_sync_control: last_vblank says so (None), and a session
+    fits present times instead. The UST conversion is checked on its own."""
+    from renderer_sim.window import ust_to_host_ns
+
+    win = window(64, 48, title="latency-lab-oml")
+    assert win.last_vblank() is None
+    # UST is CLOCK_MONOTONIC in µs; on a clock 5 s ahead of it, 5 s later.
+    assert ust_to_host_ns(1_234_567, 9_000_000_123, 4_000_000_123) == 1_234_567_000 + 5 * 10**9
+    assert ust_to_host_ns(10, 7, 7) == 10_000

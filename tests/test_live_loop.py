@@ -294,6 +294,49 @@ def test_the_raster_clock_is_fitted_to_the_swap_returns_and_kept_on_the_display(
     assert abs(np.median(lags[:30]) - np.median(lags[-30:])) < 0.1
 
 
+class OMLDisplay(FakeDisplay):
+    """A display whose driver reports its vblanks (GLX_OML_sync_control): the last end of a
+    vertical blank (the first line's scan-out, ``phase + k * period + blank``) and its count.
+    """
+
+    def __init__(self, clock, period_ns, phase_ns, m):
+        super().__init__(clock, period_ns, phase_ns)
+        self.blank_ns = period_ns * (m.v_total - m.v_active) / m.v_total
+        self.seen: list[int] = []
+
+    def last_vblank(self):
+        k = int(np.floor((self.fake.t - self.phase - self.blank_ns) / self.period))
+        self.seen.append(k)
+        return self.phase + round(k * self.period + self.blank_ns), k
+
+
+def test_frameslices_on_the_drivers_vblank_timestamps():
+    m = RenderConfig().mode
+    period = m.frame_ns * 0.998
+    pres, clock, _ = _presenter("frameslices:4")
+    disp = OMLDisplay(clock, period, clock.t + 2_000_000, m)
+    pres.window = pres.sink = disp
+    pres._choose_present()
+    desc, raster = pres._align_raster(RenderConfig())
+    assert desc.startswith("display: raster clock fitted to the driver's vblank timestamps")
+    assert abs(raster.period_exact_ns - period) < 1.0
+    pres._setup_renderer(RenderConfig(), clock.t, raster)
+    fed = raster.stamps
+    start = clock.t
+    pres._frames(start + 2_000_000_000, [], start)
+    rec = pres._interval_timings
+    assert len(rec) > 4 * 110 and not any(r.missed for r in rec[1:])
+    assert raster.stamps > fed + 110  # a new timestamp every frame, polled at the draws
+    # The raster clock's line 0 is the display's (the end of its blank), and the simulated
+    # raster follows it to within REANCHOR_NS.
+    f = pres.live.last_frame
+    # Raster frame 0 is the frame of the first timestamp fed, the driver's count then.
+    want = disp.phase + round((disp.seen[0] + f) * period + disp.blank_ns)
+    assert abs(raster.frame_start_ns(f) - want) <= 2
+    sim = pres.renderer.t0_ns + int(m.ticks_to_ns(f * m.frame_ticks))
+    assert abs(sim - want) <= REANCHOR_NS + 2
+
+
 @pytest.mark.parametrize(("period_scale", "why"), [
     (0.06, "virtual: the swaps did not wait for the vertical blank"),
     (1.02, "virtual: the display's period")])
