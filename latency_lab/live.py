@@ -885,8 +885,10 @@ class LivePresenter:
                                  captured.left_m, captured.right_m, rig=self.rig,
                                  rate_hz=self.rate_hz, source=self.url, info=info)
         if info.interval == 1 and info.isi_s > 0:
+            # The inter-stimulus interval is blank (it showed the first interval's stimulus,
+            # at its latency, for isi_s more): the tracker and the window's events go on.
             self._screen("")
-            self._frames(self.clock() + round(info.isi_s * 1e9), None, 0, check_dropout=False)
+            self._wait_until(self.clock() + round(info.isi_s * 1e9))
         if not summaries:
             raise AbortSession(f"no frame was rendered in the {info.duration_s:g} s interval")
         run = self.renderer.run_summary(summaries)  # lines before the first pose left out

@@ -337,6 +337,35 @@ def test_frameslices_on_the_drivers_vblank_timestamps():
     assert abs(sim - want) <= REANCHOR_NS + 2
 
 
+def test_the_inter_stimulus_interval_is_blank(tmp_path):
+    """Between a trial's two intervals the window shows a blank screen for isi_s, not the
+    first interval's stimulus (at its latency) for isi_s longer."""
+    from protocols import IntervalInfo
+
+    m = RenderConfig().mode
+    pres, clock, disp, _, raster = _on_display(m.frame_ns)
+    shown: list[tuple[int, bool]] = []  # (time, blank) of every present
+    present = disp.present
+
+    def record(frame):
+        info = present(frame)
+        shown.append((info.t_flip_done_ns, bool(np.all(frame == frame.flat[0]))))
+        return info
+
+    disp.present = record
+    pres._setup_renderer(RenderConfig(), clock.t, raster)
+    pres.pump.set_latency = lambda *a, **k: None
+    pres.pump.stop_capture = lambda: None
+    start = clock.t
+    res = pres.present_interval(IntervalInfo(1, "main", 1, 5.0, 0.2, 0.3, "t.csv", tmp_path))
+    assert res.extra["frames"] >= 10
+    end = start + 200_000_000
+    after = [blank for t, blank in shown if t > end + m.frame_ns]
+    assert after and all(after)  # only the blank screen after the interval ...
+    assert clock.t - end >= 300_000_000 - m.frame_ns  # ... for the ISI
+    assert not any(blank for t, blank in shown if t <= end)  # the stimulus before
+
+
 @pytest.mark.parametrize(("period_scale", "why"), [
     (0.06, "virtual: the swaps did not wait for the vertical blank"),
     (1.02, "virtual: the display's period")])
