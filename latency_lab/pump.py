@@ -23,6 +23,7 @@ The pump also keeps when the last sample arrived, so that the presenter can tell
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -71,7 +72,15 @@ class PosePump:
         Time of the newest sample taken, on the session's time base.
     last_rx_ns : int
         Host time at which the newest sample was taken; 0 before the first.
+    on_poses : callable or None
+        Called, once :meth:`begin` was called, with each batch's ``(t_ns, left_m, right_m,
+        delayed, valid)``: its times, true eye positions (N, 3), the delay line's output
+        (N, 6: left then right) and where that is valid (the session's ``--lsl-poses``
+        outlet). It runs on the render thread: it must only queue.
     """
+
+    on_poses: Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+                       object] | None = None
 
     def __init__(self, rig: Rig, *, max_latency_ns: int = 2_000_000_000):
         self.rig = rig
@@ -115,6 +124,8 @@ class PosePump:
         self.delay.push(t, np.hstack([left, right]))
         d = self.delay.query(t)
         v = d.valid
+        if self.on_poses is not None:
+            self.on_poses(t, left, right, d.pose, v)
         if v.any():
             self.buffer.push(t[v], d.pose[v, :3], d.pose[v, 3:], sample_t_ns=d.sample_t_ns[v])
         if self._capture is not None:

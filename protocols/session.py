@@ -268,6 +268,16 @@ class SessionRunner:
         missed than ``[session] max_dropped_frames``, or a median render time above the
         refresh period); the application prints it on the terminal. The lines are kept in
         :attr:`warnings` too.
+    on_event : callable, optional
+        Called as ``on_event(name, t_ns, fields)`` at each session event, on the main thread,
+        with the event's host time (``clock``) and a dict of its fields: ``session_start``
+        (``resumed``, ``after_trial``), ``trial_start`` (``trial``, ``phase``, ``staircase``,
+        ``staircase_trial``, ``level_index``, ``latency_ms``, ``latency_interval``,
+        ``repeat``; at ``t_trial_start_ns``), ``response`` (``trial``, ``response``,
+        ``correct``, ``rt_ms``; at ``t_response_ns``), ``abort`` (``trial``: the last
+        logged, ``reason``) and ``session_end`` (``status``: completed, aborted,
+        interrupted or crashed; ``trials``). The application sends them as LSL markers
+        (``session --lsl-markers``).
 
     Frame timing
     ------------
@@ -285,7 +295,8 @@ class SessionRunner:
                  data_dir: str | os.PathLike[str], observer: Observer, presenter: Presenter,
                  clock: Callable[[], int] = time.monotonic_ns, seed: int | None = None,
                  software_version: str | None = None,
-                 warn: Callable[[str], Any] | None = None):
+                 warn: Callable[[str], Any] | None = None,
+                 on_event: Callable[[str, int, dict[str, Any]], Any] | None = None):
         check_session_ids(participant, session)
         self.study = study
         self.participant = participant
@@ -311,6 +322,11 @@ class SessionRunner:
         self.notices: list[str] = []
         self.warn = warn
         self.warnings: list[str] = []
+        self.on_event = on_event
+
+    def _event(self, name: str, t_ns: int, **fields: Any) -> None:
+        if self.on_event is not None:
+            self.on_event(name, t_ns, fields)
 
     # -- files -----------------------------------------------------------------------------
     def _new_header(self) -> dict[str, Any]:
@@ -341,6 +357,10 @@ class SessionRunner:
         while True:
             results: list[IntervalResult] = []
             t_start = self.clock()
+            self._event("trial_start", t_start, trial=trial_no, phase=phase,
+                        staircase=staircase, staircase_trial=staircase_trial,
+                        level_index=level_index, latency_ms=latency_ms,
+                        latency_interval=latency_interval, repeat=repeats)
             traces = []
             for interval in (1, 2):
                 if cfg.cue:
@@ -365,6 +385,8 @@ class SessionRunner:
         ctx = TrialContext(latency_ms, latency_interval, (results[0], results[1]), trial_no,
                            prompt)
         resp = self.observer.respond(ctx)
+        self._event("response", resp.t_ns, trial=trial_no, response=resp.choice,
+                    correct=resp.choice == latency_interval, rt_ms=resp.rt_ms)
         lat_res = results[latency_interval - 1]
         ref_res = results[2 - latency_interval]
         return {
@@ -450,6 +472,8 @@ class SessionRunner:
 
     def _loop(self, first_text: str) -> SessionResult:
         s = self.study.session
+        self._event("session_start", self.clock(), resumed=bool(self._header.get("resumes")),
+                    after_trial=self._trial_no)
         try:
             self.presenter.show("instructions", first_text)
             self.presenter.wait_continue("instructions")
@@ -469,6 +493,9 @@ class SessionRunner:
                 self._close()
                 self._set_status("aborted", ended_utc=_utc(), abort_reason=str(e),
                                  last_trial=self._trial_no, summary=self._summary())
+                self._event("abort", self.clock(), trial=self._trial_no, reason=str(e))
+                self._event("session_end", self.clock(), status="aborted",
+                            trials=self._trial_no)
             return SessionResult("aborted", self.folder, self._trial_no, self._thresholds(),
                                  self.notices)
         except KeyboardInterrupt as e:
@@ -477,14 +504,20 @@ class SessionRunner:
                 name = getattr(e, "signal_name", "SIGINT")
                 self._set_status("interrupted", ended_utc=_utc(), interrupted_by=name,
                                  last_trial=self._trial_no, summary=self._summary())
+                self._event("session_end", self.clock(), status="interrupted",
+                            trials=self._trial_no)
             raise
         except BaseException:
             self._close()  # the header stays "running": resume_session picks it up
+            with contextlib.suppress(Exception):
+                self._event("session_end", self.clock(), status="crashed",
+                            trials=self._trial_no)
             raise
         self.presenter.show("end", "Thank you: the session is complete.")
         self._close()
         self._set_status("completed", ended_utc=_utc(), last_trial=self._trial_no,
                          summary=self._summary())
+        self._event("session_end", self.clock(), status="completed", trials=self._trial_no)
         return SessionResult("completed", self.folder, self._trial_no, self._thresholds(),
                              self.notices)
 

@@ -32,6 +32,7 @@ from latency_lab.live import (
     load_baseline,
     parse_present,
 )
+from latency_lab.lsl_out import SessionOutlets, require_pylsl
 from latency_lab.stimulus import add_stage_arguments, resolve_stage, tracker_url, video_mode
 from protocols import (
     ConfigError,
@@ -48,7 +49,7 @@ from protocols import (
     session_dir,
 )
 from protocols.observers import KeySource
-from protocols.schema import header_stage
+from protocols.schema import header_stage, write_header
 from protocols.session import Interrupted, check_session_ids
 from protocols.simulate import check_threshold
 from renderer_sim import RenderConfig, RendererError
@@ -127,6 +128,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--baseline", metavar="FILE",
                    help="a photodiode.json (latency-lab calibrate photodiode) recorded as the "
                         "baseline latency instead of the session's own estimate")
+    p.add_argument("--lsl-markers", action="store_true",
+                   help="send the session's events (trials, intervals with their latency, "
+                        "responses, pauses, aborts) as LSL markers (README: LSL outlets)")
+    p.add_argument("--lsl-poses", action="store_true",
+                   help="send the true and the delayed eye positions as an LSL stream at the "
+                        "tracker's rate")
+    p.add_argument("--lsl-name", default="latency-lab", metavar="PREFIX",
+                   help="the LSL streams are named PREFIX-markers and PREFIX-poses (default "
+                        "latency-lab)")
+    p.add_argument("--lsl-wait", type=float, default=0.0, metavar="SECONDS",
+                   help="before the first trial, wait up to this long for a recorder "
+                        "(LabRecorder) to connect to every LSL outlet (default 0: do not wait)")
     p.set_defaults(func=_cmd)
 
 
@@ -193,6 +206,16 @@ def _check_early(args: argparse.Namespace) -> None:
         video_mode(args.video_mode, what="session --video-mode")
     if os.path.exists(args.data) and not os.path.isdir(args.data):
         raise CLIError(f"session --data {args.data}: not a folder; name the data folder")
+    args.pylsl = None
+    if not (args.lsl_name and all(ch.isascii() and (ch.isalnum() or ch in "-_.")
+                                  for ch in args.lsl_name)):
+        raise CLIError(f"session --lsl-name {args.lsl_name!r}: use ASCII letters, digits, "
+                       "'-', '_' or '.'")
+    if not (math.isfinite(args.lsl_wait) and args.lsl_wait >= 0):
+        raise CLIError(f"session --lsl-wait must be a number of seconds >= 0, got "
+                       f"{args.lsl_wait}")
+    if args.lsl_markers or args.lsl_poses:  # pylsl, before anything opens
+        args.pylsl = require_pylsl("--lsl-markers" if args.lsl_markers else "--lsl-poses")
 
 
 def _warn_budget(msg: str) -> None:
@@ -298,6 +321,55 @@ def _session(args: argparse.Namespace) -> int:
               f"work tree {root}, which does not ignore it: participant data could be "
               "committed by accident; add it to that .gitignore or choose --data outside",
               file=sys.stderr)
+    lsl = None
+    if args.pylsl is not None:  # markers from now on, so that a recorder can connect
+        lsl = SessionOutlets(args.pylsl, prefix=args.lsl_name, participant=args.participant,
+                             session=args.session, markers=args.lsl_markers,
+                             poses=args.lsl_poses)
+    try:
+        return _live(args, study, stage, lsl)
+    finally:
+        if lsl is not None:
+            lsl.close()
+
+
+def _open_lsl(args: argparse.Namespace, lsl: SessionOutlets, pres: LivePresenter) -> None:
+    """The pose outlet (at the tracker's rate), the presenter's events, the record in
+    ``display.lsl``, and the wait for a recorder (``--lsl-wait``)."""
+    poses = lsl.open_poses(pres.rate_hz)
+    if poses is not None:
+        pres.pump.on_poses = poses.push
+    pres.on_event = lsl.emit
+    pres.display_info["lsl"] = lsl.record()
+    print(f"latency-lab session: LSL outlets: {lsl.describe()}", file=sys.stderr, flush=True)
+    if args.lsl_wait > 0 and not lsl.wait(args.lsl_wait):
+        print(f"latency-lab session: warning: --lsl-wait: no recorder connected to every LSL "
+              f"outlet within {args.lsl_wait:g} s; the session goes on", file=sys.stderr,
+              flush=True)
+
+
+def _resumes(folder: Path) -> int:
+    try:
+        return len(read_header(folder).get("resumes", []))
+    except ProtocolError:
+        return -1
+
+
+def _record_resumed_lsl(folder: Path, lsl: SessionOutlets, before: int) -> None:
+    """A resumed run's outlets, in its entry of the header's ``resumes`` (where the runner
+    added one: a refused resume records nothing)."""
+    try:
+        hdr = read_header(folder)
+    except ProtocolError:
+        return
+    if before >= 0 and len(hdr.get("resumes", [])) > before:
+        hdr["resumes"][-1]["lsl"] = lsl.record()
+        write_header(folder, hdr)
+
+
+def _live(args: argparse.Namespace, study: StudyConfig, stage: Any,
+          lsl: SessionOutlets | None) -> int:
+    folder = session_dir(args.data, args.participant, args.session)
     window = None
     keys = None
     if args.display == "window":
@@ -318,8 +390,12 @@ def _session(args: argparse.Namespace) -> int:
                              baseline=args.baseline_result)
         if keys is not None:
             keys.pump = pres.idle
-        observer, _ = parse_observer(args.observer, keys=keys, on_pause=pres.paused_screen,
-                                     on_resume=pres.respond_screen)
+        on_pause, on_resume = pres.paused_screen, pres.respond_screen
+        if lsl is not None:  # a pause while the response is awaited (the keyboard observer)
+            on_pause = lsl.wrap("pause", on_pause, during="response")
+            on_resume = lsl.wrap("resume", on_resume, during="response")
+        observer, _ = parse_observer(args.observer, keys=keys, on_pause=on_pause,
+                                     on_resume=on_resume)
         try:
             pres.open()
             di = pres.display_info
@@ -336,11 +412,19 @@ def _session(args: argparse.Namespace) -> int:
                   f"({pres.display_info.get('baseline_frames', 0)} frames"
                   f"{'' if iqr is None else f', IQR {iqr:.2f} ms'}"
                   f"{'' if hz is None else f', refresh {hz:.1f} Hz'})", flush=True)
+            if lsl is not None:
+                _open_lsl(args, lsl, pres)
             runner = SessionRunner(study, participant=args.participant, session=args.session,
                                    data_dir=args.data, observer=observer, presenter=pres,
-                                   software_version=__version__, warn=_warn_budget)
-            with user_path(args.data):  # the log and the traces go under --data
-                res = runner.resume() if args.resume else runner.run()
+                                   software_version=__version__, warn=_warn_budget,
+                                   on_event=lsl.emit if lsl is not None else None)
+            before = _resumes(folder) if args.resume else -1
+            try:
+                with user_path(args.data):  # the log and the traces go under --data
+                    res = runner.resume() if args.resume else runner.run()
+            finally:
+                if lsl is not None and args.resume:
+                    _record_resumed_lsl(folder, lsl, before)
         finally:
             pres.close()
     finally:
