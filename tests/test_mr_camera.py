@@ -20,6 +20,7 @@ from renderer_sim.mixed_reality.camera import (
     sample_image_bilinear,
 )
 from renderer_sim.mixed_reality.gl import GLUnavailable, create_context
+from renderer_sim.mixed_reality.textures import gl_rows
 from renderer_sim.video import VideoWriter
 
 HAVE_FFMPEG = importlib.util.find_spec("imageio_ffmpeg") is not None
@@ -226,10 +227,10 @@ def test_camera_uv_centre_sides_and_behind():
     u, v, w = camera_uv(dirs, 60.0, 4 / 3)
     assert (u[0], v[0], w[0]) == (0.5, 0.5, 1.0)
     assert u[1] < 0.5 < u[2] and v[1] == 0.5  # world +x is the camera's left
-    assert v[3] < 0.5 and u[3] == 0.5  # up is the top of the image (v = 0)
+    assert v[3] > 0.5 and u[3] == 0.5  # up is the top of the image: v runs up (GL's t)
     tx = np.tan(np.radians(30))
     assert u[1] == pytest.approx(0.5 - (0.2 / 0.98) / (2 * tx))
-    assert v[3] == pytest.approx(0.5 - (0.2 / 0.98) / (2 * tx / (4 / 3)))
+    assert v[3] == pytest.approx(0.5 + (0.2 / 0.98) / (2 * tx / (4 / 3)))
     assert (w[4:] == 0).all() and np.isfinite(u).all() and np.isfinite(v).all()
     # the weight fades to 0 at the image border and for grazing directions
     edge = np.array([tx * 0.99, 0.0, 1.0])
@@ -247,11 +248,13 @@ def test_sample_image_bilinear_exact_at_centres_and_clamped():
     img = rng.integers(0, 256, (5, 7, 3), dtype=np.uint8)
     jj, ii = np.mgrid[0:5, 0:7]
     out = sample_image_bilinear(img, (ii + 0.5) / 7, (jj + 0.5) / 5)
-    assert np.allclose(out, img / 255.0)
+    assert np.allclose(out, img[::-1] / 255.0)  # v = 0 is the bottom row
     mid = sample_image_bilinear(img, 2.0 / 7, 0.5 / 5)  # halfway between columns 1 and 2
-    assert np.allclose(mid, (img[0, 1] / 255.0 + img[0, 2] / 255.0) / 2)
+    assert np.allclose(mid, (img[4, 1] / 255.0 + img[4, 2] / 255.0) / 2)
+    top = sample_image_bilinear(img, 0.5 / 7, 4.5 / 5)
+    assert np.allclose(top, img[0, 0] / 255.0)  # v = 1 - 0.5/5: row 0, the top
     corner = sample_image_bilinear(img, np.array([-3.0, np.inf]), np.array([-np.inf, 9.0]))
-    assert np.allclose(corner, [img[0, 0] / 255.0, img[4, 6] / 255.0])
+    assert np.allclose(corner, [img[4, 0] / 255.0, img[0, 6] / 255.0])
     with pytest.raises(ValueError, match="NaN"):
         sample_image_bilinear(img, np.nan, 0.5)
     with pytest.raises(ValueError, match="uint8"):
@@ -303,8 +306,8 @@ def test_gl_camera_mapping_matches_numpy():
         fov, aspect = 70.0, w / h
         u, v, wt = camera_uv(dirs.astype(np.float64), fov, aspect)
         ref = sample_image_bilinear(frame, u, v)
-        # rows top-first: texture v = 0 is image row 0 (the top), as sample_image_bilinear
-        cam = ctx.texture((w, h), 3, frame.tobytes(), alignment=1)
+        # uploaded bottom row first: texture v = 0 is the bottom row, as sample_image_bilinear
+        cam = ctx.texture((w, h), 3, gl_rows(frame).tobytes(), alignment=1)
         cam.filter = (moderngl.LINEAR, moderngl.LINEAR)
         cam.repeat_x = cam.repeat_y = False  # clamp to edge
         dtex = ctx.texture((size, size), 3, dirs.tobytes(), dtype="f4")

@@ -17,12 +17,15 @@ A unit direction :math:`r` towards the room lands in the image at
 .. math::
 
     u = \tfrac12 - \frac{r_x / r_z}{2\tan(\phi_x/2)}, \qquad
-    v = \tfrac12 - \frac{r_y / r_z}{2\tan(\phi_y/2)}, \qquad
+    v = \tfrac12 + \frac{r_y / r_z}{2\tan(\phi_y/2)}, \qquad
     \tan(\phi_y/2) = \frac{\tan(\phi_x/2)}{a},
 
-for a horizontal field of view :math:`\phi_x` and aspect :math:`a = W/H`; :math:`v = 0` is
-image row 0 (the top), so the GL texture is uploaded rows top-first and sampled at
-:math:`(u, v)` directly. The weight
+for a horizontal field of view :math:`\phi_x` and aspect :math:`a = W/H`. :math:`(u, v)` are
+texture coordinates in the renderer's one convention
+(:mod:`~renderer_sim.mixed_reality.textures`): :math:`u = 0` is the frame's left edge and
+:math:`v = 0` its **bottom** row (:math:`v = 1` is row 0, the top), so the GL texture is
+uploaded bottom row first (:func:`~renderer_sim.mixed_reality.textures.gl_rows`) and sampled
+at :math:`(u, v)` directly. The weight
 
 .. math::
 
@@ -464,7 +467,7 @@ def camera_uv(dirs: np.ndarray, fov_deg: float,
     Returns
     -------
     u, v, w : (...) float64 ndarray
-        Image coordinates (u = 0 left, v = 0 top; clamped to [−1, 2], ½ where r_z ≤ 0) and
+        Texture coordinates (u = 0 left, v = 0 bottom; clamped to [−1, 2], ½ where r_z ≤ 0) and
         the weight in [0, 1] (see the module notes). No floating-point errors are raised for
         r_z = 0 or tiny r_z.
     """
@@ -484,7 +487,7 @@ def camera_uv(dirs: np.ndarray, fov_deg: float,
     zs = np.where(front, z, 1.0)
     with np.errstate(over="ignore", under="ignore", invalid="ignore", divide="ignore"):
         u = np.where(front, 0.5 - (x / zs) / (2.0 * tx), 0.5)
-        v = np.where(front, 0.5 - (y / zs) / (2.0 * ty), 0.5)
+        v = np.where(front, 0.5 + (y / zs) / (2.0 * ty), 0.5)
         u = np.clip(u, -1.0, 2.0)
         v = np.clip(v, -1.0, 2.0)
         m = np.minimum(np.minimum(u, 1.0 - u), np.minimum(v, 1.0 - v))
@@ -493,15 +496,15 @@ def camera_uv(dirs: np.ndarray, fov_deg: float,
 
 
 #: GLSL 330 source defining ``vec3 camera_uvw(vec3 r, float tan_half_fov_x, float aspect)``:
-#: :func:`camera_uv` for a shader, returning ``(u, v, w)``; sample a texture uploaded rows
-#: top-first at ``uvw.xy``.
+#: :func:`camera_uv` for a shader, returning ``(u, v, w)``; sample a texture uploaded bottom
+#: row first (:func:`~renderer_sim.mixed_reality.textures.gl_rows`) at ``uvw.xy``.
 CAMERA_GLSL = """
 vec3 camera_uvw(vec3 r, float tan_half_fov_x, float aspect) {
     float tan_half_fov_y = tan_half_fov_x / aspect;
     bool front = r.z > 0.0;
     float zs = front ? r.z : 1.0;
     vec2 uv = front ? vec2(0.5 - (r.x / zs) / (2.0 * tan_half_fov_x),
-                           0.5 - (r.y / zs) / (2.0 * tan_half_fov_y))
+                           0.5 + (r.y / zs) / (2.0 * tan_half_fov_y))
                     : vec2(0.5);
     uv = clamp(uv, -1.0, 2.0);
     float m = min(min(uv.x, 1.0 - uv.x), min(uv.y, 1.0 - uv.y));
@@ -517,10 +520,11 @@ def sample_image_bilinear(img: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.n
     Parameters
     ----------
     img : (H, W, 3) uint8 array_like
-        The image, row 0 at the top (v = 0).
+        The image, row 0 at the top (v = 1 there, v = 0 at the bottom row).
     u, v : array_like
-        Image coordinates, broadcast together; the texel coordinates are
-        :math:`x = uW - \\tfrac12`, :math:`y = vH - \\tfrac12` (±inf clamp to the edge).
+        Texture coordinates, broadcast together; the texel coordinates are
+        :math:`x = uW - \\tfrac12` from the left, :math:`y = vH - \\tfrac12` from the bottom
+        row (±inf clamp to the edge).
 
     Returns
     -------
@@ -545,5 +549,5 @@ def sample_image_bilinear(img: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.n
     with np.errstate(over="ignore", invalid="ignore"):
         x = np.clip(uu * w - 0.5, -1.0, float(w))
         y = np.clip(vv * h - 0.5, -1.0, float(h))
-    f = im.astype(np.float64) / 255.0
+    f = im[::-1].astype(np.float64) / 255.0  # row 0 of f: the bottom, v = 0
     return bilinear(lambda r, c: f[r, c], x, y, w, h)

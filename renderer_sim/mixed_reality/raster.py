@@ -15,6 +15,9 @@ PCF (one per directional or spot light, six 2D maps per point light, since moder
 attach a cube-map face to a framebuffer), and Schlick-Fresnel reflections of an environment
 that mixes an HDR light probe (a cube map, linear) with the live camera image (sRGB, decoded
 in the shader) warped into a reflection map (:func:`~renderer_sim.mixed_reality.camera.camera_uv`).
+Pictures (normal maps, camera frames) are uploaded bottom row first, so that texture
+coordinates are GL's and the meshes' (v = 0 at the bottom;
+:mod:`~renderer_sim.mixed_reality.textures`).
 The output is linear colour times the exposure, optionally Reinhard tone-mapped, encoded to
 8-bit sRGB.
 
@@ -83,6 +86,7 @@ from renderer_sim.mixed_reality.mesh import Mesh, tessellate
 from renderer_sim.mixed_reality.scene import Material, MRScene, SceneObject, normal_map_image
 from renderer_sim.mixed_reality.shaders import ProgramSources, Variant, light_uniforms
 from renderer_sim.mixed_reality.shadows import SHADOW_SIZE, ShadowMaps, light_matrices
+from renderer_sim.mixed_reality.textures import gl_rows
 
 if TYPE_CHECKING:
     import moderngl
@@ -383,8 +387,11 @@ class Renderer:
         if mat.normal_map:
             if mat.normal_map not in self.normal_tex:
                 img = normal_map_image(mat.normal_map, self.scene.base_dir)
-                t = ctx.texture((img.shape[1], img.shape[0]), 3,
-                                np.ascontiguousarray(img).tobytes())
+                check_gl_size(f"the normal map {mat.normal_map!r}", img.shape[1],
+                              img.shape[0], ctx.info)
+                # a picture, row 0 at the top: uploaded bottom row first (v = 0)
+                t = ctx.texture((img.shape[1], img.shape[0]), 3, gl_rows(img).tobytes(),
+                                dtype="f4" if img.dtype == np.float32 else "f1")
                 t.filter = (ctx.LINEAR, ctx.LINEAR)
                 self.normal_tex[mat.normal_map] = t
             return self.normal_tex[mat.normal_map]
@@ -442,7 +449,7 @@ class Renderer:
             self.camera_tex = self.ctx.texture((w, h), 3)
             self.camera_tex.filter = (self.ctx.LINEAR, self.ctx.LINEAR)
             self.camera_tex.repeat_x = self.camera_tex.repeat_y = False
-        self.camera_tex.write(img.tobytes())
+        self.camera_tex.write(gl_rows(img).tobytes())  # bottom row first: v = 0
         self._camera_t = t_s
         self.stats.camera_uploads += 1
 

@@ -190,8 +190,9 @@ class ReferenceTracer:
                 camera = open_camera(source)
                 self._own_feed = True
             self.feed = camera
+        # pictures (row 0 at the top), indexed here at [v, u]: v = 0 is the bottom row
         self.normal_maps = {o.material.normal_map: normal_map_image(o.material.normal_map,
-                                                                    sc.base_dir)
+                                                                    sc.base_dir)[::-1]
                             for o in sc.objects if o.material.normal_map}
 
     def close(self) -> None:

@@ -32,7 +32,8 @@ File format (TOML shown; JSON has the same structure)::
     specular = 0.5
     shininess = 64.0
     reflectivity = 0.6
-    normal_map = "bumps"    # "bumps", "ripples" or a PNG file (tangent space, linear)
+    normal_map = "bumps"    # "bumps", "ripples" or a .png/.jpg/.exr file (tangent space,
+                            # linear, x along +u, y along +v: green up; see textures.py)
     uv_scale = 1.0
 
     [[objects]]
@@ -71,11 +72,11 @@ from typing import Any
 import numpy as np
 
 from renderer_sim._errors import RendererFileNotFoundError, RendererInputError
-from renderer_sim.images import read_png
 from renderer_sim.mixed_reality.environment import PROBES
 from renderer_sim.mixed_reality.hpo import HPODisplay
 from renderer_sim.mixed_reality.limits import ResourceLimitError
 from renderer_sim.mixed_reality.mesh import PRIMITIVES, Mesh, load_mesh_file, make_primitive
+from renderer_sim.mixed_reality.textures import check_texture_path, read_texture
 
 __all__ = ["BUILTIN_SCENES", "NORMAL_MAPS", "CameraSpec", "Environment", "Light", "MRScene",
            "Material", "SceneObject", "load_scene", "normal_map_image", "parse_scene",
@@ -235,8 +236,11 @@ def _scaled3(v: tuple[float, float, float], s: float) -> tuple[float, float, flo
 # -- normal maps ------------------------------------------------------------------------------
 
 def normal_map_image(spec: str, base_dir: str = ".", size: int = 256) -> np.ndarray:
-    """A tangent-space normal map, (H, W, 3) uint8, ``n = 2 c / 255 - 1``: a built-in name
-    (:data:`NORMAL_MAPS`) or a PNG file."""
+    """A tangent-space normal map as a picture, row 0 at the top (the convention of
+    :mod:`~renderer_sim.mixed_reality.textures`: x along +u, y along +v, up in the picture):
+    a built-in name (:data:`NORMAL_MAPS`; (H, W, 3) uint8, ``n = 2 c / 255 - 1``) or a
+    ``.png``, ``.jpg``/``.jpeg`` (uint8, the same encoding) or ``.exr`` file (float32,
+    ``n = 2 c - 1``)."""
     if spec in NORMAL_MAPS:
         u = (np.arange(size) + 0.5) / size
         uu, vv = np.meshgrid(u, u)
@@ -251,20 +255,13 @@ def normal_map_image(spec: str, base_dir: str = ".", size: int = 256) -> np.ndar
             dhdu, dhdv = g * (uu - 0.5) / rs, g * (vv - 0.5) / rs
         n = np.stack([-dhdu, -dhdv, np.ones_like(uu)], axis=-1)
         n /= np.linalg.norm(n, axis=-1, keepdims=True)
-        # uv's v runs up, image rows run down: row 0 is v = 1. Stored with row 0 first as
-        # GL uploads it (texture t = 0 is row 0), so index [v, u] directly.
-        return np.rint((n * 0.5 + 0.5) * 255).astype(np.uint8)
+        # computed at [v, u] (v up); a picture has v = 1 in row 0
+        return np.ascontiguousarray(np.rint((n * 0.5 + 0.5) * 255).astype(np.uint8)[::-1])
     path = spec if os.path.isabs(spec) else os.path.join(base_dir, spec)
     if not os.path.isfile(path):
         raise RendererFileNotFoundError(f"{path}: no such normal map (built-in maps: "
                                         f"{', '.join(NORMAL_MAPS)})")
-    try:
-        img = read_png(path)
-    except Exception as e:
-        raise RendererInputError(f"{path}: not a readable PNG normal map ({e})") from None
-    if img.ndim != 3 or img.shape[2] < 3:
-        raise RendererInputError(f"{path}: a normal map must be an RGB image")
-    return np.ascontiguousarray(img[..., :3])
+    return read_texture(path, "normal map")
 
 
 # -- parsing ----------------------------------------------------------------------------------
@@ -409,6 +406,10 @@ def parse_scene(data: dict, *, source: str = "<scene>", base_dir: str = ".") -> 
                     raise RendererFileNotFoundError(
                         f"{source}: {where}.normal_map: {path}: no such "
                         f"file (built-in maps: {', '.join(NORMAL_MAPS)})")
+                try:
+                    check_texture_path(path)
+                except RendererInputError as e:
+                    raise c.err(f"{where}.normal_map", str(e)) from None
                 nm = path
             mat = replace(mat, normal_map=nm)
         materials[mname] = mat
