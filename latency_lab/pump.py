@@ -9,7 +9,8 @@ can be tested by feeding it samples:
    trace: samples released when due, the first at once) is shifted once, by the first
    batch's arrival. Samples at or before the newest one already taken are dropped (a
    reconnected source may repeat some).
-2. **Forward kinematics.** The arm's counts become left and right eye positions.
+2. **Forward kinematics.** The arm's counts become left and right eye positions (a pose
+   source's samples, :class:`tracker.poses.PoseSamples`, carry them: nothing is computed).
 3. **Delay line.** Once :meth:`PosePump.begin` is called (the renderer exists), the poses go
    through the delay line at the current interval's latency, and the delayed poses into the
    :class:`~renderer_sim.PoseBuffer` the renderer draws from.
@@ -30,6 +31,7 @@ import numpy as np
 
 from renderer_sim import PoseBuffer
 from tracker import DelayLine, Rig, Samples
+from tracker.poses import PoseSamples, eye_positions
 
 __all__ = ["Capture", "PosePump"]
 
@@ -59,7 +61,8 @@ class PosePump:
     Parameters
     ----------
     rig : tracker.Rig
-        The arm whose counts the samples hold.
+        The arm whose counts the samples hold (a pose source's ``PoseRig``: the samples
+        carry the eyes).
     max_latency_ns : int
         The largest latency the delay line can apply.
 
@@ -116,7 +119,7 @@ class PosePump:
             s, t = samples[keep], t[keep]
         if t.size == 0:
             return 0
-        left, right, _ = self.rig.eyes_from_counts(s.counts)
+        left, right = eye_positions(s, self.rig)
         self.last_t_ns = int(t[-1])
         self.last_rx_ns = now_ns
         if not self._delaying:
@@ -131,10 +134,12 @@ class PosePump:
         if self._capture is not None:
             r = t >= self._capture_from_ns  # the interval's own samples, not the ISI's
             if r.any():
-                self._capture.append(Capture(
-                    Samples(t[r], np.asarray(s.recv_t_ns)[r] + self._offset_ns,
-                            np.asarray(s.device_t_ns)[r], np.asarray(s.seq)[r],
-                            np.asarray(s.counts)[r]), left[r], right[r]))
+                fields = (t[r], np.asarray(s.recv_t_ns)[r] + self._offset_ns,
+                          np.asarray(s.device_t_ns)[r], np.asarray(s.seq)[r],
+                          np.asarray(s.counts)[r])
+                part = (PoseSamples(*fields, np.asarray(s.eyes)[r])
+                        if isinstance(s, PoseSamples) else Samples(*fields))
+                self._capture.append(Capture(part, left[r], right[r]))
         return int(t.size)
 
     def silent_ns(self, now_ns: int) -> int:
@@ -157,6 +162,9 @@ class PosePump:
         if not parts:
             return None
         n_joints = parts[0].samples.counts.shape[1]
-        return Capture(Samples.concat([p.samples for p in parts], n_joints),
+        joined = (PoseSamples.concat([p.samples for p in parts])
+                  if isinstance(parts[0].samples, PoseSamples)
+                  else Samples.concat([p.samples for p in parts], n_joints))
+        return Capture(joined,
                        np.concatenate([p.left_m for p in parts]),
                        np.concatenate([p.right_m for p in parts]))

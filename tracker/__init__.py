@@ -11,6 +11,9 @@ The data flow is ``source -> Samples (t_ns, counts) -> Rig.eyes_from_counts -> D
 * :mod:`tracker.hci` and :mod:`tracker.stream` are the two serial framings (pure: bytes in,
   frames out); :mod:`tracker.emulator` plays a device speaking either;
 * :mod:`tracker.trace` reads and writes the versioned trace-file format;
+* :mod:`tracker.poses` is the pose sources' side: :class:`PoseSamples` carry eye poses (an
+  ``lsl://`` stream, an XDF recording, :mod:`tracker.xdf`), :class:`PoseRig` is their rig,
+  :func:`eye_positions` gives any samples' eyes (counts through the rig's kinematics);
 * :mod:`tracker.photodiode` is the light-sensor board's framing, read by
   :class:`PhotodiodeSource`; :mod:`tracker.photodiode_pairing` pairs flashes with its
   crossings (pure), :mod:`tracker.photodiode_emulator` plays a board watching the X screen.
@@ -44,6 +47,7 @@ from tracker.photodiode_pairing import (
     photodiode_result,
 )
 from tracker.photodiode_source import PhotodiodeSource, SensorEvents
+from tracker.poses import PoseRig, PoseSamples, eye_positions
 from tracker.samples import Samples
 from tracker.sources import (
     ReplaySource,
@@ -73,6 +77,8 @@ __all__ = [
     "PhotodiodeParser",
     "PhotodiodeSource",
     "PortError",
+    "PoseRig",
+    "PoseSamples",
     "RandomSway",
     "ReplaySource",
     "Rig",
@@ -93,6 +99,7 @@ __all__ = [
     "TrackerFileNotFoundError",
     "TrackerInputError",
     "encode_sensor_frame",
+    "eye_positions",
     "fit_board_clock",
     "load_photodiode_result",
     "open_source",

@@ -18,7 +18,15 @@ A UTF-8 text file with ``\\n`` line ends::
   counts), the head mount (``mount``), ``base_to_world`` (4×4, metres) and the IK start
   ``nominal_angles``. Optional keys: ``timestamp_resolution_ns`` (the resolution of the sample
   times: 1111111 for HCI's 900 Hz tick, 1000 for the stream frame, 0 or absent when exact) and
-  ``device`` (what a serial device reported about itself). Other keys may follow.
+  ``device`` (what a serial device reported about itself), ``clock`` (how a source's own
+  clock was mapped onto the host's, e.g. an LSL stream's: ``lsl_offset_ns``, the offset
+  added to its timestamps, and ``lsl_offset_jitter_ns``), ``poses`` and ``events`` (below).
+  Other keys may follow.
+* A pose source's trace (an LSL stream, an XDF recording: :mod:`tracker.poses`) has no
+  ``count_*`` columns and ``"poses": "eyes"`` in ``#meta``: its eye positions are measured,
+  not computed from counts (its ``rig`` is the default one, with the IPD it used). Its
+  optional ``events`` is a list of ``{"t_ns", "stream", "marker"}``: an XDF recording's
+  markers on the trace's clock.
 * Line 3 is the column header. Columns ending ``_ns`` and ``seq``/``count_*`` are int64;
   ``*_m`` columns are float metres in display coordinates (screen plane z = 0, x right, y up,
   z towards the viewer). Counts are unwrapped. ``t_ns`` strictly increases.
@@ -50,6 +58,7 @@ from tracker._errors import (
     TrackerInputError,
 )
 from tracker.arm import ArmModel, HeadMount, Rig
+from tracker.poses import PoseSamples, is_pose_rig, pose_rig
 from tracker.samples import Samples
 
 __all__ = [
@@ -164,9 +173,16 @@ class Trace:
     def rate_hz(self) -> float:
         return float(self.meta["rate_hz"])
 
+    @property
+    def is_pose_trace(self) -> bool:
+        """Whether the trace is a pose source's (no counts: the eyes were measured)."""
+        return self.samples.n_joints == 0
+
     def rig(self) -> Rig:
-        """The arm rig that the trace was recorded with."""
-        return rig_from_dict(self.meta["rig"], path=self.path)
+        """The arm rig that the trace was recorded with (a :class:`~tracker.poses.PoseRig`
+        for a pose source's trace)."""
+        rig = rig_from_dict(self.meta["rig"], path=self.path)
+        return pose_rig(rig.mount.ipd_m) if self.is_pose_trace else rig
 
 
 def _parse_json_line(path: str, line: str, lineno: int, prefix: str, field: str) -> dict:
@@ -185,15 +201,19 @@ def _parse_json_line(path: str, line: str, lineno: int, prefix: str, field: str)
     return obj
 
 
-def read_trace(path: str | os.PathLike[str], *, allow_truncated: bool = False) -> Trace:
-    """Read and validate a trace file.
+def read_trace(path: str | os.PathLike[str], *, allow_truncated: bool = False,
+               stream: str | None = None) -> Trace:
+    """Read and validate a trace file, or an XDF recording's pose stream (``*.xdf``).
 
     Parameters
     ----------
     path : path-like
     allow_truncated : bool
         Drop an incomplete last line (as left by a crash mid-write) instead of raising. The
-        number dropped is reported in ``Trace.dropped_lines``.
+        number dropped is reported in ``Trace.dropped_lines``. For XDF: keep the samples
+        before a cut-off chunk.
+    stream : str, optional
+        The pose stream of an XDF recording (:mod:`tracker.xdf`; default its only one).
 
     Raises
     ------
@@ -202,6 +222,13 @@ def read_trace(path: str | os.PathLike[str], *, allow_truncated: bool = False) -
         the message names the file, line and field.
     """
     p = str(path)
+    if p.lower().endswith(".xdf"):
+        from tracker.xdf import read_xdf_trace  # pyxdf only where XDF is read
+
+        return read_xdf_trace(p, stream=stream, allow_truncated=allow_truncated)
+    if stream is not None:
+        raise TrackerInputError(f"{p}: stream={stream!r} is for an XDF recording (*.xdf), "
+                                "not a trace file")
     try:
         with open(p, encoding="utf-8", newline="") as fh:
             text = fh.read()
@@ -240,6 +267,10 @@ def read_trace(path: str | os.PathLike[str], *, allow_truncated: bool = False) -
         raise TraceFormatError(p, "missing the column header", line=3)
     header = lines[2].split(",")
     n_count = sum(1 for h in header if h.startswith("count_"))
+    if (n_count == 0) != (meta.get("poses") == "eyes"):
+        raise TraceFormatError(p, "a trace without count_* columns is a pose source's and "
+                               'needs "poses": "eyes" in #meta (and one with them must not '
+                               "have it)", line=2, field="poses")
     expected = trace_columns(n_count)
     if header != expected:
         bad = next((i for i, (a, b) in enumerate(zip(header, expected, strict=False)) if a != b),
@@ -313,6 +344,9 @@ def read_trace(path: str | os.PathLike[str], *, allow_truncated: bool = False) -
         seq=np.ascontiguousarray(ints[:, 3]),
         counts=np.ascontiguousarray(ints[:, 4:n_int]),
     )
+    if n_count == 0:
+        samples = PoseSamples.from_eyes(samples.t_ns, samples.recv_t_ns, samples.device_t_ns,
+                                        samples.seq, floats)
     return Trace(
         path=p, meta=meta, samples=samples,
         left=np.ascontiguousarray(floats[:, :3]), right=np.ascontiguousarray(floats[:, 3:]),
@@ -357,7 +391,8 @@ class TraceWriter:
     ----------
     path : path-like
     rig : tracker.arm.Rig
-        The rig whose counts the samples hold.
+        The rig whose counts the samples hold; a :class:`~tracker.poses.PoseRig` (a pose
+        source's) makes a trace without counts (``"poses": "eyes"``).
     rate_hz : float
         Nominal sample rate.
     source : str
@@ -392,14 +427,16 @@ class TraceWriter:
         if software_version is None:
             software_version = _installed_version()
         self.path = str(path)
-        self.n_joints = int(rig.arm.n_joints)
-        meta = {
+        self.n_joints = 0 if is_pose_rig(rig) else int(rig.arm.n_joints)
+        meta: dict[str, Any] = {
             "rate_hz": rate_hz,
             "source": source,
             "software_version": software_version,
             "created_utc": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
             "rig": rig_to_dict(rig),
         }
+        if self.n_joints == 0:
+            meta["poses"] = "eyes"
         if extra_meta:
             meta.update(extra_meta)
         parent = Path(self.path).parent

@@ -98,6 +98,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--allow-truncated", action="store_true",
                    help="replay a trace whose last line was cut off, dropping that line "
                         "(as tracker inspect does); without it such a trace is refused")
+    p.add_argument("--stream", metavar="NAME",
+                   help="TRACE is an XDF recording (*.xdf): replay this pose stream "
+                        "(default: its only one)")
     p.set_defaults(func=_cmd)
 
 
@@ -127,8 +130,12 @@ def replay(trace: str | os.PathLike[str], latency_ms: float, *, update: str = "s
            allow_truncated: bool = False, force: bool = False,
            kernel: Literal["numpy", "numba", "gl"] | None = None,
            config: str | os.PathLike[str] | None = None, video_mode: str | None = None,
-           lightfield: str | os.PathLike[str] | None = None) -> dict[str, Any]:
+           lightfield: str | os.PathLike[str] | None = None,
+           stream: str | None = None) -> dict[str, Any]:
     """Replay ``trace`` at ``latency_ms`` (see the module notes); returns the summary.
+
+    ``trace`` may be an XDF recording (``*.xdf``): its pose stream ``stream`` (default the
+    only one) is replayed (:mod:`tracker.xdf`).
 
     The light field and the geometry are the study ``config``'s (``[stimulus]``,
     ``[geometry]``; default the built-in ones), with ``video_mode`` and ``lightfield`` over
@@ -143,7 +150,8 @@ def replay(trace: str | os.PathLike[str], latency_ms: float, *, update: str = "s
     args = {"trace": str(trace), "latency_ms": latency_ms, "update": update,
             "duration": duration_s, "out": str(out_dir), "save_frames": save_frames,
             "video": video, "per_line": per_line, "stereo": stereo, "plots": plots,
-            "allow_truncated": allow_truncated, "force": force, "kernel": kernel}
+            "allow_truncated": allow_truncated, "force": force, "kernel": kernel,
+            **({"stream": stream} if stream is not None else {})}
     stage = _stage(config, video_mode, lightfield)
     folder = OutputFolder(out_dir, "replay", force=force, arguments=args)
     if video:
@@ -153,7 +161,8 @@ def replay(trace: str | os.PathLike[str], latency_ms: float, *, update: str = "s
                            out_dir=tmp, save_frames=save_frames,
                            video=str(folder.staged(video)) if video else None,
                            per_line=per_line, stereo=stereo, plots=plots,
-                           allow_truncated=allow_truncated, kernel=kernel, stage=stage)
+                           allow_truncated=allow_truncated, kernel=kernel, stage=stage,
+                           stream=stream)
         res["files"] = {k: str(folder.final(v)) for k, v in res["files"].items()}
     return res
 
@@ -164,7 +173,7 @@ def _replay_into(trace: str | os.PathLike[str], latency_ms: float, *, update: st
                  stereo: Literal["line", "field"] | None = None, plots: bool = True,
                  allow_truncated: bool = False,
                  kernel: Literal["numpy", "numba", "gl"] | None = None,
-                 stage: Stage | None = None) -> dict[str, Any]:
+                 stage: Stage | None = None, stream: str | None = None) -> dict[str, Any]:
     """Replay ``trace`` at ``latency_ms`` into ``out_dir`` as it is; returns the summary.
 
     A trace whose last line was cut off is refused unless ``allow_truncated``; what was cut
@@ -175,7 +184,7 @@ def _replay_into(trace: str | os.PathLike[str], latency_ms: float, *, update: st
     if duration_s is not None and not duration_s > 0:
         raise CLIError(f"--duration must be > 0, got {duration_s!r}")
     with user_path(trace):
-        tr = read_trace(trace, allow_truncated=allow_truncated)
+        tr = read_trace(trace, allow_truncated=allow_truncated, stream=stream)
     warnings: list[str] = []
     if tr.dropped_lines:
         warnings.append(f"{trace}: dropped {tr.dropped_lines} truncated last line "
@@ -369,7 +378,8 @@ def _cmd(args: argparse.Namespace) -> int:
                  out_dir=args.out, save_frames=args.save_frames, video=args.video,
                  per_line=args.per_line, stereo=args.stereo,
                  allow_truncated=args.allow_truncated, force=args.force, kernel=args.kernel,
-                 config=args.config, video_mode=args.video_mode, lightfield=args.lightfield)
+                 config=args.config, video_mode=args.video_mode, lightfield=args.lightfield,
+                 stream=args.stream)
     for w in res["warnings"]:
         print(f"latency-lab replay: warning: {w}", file=sys.stderr)
     if args.json:

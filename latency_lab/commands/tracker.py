@@ -1,4 +1,5 @@
-"""``latency-lab tracker ...``: emulate a device, record a trace, inspect a trace."""
+"""``latency-lab tracker ...``: emulate a device, record a trace, inspect a trace, convert an
+XDF recording's pose stream into a trace."""
 
 from __future__ import annotations
 
@@ -6,16 +7,28 @@ import argparse
 import json
 import signal
 import sys
+import tempfile
+from pathlib import Path
 from typing import Any
 from urllib.parse import parse_qsl, urlencode, urlsplit, urlunsplit
 
 import numpy as np
 
+from labio import write_atomic
 from latency_lab._version import __version__
 from latency_lab.commands._emulate_port import open_port, sigterm_stops
 from latency_lab.errors import CLIError, user_path
-from tracker import DisconnectedError, TraceWriter, open_source, read_trace, summarize_trace
+from latency_lab.outdir import refuse_data_tree
+from tracker import (
+    DisconnectedError,
+    TraceWriter,
+    eye_positions,
+    open_source,
+    read_trace,
+    summarize_trace,
+)
 from tracker.emulator import Emulator, Faults
+from tracker.poses import is_pose_rig
 
 __all__ = ["add_arguments"]
 
@@ -80,7 +93,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
     r = tsub.add_parser("record", help="record a tracker source into a trace file",
                         description="Record a tracker source (synthetic://, replay://, "
-                                    "serial:// or a pyserial URL) into a trace file.")
+                                    "serial://, a pyserial URL or lsl://) into a trace file.")
     r.add_argument("--source", required=True, metavar="URL")
     r.add_argument("--duration", required=True, type=float, metavar="S",
                    help="seconds of stream time to record")
@@ -88,14 +101,33 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     r.add_argument("--overwrite", action="store_true", help="replace FILE if it exists")
     r.set_defaults(func=_record)
 
-    i = tsub.add_parser("inspect", help="summarise a trace file",
+    i = tsub.add_parser("inspect", help="summarise a trace file or an XDF recording",
                         description="Summarise a trace: rate, gaps, dropped frames, range of "
-                                    "motion.")
+                                    "motion. For an XDF recording (*.xdf): its streams, its "
+                                    "markers and, where it has one (or --stream names it), "
+                                    "its pose stream as a trace.")
     i.add_argument("file", metavar="FILE")
+    i.add_argument("--stream", metavar="NAME",
+                   help="XDF: the pose stream to summarise (default: the only one)")
     i.add_argument("--json", action="store_true", help="print the summary as JSON")
     i.add_argument("--allow-truncated", action="store_true",
                    help="drop a cut-off last line instead of failing")
     i.set_defaults(func=_inspect)
+
+    c = tsub.add_parser("convert", help="an XDF recording's pose stream as a trace file",
+                        description="Write the pose stream of an XDF recording (LabRecorder's) "
+                                    "as a trace file (the platform's CSV format, no counts); "
+                                    "its marker streams go into the header's events.")
+    c.add_argument("file", metavar="FILE.xdf")
+    c.add_argument("--stream", metavar="NAME",
+                   help="the pose stream (default: the recording's only one)")
+    c.add_argument("--out", required=True, metavar="FILE")
+    c.add_argument("--overwrite", action="store_true", help="replace FILE if it exists")
+    c.add_argument("--ipd-mm", type=float, default=63.0, metavar="MM",
+                   help="interpupillary distance for a head-pose stream (default 63)")
+    c.add_argument("--allow-truncated", action="store_true",
+                   help="keep the samples before a cut-off chunk instead of failing")
+    c.set_defaults(func=_convert)
 
 
 # --------------------------------------------------------------------------- emulate
@@ -134,6 +166,11 @@ def _emulate(args: argparse.Namespace) -> int:
         raise CLIError("tracker emulate: --baud must be positive")
     with user_path(args.motion):
         motion = open_source(_motion_url(args.motion, args.rate))
+    if is_pose_rig(motion.rig):
+        motion.close()
+        raise CLIError(f"tracker emulate: --motion {args.motion} is a pose source (eye poses, "
+                       "no arm counts); the emulator plays an arm: give synthetic:// motion "
+                       "or an arm's trace")
 
     stop, old = sigterm_stops()
     try:
@@ -170,6 +207,7 @@ def _record(args: argparse.Namespace) -> int:
         raise CLIError("tracker record: --duration must be positive")
     src = open_source(args.source)
     limit_ns = int(args.duration * 1e9)
+    clock = getattr(src, "clock_info", None)  # how an LSL stream's clock was mapped
     t_first: int | None = None
     ended = "duration"
     try:
@@ -179,7 +217,8 @@ def _record(args: argparse.Namespace) -> int:
                                  software_version=__version__,
                                  extra_meta={"device": getattr(src, "device_info", None) or None,
                                              "timestamp_resolution_ns":
-                                             src.timestamp_resolution_ns})
+                                             src.timestamp_resolution_ns,
+                                             **({"clock": clock} if clock else {})})
     except BaseException:
         src.close()  # a port left open would stay busy
         raise
@@ -193,7 +232,7 @@ def _record(args: argparse.Namespace) -> int:
                 keep = (s.t_ns - t_first) < limit_ns
                 part = s[np.flatnonzero(keep)] if not keep.all() else s
                 if len(part):
-                    left, right, _ = src.rig.eyes_from_counts(part.counts)
+                    left, right = eye_positions(part, src.rig)
                     writer.write(part, left, right)
                 if not keep.all():
                     break
@@ -219,6 +258,11 @@ def _record(args: argparse.Namespace) -> int:
 
 # --------------------------------------------------------------------------- inspect
 def _inspect(args: argparse.Namespace) -> int:
+    if str(args.file).lower().endswith(".xdf"):
+        return _inspect_xdf(args)
+    if args.stream is not None:
+        raise CLIError(f"tracker inspect: --stream is for an XDF recording (*.xdf), not "
+                       f"{args.file}")
     with user_path(args.file):
         trace = read_trace(args.file, allow_truncated=args.allow_truncated)
     s = summarize_trace(trace)
@@ -226,6 +270,72 @@ def _inspect(args: argparse.Namespace) -> int:
         print(json.dumps(s, indent=2))
         return 0
     print(_format_summary(s))
+    return 0
+
+
+def _inspect_xdf(args: argparse.Namespace) -> int:
+    from tracker.xdf import summarize_xdf
+
+    with user_path(args.file):
+        rec = summarize_xdf(args.file, allow_truncated=args.allow_truncated)
+        poses = [r for r in rec["streams"] if r["channel_format"] != "string"
+                 and r["channel_count"] in (6, 7, 16)]
+        trace = None
+        if args.stream is not None or len(poses) == 1:
+            trace = summarize_trace(read_trace(args.file, stream=args.stream,
+                                               allow_truncated=args.allow_truncated))
+    if args.json:
+        print(json.dumps({**rec, "pose_trace": trace}, indent=2))
+        return 0
+    lines = [f"recording {rec['path']}" + ("  (TRUNCATED: cut off inside a chunk)"
+                                            if rec["truncated"] else "")]
+    for r in rec["streams"]:
+        lines.append(f"stream    {r['name']!r}: {r['type'] or 'no type'}, {r['channel_count']} "
+                     f"x {r['channel_format']}, {r['samples']} samples over "
+                     f"{r['duration_s']:.3f} s (nominal {r['nominal_srate']:g} Hz)")
+    ev = rec["events"]
+    t0 = ev[0]["t_ns"] if ev else 0
+    lines.append(f"events    {len(ev)} markers" + (":" if ev else ""))
+    for e in ev[:20]:
+        lines.append(f"  {(e['t_ns'] - t0) / 1e9:10.4f} s  {e['stream']}: {e['marker']}")
+    if len(ev) > 20:
+        lines.append(f"  ... and {len(ev) - 20} more (--json lists them all)")
+    print("\n".join(lines))
+    if trace is not None:
+        print(_format_summary(trace))
+    return 0
+
+
+# --------------------------------------------------------------------------- convert
+def _convert(args: argparse.Namespace) -> int:
+    if not str(args.file).lower().endswith(".xdf"):
+        raise CLIError(f"tracker convert: {args.file} is not an XDF recording (*.xdf)")
+    if not 0 < args.ipd_mm < 100:
+        raise CLIError("tracker convert: --ipd-mm must be in (0, 100)")
+    from tracker.xdf import read_xdf_trace
+
+    # The output policy for one file: never inside participant data, never over a file
+    # without --overwrite, written whole (labio.write_atomic: a failed run leaves nothing).
+    refuse_data_tree(args.out, "tracker convert")
+    with user_path(args.file):
+        tr = read_xdf_trace(args.file, stream=args.stream, ipd_m=args.ipd_mm / 1000,
+                            allow_truncated=args.allow_truncated)
+    out = Path(args.out)
+    if out.exists() and not args.overwrite:
+        raise CLIError(f"{args.out}: exists; give --overwrite to replace it, or another --out")
+    extra = {k: v for k, v in tr.meta.items()
+             if k not in ("rate_hz", "source", "software_version", "created_utc", "rig")}
+    if not out.parent.is_dir():
+        raise CLIError(f"{args.out}: the folder {str(out.parent)!r} does not exist")
+    with tempfile.TemporaryDirectory() as d, user_path(args.out):
+        tmp = Path(d) / out.name
+        with TraceWriter(tmp, rig=tr.rig(), rate_hz=tr.rate_hz, source=tr.meta["source"],
+                         extra_meta=extra, software_version=__version__) as w:
+            w.write(tr.samples, tr.left, tr.right)
+        write_atomic(out, tmp.read_bytes())  # whole: a failed run leaves no half file
+    print(f"converted {len(tr.samples)} samples of stream {tr.meta['xdf']['stream']!r} "
+          f"({tr.meta['xdf']['layout']}) and {len(tr.meta['events'])} markers to {args.out}",
+          file=sys.stderr)
     return 0
 
 

@@ -13,6 +13,16 @@ URLs
 ``replay://PATH``
     A recorded trace (:mod:`tracker.trace`). ``realtime=1`` replays at the original timing
     (``speed`` scales it); the default is as fast as possible.
+``replay://FILE.xdf?stream=NAME``
+    A pose stream of an XDF recording (LabRecorder's), with its marker streams as the
+    trace's events (:mod:`tracker.xdf`).
+``lsl://NAME?type=Mocap&layout=head|matrix|eyes&ipd_mm=63``
+    A Lab Streaming Layer pose stream (:mod:`tracker.sources.lsl`): a head pose (x, y, z,
+    qw, qx, qy, qz), a 4x4 matrix or the two eye positions, laid out as the stream's metadata
+    declares, else as ``layout=``; ``ipd_mm`` (default 63) places the eyes about a head
+    pose; ``units`` (m, cm, mm) for undeclared position channels; ``timeout_s`` (default 2)
+    to appear and of silence; ``reconnect_s``. Its samples carry eye poses
+    (:mod:`tracker.poses`), on the host's monotonic clock.
 ``serial://DEVICE?baud=...&protocol=hci|stream``
     A serial port, e.g. ``serial:///dev/ttyUSB0?baud=2000000&protocol=stream``. Any other
     pyserial URL works too (``loop://``, ``socket://host:port``, ``rfc2217://``, ``spy://``):

@@ -6,6 +6,7 @@ from collections.abc import Callable, Iterator
 from typing import Any
 
 from tracker.arm import Rig
+from tracker.poses import PoseSamples, is_pose_rig
 from tracker.samples import Samples
 
 __all__ = ["Clock", "Source"]
@@ -21,7 +22,9 @@ class Source:
     ----------
     url : str
     rig : tracker.arm.Rig
-        Turns counts into eye positions (``rig.eyes_from_counts``).
+        Turns counts into eye positions (``rig.eyes_from_counts``); a pose source's is a
+        :class:`~tracker.poses.PoseRig` and its samples are :class:`~tracker.poses.PoseSamples`
+        carrying the eyes (:func:`tracker.eye_positions` takes either).
     rate_hz : float
         Nominal sample rate.
     n_joints : int
@@ -38,7 +41,7 @@ class Source:
 
     @property
     def n_joints(self) -> int:
-        return int(self.rig.arm.n_joints)
+        return 0 if is_pose_rig(self.rig) else int(self.rig.arm.n_joints)
 
     def read(self, max_samples: int | None = None, timeout_s: float | None = None) -> Samples:
         """Return the samples available now (possibly none), up to ``max_samples``.
@@ -53,6 +56,8 @@ class Source:
         parts = []
         while not self.exhausted:
             parts.append(self.read(chunk))
+        if is_pose_rig(self.rig):
+            return PoseSamples.concat(parts)
         return Samples.concat(parts, self.n_joints)
 
     def __iter__(self) -> Iterator[Samples]:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 from typing import Any
-from urllib.parse import urlencode, urlsplit
+from urllib.parse import unquote, urlencode, urlsplit
 
 from tracker._errors import SourceURLError
 from tracker.arm import Rig
@@ -45,7 +45,8 @@ def open_source(
     TraceFormatError
         A replayed trace is malformed.
     PortError
-        A serial port is missing or busy.
+        A serial port is missing or busy; an LSL stream did not appear
+        (``tracker.sources.lsl.StreamNotFoundError``).
     """
     scheme, target, params = parse_source_url(url)
     q = UrlParams(url, params)
@@ -53,6 +54,10 @@ def open_source(
         return _open_synthetic(url, target, q, rig, clock, realtime)
     if scheme == "replay":
         return _open_replay(url, target, q, clock, realtime)
+    if scheme == "lsl":
+        from tracker.sources.lsl import open_lsl  # pylsl only where LSL is used
+
+        return open_lsl(url, unquote(target), q, clock)
     return _open_serial(url, scheme, target, q, rig, clock)
 
 
@@ -110,11 +115,15 @@ def _open_replay(
     q.used.add("realtime")
     speed = q.number("speed", 1.0)
     allow_trunc = q.flag("allow_truncated", False)
+    stream = q.choice("stream", None)
+    if stream is not None and not target.lower().endswith(".xdf"):
+        raise SourceURLError(f"parameter stream= in {url!r} is for an XDF recording "
+                             "(replay://FILE.xdf?stream=NAME)")
     q.check_unused()
     if not speed > 0:
         raise SourceURLError(f"parameter speed={speed} in {url!r} must be > 0")
     return ReplaySource(target, realtime=rt, speed=speed, clock=clock,
-                        allow_truncated=allow_trunc, url=url)
+                        allow_truncated=allow_trunc, url=url, stream=stream)
 
 
 def _open_serial(

@@ -8,6 +8,7 @@ import time
 import numpy as np
 
 from tracker._errors import TrackerInputError
+from tracker.poses import PoseSamples
 from tracker.samples import Samples
 from tracker.sources.base import Clock, Source
 from tracker.trace import read_trace
@@ -27,7 +28,10 @@ class ReplaySource(Source):
         Playback speed factor for realtime replay.
     clock : callable, optional
     allow_truncated : bool
-        Accept a trace whose last line was cut off (dropping that line).
+        Accept a trace whose last line was cut off (dropping that line), or an XDF file cut
+        off inside a chunk (dropping the samples after the cut).
+    stream : str, optional
+        For an XDF recording: the pose stream (default: its only one).
     """
 
     def __init__(
@@ -39,10 +43,11 @@ class ReplaySource(Source):
         clock: Clock | None = None,
         allow_truncated: bool = False,
         url: str | None = None,
+        stream: str | None = None,
     ):
         if not speed > 0:
             raise TrackerInputError(f"speed must be > 0, got {speed}")
-        self.trace = read_trace(path, allow_truncated=allow_truncated)
+        self.trace = read_trace(path, allow_truncated=allow_truncated, stream=stream)
         self.rig = self.trace.rig()
         self.timestamp_resolution_ns = int(self.trace.meta.get("timestamp_resolution_ns") or 0)
         self.rate_hz = self.trace.rate_hz
@@ -57,7 +62,8 @@ class ReplaySource(Source):
     def read(self, max_samples: int | None = None, timeout_s: float | None = None) -> Samples:
         s = self.trace.samples
         if self.exhausted:
-            return Samples.empty(self.n_joints)
+            return PoseSamples.empty() if self.trace.is_pose_trace else Samples.empty(
+                self.n_joints)
         end = len(s) if max_samples is None else min(len(s), self._i + max(1, int(max_samples)))
         if self.realtime:
             now = self.clock()

@@ -14,7 +14,7 @@ from tracker._errors import SourceURLError
 
 __all__ = ["PYSERIAL_SCHEMES", "SCHEMES", "SERIAL_PARAMS", "UrlParams", "parse_source_url"]
 
-SCHEMES = ("synthetic", "replay", "serial")
+SCHEMES = ("synthetic", "replay", "serial", "lsl")
 #: pyserial's own URL handlers, accepted as transports for the serial source.
 PYSERIAL_SCHEMES = ("loop", "socket", "rfc2217", "spy", "hwgrep", "alt", "cp2110")
 SERIAL_PARAMS = ("protocol", "baud", "n_joints", "timeout_s", "reconnect_s", "rate_hz",
@@ -52,8 +52,9 @@ def parse_source_url(url: str) -> tuple[str, str, dict[str, str]]:
         if k in params:
             raise SourceURLError(f"parameter {k!r} is given twice in {url!r}")
         params[k] = v
-    if scheme in ("synthetic", "replay", "serial") and not target:
-        raise SourceURLError(f"{url!r} names no {'model' if scheme == 'synthetic' else 'path'}")
+    if scheme in ("synthetic", "replay", "serial", "lsl") and not target:
+        what = {"synthetic": "model", "lsl": "stream"}.get(scheme, "path")
+        raise SourceURLError(f"{url!r} names no {what}")
     return scheme, target, params
 
 
