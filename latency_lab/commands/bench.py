@@ -39,6 +39,8 @@ Benchmarks (:data:`BENCHMARKS`; each module documents its rows)
     4, 8, 16, 32: ``mean_ms`` and ``p95_ms`` motion to photon beyond the tracker's delay,
     ``missed_slices`` (goal <= 2 ms at 240 Hz/16 against >= 8 ms vsync at 60 Hz)
     (:mod:`latency_lab.bench.live_slices`).
+``session.lsl_outlets``
+    What ``--lsl-poses``/``--lsl-markers`` cost (:mod:`latency_lab.bench.lsl_out`).
 ``fuzz.trace``, ``fuzz.trial_log``, ``fuzz.study``, ``fuzz.scene``
     The file readers under atheris for a fixed budget: executions, crashes, seconds
     (:mod:`latency_lab.bench.fuzz`).
@@ -65,6 +67,7 @@ from latency_lab.bench import fuzz as bench_fuzz
 from latency_lab.bench import live_cpu as bench_live_cpu
 from latency_lab.bench import live_gl as bench_live_gl
 from latency_lab.bench import live_slices as bench_live_slices
+from latency_lab.bench import lsl_out as bench_lsl_out
 from latency_lab.bench import mixed_reality as bench_mr
 from latency_lab.bench import protocols as bench_protocols
 from latency_lab.bench import renderer as bench_renderer
@@ -251,6 +254,7 @@ BENCHMARKS: dict[str, Benchmark] = {
     "mixed_reality.skips": _at_most(3, bench_mr.bench_skips),
     "live.gl_kernel": bench_live_gl.bench_gl_kernel,
     "live.frameslices": bench_live_slices.bench_frameslices,
+    "session.lsl_outlets": bench_lsl_out.bench_lsl_outlets,
     # Fuzzing of the file readers, 60 s each (5 s --quick; LATENCY_LAB_FUZZ_SECONDS).
     **{f"fuzz.{t}": bench_fuzz.bench_rows(t) for t in bench_fuzz.HARNESSES},
 }
