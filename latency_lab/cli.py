@@ -94,6 +94,7 @@ DEPENDENCIES: dict[str, str] = {
     **dict.fromkeys(("imageio", "imageio_ffmpeg"), "pip install 'latency-lab[video]'"),
     **dict.fromkeys(("dask", "distributed"), "pip install 'latency-lab[sweep]'"),
     "cv2": "pip install 'latency-lab[webcam]'",
+    **dict.fromkeys(("pylsl", "pyxdf"), "pip install 'latency-lab[lsl]'"),
 }
 
 

@@ -32,10 +32,8 @@ pylsl is imported only here, and only when an outlet is asked for (:func:`requir
 from __future__ import annotations
 
 import collections
-import contextlib
 import json
 import math
-import os
 import threading
 import time
 from collections.abc import Callable
@@ -46,13 +44,14 @@ import numpy as np
 
 from latency_lab._version import __version__
 from latency_lab.errors import CLIError
+from tracker.lsl_support import INSTALL_HINT, LslNotInstalledError, bracket_offset, import_pylsl
 
 __all__ = ["INSTALL", "MARKER_FORMAT", "POSE_CHANNELS", "ClockMap", "MarkerOutlet",
            "PoseOutlet", "SessionOutlets", "close_outlets", "marker_text", "parse_marker",
            "require_pylsl", "stream_ids"]
 
 #: What installs pylsl.
-INSTALL = "pip install 'latency-lab[lsl]'"
+INSTALL = INSTALL_HINT
 #: The marker format's name and version, in the stream's metadata (``desc/format``).
 MARKER_FORMAT = "latency-lab-marker-json/1"
 #: The pose stream's channels, in order: (label, eye, axis, kind).
@@ -64,40 +63,17 @@ POSE_CHUNK_S = 0.02
 #: After the last marker, a connected consumer gets this long to receive what is queued
 #: (liblsl drops what it has not sent when an outlet is destroyed).
 LINGER_S = 0.5
-#: liblsl's configuration where the user has none: fatal errors only on stderr (as
-#: ``tracker``'s LSL sources set it).
-QUIET_CONFIG = "[log]\nlevel = -3\n"
 
 
 def require_pylsl(flag: str) -> Any:
-    """pylsl, imported and configured (liblsl logs only fatal errors, unless ``LSLAPICFG``
-    names a configuration file, ``./lsl_api.cfg`` exists or ``LATENCY_LAB_DEBUG`` is set);
-    a :class:`CLIError` (exit 2) naming ``flag`` and
-    :data:`INSTALL` where it is not installed."""
+    """pylsl, imported and made quiet by :func:`tracker.lsl_support.import_pylsl` (liblsl
+    logs only fatal errors, unless ``LSLAPICFG`` names a configuration file,
+    ``./lsl_api.cfg`` exists or ``LATENCY_LAB_DEBUG`` is set); a :class:`CLIError` (exit 2)
+    naming ``flag`` and :data:`INSTALL` where it is not installed or has no liblsl."""
     try:
-        import pylsl
-    except ImportError:
-        raise CLIError(f"session {flag}: pylsl is not installed; {INSTALL}") from None
-    except (OSError, RuntimeError) as e:  # pylsl without a loadable liblsl
-        raise CLIError(f"session {flag}: pylsl cannot load liblsl ({e}); {INSTALL}") from None
-    _configure(pylsl)
-    return pylsl
-
-
-_configured = False
-
-
-def _configure(pylsl: Any) -> None:
-    """Before liblsl's first use: its INFO lines off (they would fill the session's terminal).
-    Once a process has used liblsl its configuration is fixed, so this is done once."""
-    global _configured
-    if _configured:
-        return
-    _configured = True
-    if not (os.environ.get("LSLAPICFG") or os.environ.get("LATENCY_LAB_DEBUG")
-            or os.path.exists("lsl_api.cfg")):
-        with contextlib.suppress(RuntimeError, AttributeError):  # an old liblsl: no such call
-            pylsl.set_config_content(QUIET_CONFIG)
+        return import_pylsl()
+    except LslNotInstalledError as e:
+        raise CLIError(f"session {flag}: {e}") from None
 
 
 def stream_ids(prefix: str, participant: str, session: int) -> dict[str, dict[str, str]]:
@@ -124,21 +100,14 @@ class ClockMap:
     def measure(cls, local_clock: Callable[[], float],
                 monotonic_ns: Callable[[], int] = time.monotonic_ns,
                 tries: int = 9) -> ClockMap:
-        """The offset from the narrowest of ``tries`` brackets ``monotonic, local_clock,
-        monotonic`` (the local clock read at the bracket's middle). Where the bracket holds
-        an offset of 0 (``|offset| <= width / 2``: the two are one clock, as on Linux, where
-        both are ``CLOCK_MONOTONIC``), the offset is 0 and the mapping exact;
-        ``measured_s`` keeps the figure measured."""
-        best: tuple[int, float] | None = None
-        for _ in range(tries):
-            a = monotonic_ns()
-            lc = local_clock()
-            b = monotonic_ns()
-            off = lc - (a + b) / 2e9
-            if best is None or b - a < best[0]:
-                best = (b - a, off)
-        assert best is not None
-        width, off = best[0] / 1e9, best[1]
+        """The offset from ``tries`` brackets ``monotonic, local_clock, monotonic``
+        (:func:`tracker.lsl_support.bracket_offset`: the local clock read at the bracket's
+        middle, the median of the narrowest). Where the narrowest bracket holds an offset of
+        0 (``|offset| <= width / 2``: the two are one clock, as on Linux, where both are
+        ``CLOCK_MONOTONIC``), the offset is 0 and the mapping exact; ``measured_s`` keeps
+        the figure measured."""
+        off, width_ns, _ = bracket_offset(local_clock, monotonic_ns, tries)
+        width = width_ns / 1e9
         return cls(0.0 if abs(off) <= width / 2 else off, width, off)
 
     def lsl_time(self, t_ns: int) -> float:

@@ -45,7 +45,7 @@ from renderer_sim import (
     synthetic_lightfield,
 )
 from renderer_sim.timing import VideoMode
-from tracker import DelayLine, Rig, Samples, TraceWriter, open_source
+from tracker import DelayLine, Rig, Samples, TraceWriter, eye_positions, open_source
 
 __all__ = ["BUILTIN_GEOMETRY", "EyeTrack", "SimulatedDisplay", "builtin_lightfield",
            "default_lightfield", "default_renderer", "drawn", "frame_strip", "geometry_info",
@@ -91,7 +91,7 @@ class EyeTrack:
             samples = samples[samples.t_ns - samples.t_ns[0] <= round(duration_s * 1e9)]
         if len(samples) < 2:
             raise ValueError(f"{url}: the tracker source gave fewer than 2 samples")
-        left, right, _ = rig.eyes_from_counts(samples.counts)
+        left, right = eye_positions(samples, rig)  # a pose source carries its eyes
         return cls(np.asarray(samples.t_ns, np.int64), left, right, samples, rig, rate, url)
 
     def __len__(self) -> int:

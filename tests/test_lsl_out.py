@@ -416,7 +416,8 @@ def test_without_pylsl_the_flags_fail_in_one_line_before_the_tracker_opens(tmp_p
                            capture_output=True, text=True, timeout=60, env=env)
         assert p.returncode == 2, p.stderr
         assert error_lines(p.stderr) == [
-            f"latency-lab: error: session {flag}: pylsl is not installed; {INSTALL}"]
+            f"latency-lab: error: session {flag}: the Lab Streaming Layer (pylsl) is not "
+            f"installed or has no liblsl (no pylsl here): {INSTALL}"]
         assert not (tmp_path / "data").exists()  # nothing written
 
 

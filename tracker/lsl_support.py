@@ -6,8 +6,10 @@ one line: liblsl would print INFO lines at start-up and an ERR line whenever a s
 off, which the sources report themselves. A user's own liblsl configuration
 (``LSLAPICFG``, ``lsl_api.cfg``) or ``LATENCY_LAB_DEBUG`` leaves liblsl's logging as it is.
 
-:func:`local_clock_offset` measures the offset from ``pylsl.local_clock()`` to the host's
-monotonic clock, in integer nanoseconds.
+:func:`bracket_offset` measures how far a clock (``pylsl.local_clock()``) is from the host's
+monotonic clock, from reads bracketed by two monotonic reads; :func:`local_clock_offset` is
+that for liblsl's clock, in integer nanoseconds. The pose sources (``lsl://``) and the
+session's outlets (``latency_lab.lsl_out``) both measure with it.
 """
 
 from __future__ import annotations
@@ -15,13 +17,15 @@ from __future__ import annotations
 import contextlib
 import os
 import time
+from collections.abc import Callable
 from types import ModuleType
 
 import numpy as np
 
 from tracker._errors import TrackerError
 
-__all__ = ["INSTALL_HINT", "LslNotInstalledError", "import_pylsl", "local_clock_offset"]
+__all__ = ["INSTALL_HINT", "LslNotInstalledError", "bracket_offset", "import_pylsl",
+           "local_clock_offset"]
 
 INSTALL_HINT = "pip install 'latency-lab[lsl]'"
 _QUIET = "[log]\nlevel = -3\n"
@@ -59,22 +63,31 @@ def import_pyxdf() -> ModuleType:
     return pyxdf
 
 
-def local_clock_offset(n: int = 64) -> tuple[int, int]:
-    """``(offset_ns, jitter_ns)``: ``time.monotonic_ns() - pylsl.local_clock()`` in ns.
+def bracket_offset(clock_s: Callable[[], float],
+                   monotonic_ns: Callable[[], int] = time.monotonic_ns, n: int = 64
+                   ) -> tuple[float, int, int]:
+    """``(offset_s, width_ns, jitter_ns)``: ``clock_s() - monotonic`` in seconds.
 
-    Each of ``n`` readings brackets ``local_clock()`` between two ``monotonic_ns()`` calls;
-    the offset is the median over the quarter with the narrowest brackets (the readings a
-    preemption did not stretch), the jitter the standard deviation of all ``n``.
+    Each of ``n`` readings brackets ``clock_s()`` between two ``monotonic_ns()`` calls and
+    takes it as read at the bracket's middle; the offset is the median over the quarter with
+    the narrowest brackets (the readings a preemption did not stretch), ``width_ns`` the
+    narrowest bracket (how well one reading can place the clock), ``jitter_ns`` the standard
+    deviation of all ``n`` readings.
     """
-    pylsl = import_pylsl()
-    lc = pylsl.local_clock
-    offs = np.empty(n, dtype=np.int64)
+    offs = np.empty(n, dtype=np.float64)
     width = np.empty(n, dtype=np.int64)
     for i in range(n):
-        a = time.monotonic_ns()
-        t = lc()
-        b = time.monotonic_ns()
-        offs[i] = (a + b) // 2 - round(t * 1e9)
+        a = monotonic_ns()
+        t = clock_s()
+        b = monotonic_ns()
+        offs[i] = t - (a + b) / 2e9
         width[i] = b - a
     best = offs[np.argsort(width, kind="stable")[: max(1, n // 4)]]
-    return int(np.median(best)), round(float(np.std(offs)))
+    return float(np.median(best)), int(width.min()), round(float(np.std(offs)) * 1e9)
+
+
+def local_clock_offset(n: int = 64) -> tuple[int, int]:
+    """``(offset_ns, jitter_ns)``: ``time.monotonic_ns() - pylsl.local_clock()`` in ns
+    (:func:`bracket_offset`)."""
+    off_s, _, jitter = bracket_offset(import_pylsl().local_clock, n=n)
+    return -round(off_s * 1e9), jitter

@@ -39,6 +39,9 @@ Benchmarks (:data:`BENCHMARKS`; each module documents its rows)
     4, 8, 16, 32: ``mean_ms`` and ``p95_ms`` motion to photon beyond the tracker's delay,
     ``missed_slices`` (goal <= 2 ms at 240 Hz/16 against >= 8 ms vsync at 60 Hz)
     (:mod:`latency_lab.bench.live_slices`).
+``tracker.lsl``
+    ``lsl://`` push-to-pose-buffer delay (p50, p99 at 1 and 5 kHz) and clock-mapping error
+    (:mod:`latency_lab.bench.lsl_in`).
 ``session.lsl_outlets``
     What ``--lsl-poses``/``--lsl-markers`` cost (:mod:`latency_lab.bench.lsl_out`).
 ``fuzz.trace``, ``fuzz.trial_log``, ``fuzz.study``, ``fuzz.scene``
@@ -67,6 +70,7 @@ from latency_lab.bench import fuzz as bench_fuzz
 from latency_lab.bench import live_cpu as bench_live_cpu
 from latency_lab.bench import live_gl as bench_live_gl
 from latency_lab.bench import live_slices as bench_live_slices
+from latency_lab.bench import lsl_in as bench_lsl_in
 from latency_lab.bench import lsl_out as bench_lsl_out
 from latency_lab.bench import mixed_reality as bench_mr
 from latency_lab.bench import protocols as bench_protocols
@@ -247,6 +251,7 @@ BENCHMARKS: dict[str, Benchmark] = {
     "tracker.hci_parse": bench_tracker.bench_hci_parse,
     "tracker.pty_stream": bench_tracker.bench_pty_stream,
     "tracker.pty_idle": bench_tracker.bench_pty_idle,
+    "tracker.lsl": bench_lsl_in.bench_lsl,
     "live.cpu_loaded": bench_live_cpu.bench_cpu_loaded,
     "mixed_reality.tessellation": _at_most(3, bench_mr.bench_tessellation),
     "mixed_reality.features": _at_most(3, bench_mr.bench_features),
