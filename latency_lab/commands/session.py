@@ -134,10 +134,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--lsl-poses", action="store_true",
                    help="send the true and the delayed eye positions as an LSL stream at the "
                         "tracker's rate")
-    p.add_argument("--lsl-name", default="latency-lab", metavar="PREFIX",
+    p.add_argument("--lsl-name", default=None, metavar="PREFIX",
                    help="the LSL streams are named PREFIX-markers and PREFIX-poses (default "
                         "latency-lab)")
-    p.add_argument("--lsl-wait", type=float, default=0.0, metavar="SECONDS",
+    p.add_argument("--lsl-wait", type=float, default=None, metavar="SECONDS",
                    help="before the first trial, wait up to this long for a recorder "
                         "(LabRecorder) to connect to every LSL outlet (default 0: do not wait)")
     p.set_defaults(func=_cmd)
@@ -207,6 +207,13 @@ def _check_early(args: argparse.Namespace) -> None:
     if os.path.exists(args.data) and not os.path.isdir(args.data):
         raise CLIError(f"session --data {args.data}: not a folder; name the data folder")
     args.pylsl = None
+    given = [f for f, v in (("--lsl-name", args.lsl_name), ("--lsl-wait", args.lsl_wait))
+             if v is not None]
+    if given and not (args.lsl_markers or args.lsl_poses):
+        raise CLIError(f"session {given[0]} names an LSL outlet, but none is open: add "
+                       "--lsl-markers and/or --lsl-poses")
+    args.lsl_name = "latency-lab" if args.lsl_name is None else args.lsl_name
+    args.lsl_wait = 0.0 if args.lsl_wait is None else args.lsl_wait
     if not (args.lsl_name and all(ch.isascii() and (ch.isalnum() or ch in "-_.")
                                   for ch in args.lsl_name)):
         raise CLIError(f"session --lsl-name {args.lsl_name!r}: use ASCII letters, digits, "
