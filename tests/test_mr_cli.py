@@ -41,14 +41,21 @@ def test_render_with_the_reference(tmp_path, capsys):
     out = tmp_path / "ref"
     assert main(["render", "museum-case", "--out", str(out), "--modules", "3,12",
                  "--reference"]) == 0
-    assert "references (PSNR" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "references (PSNR" in printed and "edge error" in printed
     man = json.loads((out / "manifest.json").read_text())
     psnrs = man["extra"]["psnr_db_vs_reference"]
     assert len(psnrs) == 2 and min(psnrs) >= 35
+    edges = man["extra"]["edge_error_px_vs_reference"]
+    assert len(edges) == 2 and all(0 <= e < 20 for e in edges)
     from renderer_sim.mixed_reality.colour import psnr
 
     got = psnr(read_png(out / "module_012.png"), read_png(out / "reference_012.png"))
     assert got == pytest.approx(psnrs[1])
+    from renderer_sim.mixed_reality.imagemetrics import edge_error_px
+
+    got = edge_error_px(read_png(out / "module_003.png"), read_png(out / "reference_003.png"))
+    assert got == pytest.approx(edges[0])
     one_line_error(capsys, 2, ["render", "plain", "--out", str(tmp_path / "x"), "--reference",
                                 "--calibration", "synthetic"], "leave out --calibration")
 
@@ -170,7 +177,8 @@ def test_bench_tessellation_rows(capsys):
     rows = [json.loads(ln) for ln in capsys.readouterr().out.strip().splitlines()]
     assert {r["scene"] for r in rows} == {"museum-case", "still-life", "plain"}
     for r in rows:
-        assert {"tessellation", "psnr_db", "seconds", "geometric_error_px"} <= set(r)
+        assert {"tessellation", "psnr_db", "seconds", "geometric_error_px", "edge_error_px",
+                "probe_psnr_db", "probe_edge_error_px"} <= set(r)
     defaults = [r for r in rows if r.get("default")]
     assert len(defaults) == 3 and all(r["psnr_db"] >= 35 for r in defaults)
     for scene in ("museum-case", "still-life", "plain"):
@@ -180,6 +188,12 @@ def test_bench_tessellation_rows(capsys):
                    key=lambda r: r["tessellation"])
         assert best["geometric_error_px"] < none["geometric_error_px"] / 10
         assert best["psnr_db"] > none["psnr_db"]
+        if scene != "museum-case":  # there, shadow-map edges on the walls dominate (~10 px)
+            assert best["probe_edge_error_px"] < none["probe_edge_error_px"]
+    plain = next(r for r in rows if r["scene"] == "plain" and r["tessellation"] is None)
+    assert plain["psnr_db"] > 40 and plain["probe_edge_error_px"] >= 5  # PSNR misses it
+    plain = next(r for r in rows if r["scene"] == "plain" and r["default"])
+    assert plain["probe_edge_error_px"] <= 1.5
 
 
 @pytest.mark.slow
@@ -188,5 +202,6 @@ def test_bench_large_rows(capsys):
                  "--json"]) == 0
     (row,) = [json.loads(ln) for ln in capsys.readouterr().out.strip().splitlines()]
     assert row["modules"] == 20 and row["psnr_db"] >= 35 and row["display_fps"] > 0
+    assert 0 <= row["edge_error_px"] <= 3
     assert row["module_pixels_per_s"] == pytest.approx(20 * 640 * 400 / row["seconds"])
     assert row["renderer"]

@@ -335,3 +335,25 @@ def test_a_marked_corner_of_a_video_file_reflects_the_same_way(gl, tmp_path):
     with VideoCamera(path) as cam, Renderer(_mirror_scene(tmp_path), D, ctx=gl,
                                             camera=cam) as r:
         assert _check_mark(r.render_module(3), 3) > 200
+
+
+# -- the reference, on the same analytic cases --------------------------------------------
+
+
+def test_the_reference_follows_the_same_conventions(tmp_path):
+    from renderer_sim.mixed_reality.reference import ReferenceTracer
+
+    (tmp_path / "tilt.png").write_bytes(encode_png(
+        np.rint(_tilt_picture() * 255).astype(np.uint8)))
+    ref = ReferenceTracer(_quad_scene(tmp_path, "tilt.png"), D)
+    top, bottom = _halves(ref.module_image(D, MODULE))
+    assert top > 150 and bottom < 30
+    faces = np.full((6, N, N, 3), 0.05, np.float32)
+    faces[2] = 4.0  # +Y
+    np.save(tmp_path / "probe.npy", faces)
+    ref = ReferenceTracer(_mirror_sphere_scene(tmp_path / "probe.npy"), D)
+    with np.errstate(invalid="ignore"):
+        on, off = _major(_reflected(MODULE), 1, 1)
+    _check_bright(ref.module_image(D, MODULE), on, off)
+    ref = ReferenceTracer(_mirror_scene(tmp_path), D, camera=_Still(_marked_frame()))
+    assert _check_mark(ref.module_image(D, 3), 3) > 200

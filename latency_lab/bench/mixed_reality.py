@@ -10,8 +10,14 @@ All on the ``small`` preset, headless through EGL (llvmpipe on the CPU machines)
     through the untessellated scene) and ``geometric_error_px``, the largest distance between
     where the linear rasteriser puts a point of an edge and where the exact HPO projection
     puts it (:func:`~renderer_sim.mixed_reality.projection.edge_error_px`, over every edge
-    of the tessellated meshes). The scene's default level has ``"default": true``; the goal
-    is at least 35 dB there.
+    of the tessellated meshes). ``edge_error_px`` is the edge position error of the images
+    against the reference (:func:`~renderer_sim.mixed_reality.imagemetrics.edge_error_px`,
+    the 99th percentile of the distances between their edge maps), and
+    ``probe_edge_error_px`` / ``probe_psnr_db`` the same for the scene's geometry probe
+    (:func:`~renderer_sim.mixed_reality.imagemetrics.geometry_probe`: a checker normal map
+    on every surface, so that flat areas have edges too; this is what catches ``plain``
+    untessellated, which PSNR scores 43 dB). The scene's default level has
+    ``"default": true``; the goal is at least 35 dB there.
 ``mixed_reality.features``
     Module-pixels shaded per second for each scene's feature set (which shader variants it
     compiles), rendering every module.
@@ -19,8 +25,8 @@ All on the ``small`` preset, headless through EGL (llvmpipe on the CPU machines)
     The ``large`` preset (200 modules of 640 x 400, 51.2 Mpixel): seconds for every module of
     each built-in scene (one frame of the whole display; 20 modules with ``--quick``), frames
     per second and module-pixels per second, on the ``renderer`` it reports (llvmpipe on the
-    CPU machines; the goal on one GPU is 30 fps), and the PSNR of three modules against the
-    reference.
+    CPU machines; the goal on one GPU is 30 fps), and the PSNR and ``edge_error_px`` of
+    three modules against the reference.
 ``mixed_reality.skips``
     What each skip saves (:data:`~renderer_sim.mixed_reality.raster.SKIPS`): every module of
     each scene rendered with no skips, with each skip alone and with all of them, with the
@@ -33,6 +39,7 @@ from __future__ import annotations
 
 import math
 import statistics
+import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import replace
@@ -51,6 +58,8 @@ from renderer_sim.mixed_reality import (
 )
 from renderer_sim.mixed_reality.colour import psnr
 from renderer_sim.mixed_reality.gl import GLUnavailable, create_context
+from renderer_sim.mixed_reality.imagemetrics import edge_error_px as image_edge_error_px
+from renderer_sim.mixed_reality.imagemetrics import geometry_probe
 from renderer_sim.mixed_reality.projection import edge_error_px
 from renderer_sim.mixed_reality.raster import SKIPS
 from renderer_sim.mixed_reality.scene import BUILTIN_SCENES, parse_scene
@@ -128,16 +137,31 @@ def _tessellation(ctx: moderngl.Context, *, quick: bool, repeat: int) -> list[Ro
             ref_s = (time.perf_counter() - t0) / len(modules)
         finally:
             ref.close()
+        with tempfile.TemporaryDirectory() as tmp:
+            probe = geometry_probe(scene, tmp)
+            pref = ReferenceTracer(probe, display)
+            try:
+                probe_refs = np.stack([pref.module_image(display, k) for k in modules])
+            finally:
+                pref.close()
+            probe_imgs = {}
+            for level in sorted(set(levels) | {pref.scene.tessellation_m}, reverse=True):
+                with Renderer(probe, display, ctx=ctx, tessellation_m=level) as r:
+                    probe_imgs[level] = r.render(modules=modules)
         default = ref.scene.tessellation_m  # the scene as fitted to the display
         for level in sorted(set(levels) | {default}, reverse=True):
             with Renderer(scene, display, ctx=ctx, tessellation_m=level) as r:
                 sec, imgs = _time_modules(r, modules, max(1, repeat))
+                pimgs = probe_imgs[level]
                 rows.append({
                     "scene": name,
                     "tessellation": None if math.isinf(level) else level,
                     "default": bool(level == default),
                     "triangles": r.stats.triangles, "seconds": sec,
                     "psnr_db": psnr(imgs, refs),
+                    "edge_error_px": image_edge_error_px(imgs, refs),
+                    "probe_psnr_db": psnr(pimgs, probe_refs),
+                    "probe_edge_error_px": image_edge_error_px(pimgs, probe_refs),
                     "geometric_error_px": _geometric_error(r, modules),
                     "reference_seconds": ref_s, "modules": modules,
                     "features": _features(r)})
@@ -196,7 +220,8 @@ def _large(ctx: moderngl.Context, *, quick: bool, repeat: int) -> list[Row]:
                 "scene": name, "modules": n, "seconds": sec,
                 "display_fps": n / display.n_modules / sec,
                 "module_pixels_per_s": n * display.module_w * display.module_h / sec,
-                "psnr_db": psnr(imgs, refs), "tessellation": r.tessellation_m,
+                "psnr_db": psnr(imgs, refs), "edge_error_px": image_edge_error_px(imgs, refs),
+                "tessellation": r.tessellation_m,
                 "default": True, "scene_scale": r.scale,
                 "renderer": ctx.info.get("GL_RENDERER", "?")})
     return rows

@@ -28,6 +28,7 @@ from renderer_sim.mixed_reality.calibration import Calibration
 from renderer_sim.mixed_reality.camera import open_camera
 from renderer_sim.mixed_reality.colour import psnr
 from renderer_sim.mixed_reality.hpo import HPODisplay
+from renderer_sim.mixed_reality.imagemetrics import edge_error_px
 from renderer_sim.mixed_reality.limits import (
     MAX_TRIANGLES,
     ResourceLimitError,
@@ -86,7 +87,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="with --lightfield: also write a Looking Glass quilt, e.g. 8x6")
     p.add_argument("--reference", action="store_true",
                    help="also ray-trace the rendered modules along the exact LUT rays "
-                        "(reference_NNN.png) and report the renderer's PSNR against them")
+                        "(reference_NNN.png) and report the renderer's PSNR and edge error "
+                        "against them")
     p.add_argument("--no-skip", action="store_true",
                    help="turn off the renderer's skips (for comparison; same images, slower)")
     p.add_argument("--max-memory-gb", type=float, default=DEFAULT_MAX_MEMORY_GB, metavar="GB",
@@ -261,7 +263,7 @@ def _render(args: argparse.Namespace) -> int:
                                      max_bytes=max_bytes), geom)
             stats = r.stats.as_dict()
             scale = r.scale
-        psnrs = None
+        psnrs = edges = None
         if args.reference:
             tracer = ReferenceTracer(scene, display, camera=camera)
             try:
@@ -269,6 +271,7 @@ def _render(args: argparse.Namespace) -> int:
             finally:
                 tracer.close()
             psnrs = [psnr(a, b) for a, b in zip(images, refs, strict=True)]
+            edges = [edge_error_px(a, b) for a, b in zip(images, refs, strict=True)]
     finally:
         if camera is not None:
             camera.close()
@@ -276,7 +279,7 @@ def _render(args: argparse.Namespace) -> int:
              "features": scene.features(),
              "tessellation_m": args.tessellation, "camera_time_s": args.time,
              "calibration": args.calibration, "stats": stats,
-             "psnr_db_vs_reference": psnrs}
+             "psnr_db_vs_reference": psnrs, "edge_error_px_vs_reference": edges}
     with user_path(args.out), folder.writing() as tmp:  # every file goes under --out
         write_module_images(tmp, list(images), display=display, extra=extra,
                             modules=modules)
@@ -301,7 +304,8 @@ def _render(args: argparse.Namespace) -> int:
                 write_atomic(tmp / f"reference_{k:0{max(3, width)}d}.png",
                              encode_png(img))
             written.append(f"references (PSNR {min(psnrs):.1f} dB at worst, median "
-                           f"{float(np.median(psnrs)):.1f} dB)")
+                           f"{float(np.median(psnrs)):.1f} dB; edge error "
+                           f"{max(edges or [0.0]):.1f} px at worst)")
     print(f"render: {scene.name} on the {display.name} display: {', '.join(written)} "
           f"({stats['modules_skipped']} modules saw nothing) in {seconds:.2f} s -> {args.out}")
     return 0

@@ -1,36 +1,46 @@
-r"""The reference the rasteriser is measured against: ray tracing along the exact LUT rays.
+r"""The reference the rasteriser is measured against: ray tracing along the exact LUT rays,
+shaded by an independent implementation.
 
 Every module pixel's ray (:meth:`HPODisplay.ray_lut`) is intersected with the scene's
 triangles as authored, before any tessellation (Möller–Trumbore in float64, compiled with
-numba, objects culled by their bounding boxes), and shaded with the arithmetic of the
-rasteriser's fragment shader (:mod:`~renderer_sim.mixed_reality.raster`): barycentric
-normals, texture coordinates and tangents; Blinn-Phong for each light with the eye at the
-ray's origin; tangent-space normal maps; Schlick reflections of the same environment (the
-probe's cube map sampled as GL does, the camera image warped by the same mapping). Shadows
-are exact: a shadow ray to each shadow-casting light, where the rasteriser uses 3 x 3 PCF
-on 512 x 512 maps, so shadow edges are where the two differ most apart from the linear
-HPO approximation itself.
+numba, objects culled by their bounding boxes). Shading follows the paper's equations, written
+here and not taken from the shader: barycentric normals and texture coordinates; Blinn-Phong
+for each light with the eye at the ray's origin (spot cones with a smoothstep between the
+cone angles, :math:`1/d^2` for spot and point lights); tangent-space normal maps in the frame
+:math:`(\partial P/\partial u, \partial P/\partial v, n)` of each triangle; Schlick
+reflections of the environment (the probe and the camera). Every texture, probe and camera
+frame is decoded, oriented and sampled by
+:mod:`~renderer_sim.mixed_reality.reference_inputs`, from the file formats' and GL's
+specifications; the output encoding is IEC 61966-2-1 sRGB from there too. What the
+reference shares with the rasteriser is the scene description (:class:`MRScene`, fitted to
+the display as the rasteriser fits it, the built-in probes' radiance, the camera feed's
+frames) and the display's ray table. Shadows are exact: a shadow ray to each
+shadow-casting light, where the rasteriser uses 3 x 3 PCF on 512 x 512 maps, so shadow edges
+are where the two differ most apart from the linear HPO approximation itself.
 """
 
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 from numba import njit, prange
 
-from renderer_sim.mixed_reality._sampling import bilinear
-from renderer_sim.mixed_reality.camera import (
-    CameraFeed,
-    camera_uv,
-    open_camera,
-    sample_image_bilinear,
-)
-from renderer_sim.mixed_reality.colour import reinhard, srgb_decode, to_srgb8
-from renderer_sim.mixed_reality.environment import get_probe, sample_cube
+from renderer_sim.mixed_reality.camera import CameraFeed, open_camera
+from renderer_sim.mixed_reality.environment import PROBES, probe_radiance
 from renderer_sim.mixed_reality.hpo import HPODisplay
 from renderer_sim.mixed_reality.raytrace import module_rays
-from renderer_sim.mixed_reality.scene import MRScene, normal_map_image
+from renderer_sim.mixed_reality.reference_inputs import (
+    CubeMap,
+    EquirectProbe,
+    builtin_normal,
+    camera_lookup,
+    linear_to_srgb8,
+    read_picture,
+    sample_picture,
+)
+from renderer_sim.mixed_reality.scene import NORMAL_MAPS, MRScene
 
 __all__ = ["ReferenceTracer", "intersect"]
 
@@ -125,15 +135,35 @@ def intersect(origins: np.ndarray, dirs: np.ndarray, triangles: np.ndarray,
                       np.array([True]), False)
 
 
-def _bilinear_repeat(img: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """GL LINEAR + REPEAT sampling of an (H, W, C) uint8 image: values / 255."""
-    h, w = img.shape[:2]
-    im = img.astype(np.float64) / 255.0
-    return bilinear(lambda r, c: im[r, c], u * w - 0.5, v * h - 0.5, w, h, repeat=True)
+#: The face size the rasteriser bakes the built-in probes at (``get_probe``'s default).
+PROBE_SIZE = 64
+
+
+def _probe(spec: str):
+    """The environment as a function of direction: a built-in probe baked into a cube map
+    at this module's own texel directions, a ``.npy`` cube map, or a panorama."""
+    if spec in PROBES:
+        dirs = CubeMap.texel_directions(PROBE_SIZE)
+        # float32 texels, as GL holds them
+        return CubeMap(probe_radiance(spec, dirs).astype(np.float32))
+    if spec.lower().endswith(".npy"):
+        return CubeMap(np.load(spec, allow_pickle=False).astype(np.float32))
+    return EquirectProbe(spec)
+
+
+def _triangle_frames(tri: np.ndarray, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per triangle, dP/du and dP/dv: the edges e1, e2 are d1.u dP/du + d1.v dP/dv, ...
+    (zero where the uvs are degenerate)."""
+    e1, e2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+    d1, d2 = uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]
+    det = d1[:, 0] * d2[:, 1] - d2[:, 0] * d1[:, 1]
+    ok = np.abs(det) > 1e-300
+    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)[:, None]
+    return (e1 * d2[:, 1:2] - e2 * d1[:, 1:2]) * inv, (e2 * d1[:, 0:1] - e1 * d2[:, 0:1]) * inv
 
 
 class ReferenceTracer:
-    """Ray-traces a scene with the rasteriser's shading (see the module notes).
+    """Ray-traces a scene with its own, independent shading (see the module notes).
 
     Parameters
     ----------
@@ -146,7 +176,7 @@ class ReferenceTracer:
 
     def __init__(self, scene: MRScene, display: HPODisplay, *, camera: CameraFeed | None = None):
         self.scene = sc = scene.fitted(display)
-        tris, normals, uvs, tangents, obj_of = [], [], [], [], []
+        tris, normals, uvs, obj_of = [], [], [], []
         starts, ends, los, his = [], [], [], []
         n = 0
         for k, obj in enumerate(sc.objects):
@@ -154,7 +184,6 @@ class ReferenceTracer:
             tris.append(m.triangles())
             normals.append(m.normals[m.faces])
             uvs.append(m.uvs[m.faces])
-            tangents.append(m.tangents()[m.faces])
             obj_of.append(np.full(m.n_faces, k))
             starts.append(n)
             n += m.n_faces
@@ -170,7 +199,7 @@ class ReferenceTracer:
         self.fn = np.cross(self.e1, self.e2)
         self.tri_n = np.concatenate(normals)
         self.tri_uv = np.concatenate(uvs)
-        self.tri_t = np.concatenate(tangents)
+        self.dpdu, self.dpdv = _triangle_frames(self.tri, self.tri_uv)
         self.obj_of = np.concatenate(obj_of)
         self.starts = np.asarray(starts, dtype=np.int64)
         self.ends = np.asarray(ends, dtype=np.int64)
@@ -178,10 +207,10 @@ class ReferenceTracer:
         self.obj_hi = np.asarray(his)
         self.all_on = np.ones(len(sc.objects), dtype=bool)
         self.casters = np.array([o.cast_shadows for o in sc.objects])
-        self.env: np.ndarray | None = None
+        self.env = None
         probe = sc.environment.probe  # has_probe: not None
         if probe is not None and (sc.reflective or sc.has_skybox):
-            self.env = get_probe(probe).astype(np.float32)
+            self.env = _probe(probe)
         self.feed: CameraFeed | None = None
         self._own_feed = False
         source = sc.camera.source  # uses_camera: not None
@@ -190,10 +219,13 @@ class ReferenceTracer:
                 camera = open_camera(source)
                 self._own_feed = True
             self.feed = camera
-        # pictures (row 0 at the top), indexed here at [v, u]: v = 0 is the bottom row
-        self.normal_maps = {o.material.normal_map: normal_map_image(o.material.normal_map,
-                                                                    sc.base_dir)[::-1]
-                            for o in sc.objects if o.material.normal_map}
+        # file normal maps as pictures (row 0 at the top), decoded here; built-ins analytic
+        self.normal_maps: dict[str, np.ndarray] = {}
+        for o in sc.objects:
+            nm = o.material.normal_map
+            if nm and nm not in NORMAL_MAPS and nm not in self.normal_maps:
+                self.normal_maps[nm] = read_picture(
+                    nm if os.path.isabs(nm) else os.path.join(sc.base_dir, nm))
 
     def close(self) -> None:
         if self._own_feed and self.feed is not None:
@@ -207,15 +239,13 @@ class ReferenceTracer:
     def _environment(self, r: np.ndarray, cam_img: np.ndarray | None) -> np.ndarray:
         sc = self.scene
         if self.env is not None:
-            e = sample_cube(self.env, r) * sc.environment.intensity
+            e = self.env(r) * sc.environment.intensity
         else:
             e = np.broadcast_to(np.asarray(sc.background, dtype=np.float64), r.shape).copy()
         if cam_img is not None:
-            h, w = cam_img.shape[:2]
-            u, v, wt = camera_uv(r, sc.camera.fov_deg, w / h)
-            cam = srgb_decode(sample_image_bilinear(cam_img, u, v)) * sc.camera.gain
+            cam, wt = camera_lookup(cam_img, r, sc.camera.fov_deg)
             a = (wt * sc.camera.mix)[:, None]
-            e = e * (1 - a) + cam * a
+            e = e * (1 - a) + cam * sc.camera.gain * a
         return e
 
     def shade(self, origins: np.ndarray, dirs: np.ndarray, t_s: float = 0.0) -> np.ndarray:
@@ -227,7 +257,7 @@ class ReferenceTracer:
         hit = tri >= 0
         out = np.empty((o.shape[0], 3))
         if sc.has_skybox and self.env is not None:  # a skybox: the probe is loaded
-            out[~hit] = sample_cube(self.env, d[~hit]) * sc.environment.intensity
+            out[~hit] = self.env(d[~hit]) * sc.environment.intensity
         else:
             out[~hit] = np.asarray(sc.background, dtype=np.float64)
         if not hit.any():
@@ -241,7 +271,6 @@ class ReferenceTracer:
         n[back] *= -1
         ng = n.copy()
         uv = (self.tri_uv[j] * w).sum(axis=1)
-        tan = (self.tri_t[j] * w).sum(axis=1)
         eye = o[hit]
         v = eye - p
         v /= np.linalg.norm(v, axis=1, keepdims=True)
@@ -255,12 +284,25 @@ class ReferenceTracer:
             if not m.normal_map:
                 continue
             sel = objs == k
-            nn, tt = n[sel], tan[sel, :3]
-            tt = tt - nn * np.einsum("ij,ij->i", nn, tt)[:, None]
-            tt /= np.maximum(np.linalg.norm(tt, axis=1, keepdims=True), 1e-12)
-            bb = np.cross(nn, tt) * np.where(tan[sel, 3:4] < 0, -1.0, 1.0)
-            tn = _bilinear_repeat(self.normal_maps[m.normal_map], uv[sel, 0] * m.uv_scale,
-                                  uv[sel, 1] * m.uv_scale) * 2.0 - 1.0
+            nn = n[sel]
+            # the tangent frame: x along dP/du, y along dP/dv, made orthonormal about n
+            tt = self.dpdu[j[sel]] - nn * np.einsum("ij,ij->i", nn, self.dpdu[j[sel]])[:, None]
+            tl = np.linalg.norm(tt, axis=1, keepdims=True)
+            alt = np.where(np.abs(nn[:, 0:1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+            alt = alt - nn * np.einsum("ij,ij->i", nn, alt)[:, None]
+            tt = np.where(tl > 1e-12, tt, alt)
+            tt /= np.linalg.norm(tt, axis=1, keepdims=True)
+            bb = self.dpdv[j[sel]]
+            bb = bb - nn * np.einsum("ij,ij->i", nn, bb)[:, None] \
+                - tt * np.einsum("ij,ij->i", tt, bb)[:, None]
+            bl = np.linalg.norm(bb, axis=1, keepdims=True)
+            bb = np.where(bl > 1e-12, bb / np.maximum(bl, 1e-300), np.cross(nn, tt))
+            mu, mv = uv[sel, 0] * m.uv_scale, uv[sel, 1] * m.uv_scale
+            if m.normal_map in NORMAL_MAPS:
+                tn = builtin_normal(m.normal_map, mu, mv)
+            else:
+                tn = sample_picture(self.normal_maps[m.normal_map], mu, mv,
+                                    repeat=True) * 2.0 - 1.0
             nm = tt * tn[:, 0:1] + bb * tn[:, 1:2] + nn * tn[:, 2:3]
             n[sel] = nm / np.linalg.norm(nm, axis=1, keepdims=True)
         c = albedo * np.asarray(sc.ambient)
@@ -313,10 +355,11 @@ class ReferenceTracer:
 
     def encode(self, linear: np.ndarray) -> np.ndarray:
         """Exposure, optional tone map and 8-bit sRGB, as the shader does."""
-        c = linear * self.scene.exposure
+        c = np.asarray(linear, dtype=np.float64) * self.scene.exposure
         if self.scene.tone_map == "reinhard":
-            c = reinhard(c)
-        return to_srgb8(c)
+            c = np.maximum(c, 0.0)
+            c = c / (1.0 + c)
+        return linear_to_srgb8(c)
 
     def module_image(self, display: HPODisplay, module: int, t_s: float = 0.0) -> np.ndarray:
         """The reference image of one module: (H, W, 3) uint8 sRGB, row 0 at the top."""
