@@ -12,6 +12,9 @@ Benchmarks (:data:`BENCHMARKS`; each module documents its rows)
     (mono or stereo), ``policy``, ``kernel`` (numba, numpy or metrics-only), ``seconds``,
     ``realtime_factor``, ``mpix_per_s`` and ``error``, for the kernels, the update policies
     and the blend modes.
+``renderer.persistence``
+    The display-response stage (CRT decay, sample and hold, LCD transitions, strobing): time
+    per frame against its error by quadrature samples (:mod:`latency_lab.bench.persistence`).
 ``protocols.staircase_bias``
     The default staircase design against simulated observers of known threshold
     (:mod:`latency_lab.bench.protocols`).
@@ -73,6 +76,7 @@ from latency_lab.bench import live_slices as bench_live_slices
 from latency_lab.bench import lsl_in as bench_lsl_in
 from latency_lab.bench import lsl_out as bench_lsl_out
 from latency_lab.bench import mixed_reality as bench_mr
+from latency_lab.bench import persistence as bench_persistence
 from latency_lab.bench import protocols as bench_protocols
 from latency_lab.bench import renderer as bench_renderer
 from latency_lab.bench import tracker as bench_tracker
@@ -240,6 +244,7 @@ def _at_most(repeat_max: int, bench: Benchmark) -> Benchmark:
 
 BENCHMARKS: dict[str, Benchmark] = {
     "renderer": _at_most(3, bench_renderer.renderer_rows),
+    "renderer.persistence": bench_persistence.bench_persistence,
     "analysis.fit": bench_analysis.bench_fit,
     "analysis.psignifit": bench_analysis.bench_psignifit,
     "analysis.coverage": bench_analysis.bench_coverage,

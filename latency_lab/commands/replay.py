@@ -13,6 +13,12 @@ The trace's eye poses (as recorded, from the arm's counts) go through the delay 
     with no other line) and ``clamped_lines`` (lines that show a view outside the light
     field, drawn at its first or last view; their ``s_err`` and swim are of the unclamped
     coefficients).
+With ``--display-response SPEC`` (:mod:`renderer_sim.persistence`: ``crt:TAU_MS``, ``hold``,
+``hold:RISE_MS,FALL_MS``, ``strobe:DUTY``, ``measured:FILE``) each frame also gets
+``persist_error_rms_px`` (the swim as perceived over the light's duration, the light-weighted
+mean per line, RMS over the lines) and ``persist_blur_rms_px`` (its smear: the weighted
+standard deviation per line, RMS over the lines); the summary gives them over the run with
+``persist_delay_ms``, the latency the persistence adds for a steady motion.
 ``lines.csv`` (``--per-line``)
     One row per drawn line of every frame: latch time, latency of its first and last pixel,
     registration error and swim.
@@ -58,6 +64,7 @@ from renderer_sim import (
     parse_policy,
 )
 from renderer_sim.display import PngSequenceWriter, VideoWriter
+from renderer_sim.persistence import DisplayResponse, parse_response, perceived
 from tracker import DelayLine, read_trace
 
 __all__ = ["METRIC_COLUMNS", "add_arguments", "replay"]
@@ -65,6 +72,7 @@ __all__ = ["METRIC_COLUMNS", "add_arguments", "replay"]
 METRIC_COLUMNS = ("frame", "t_s", "latency_mean_ms", "latency_max_ms", "s_err_rms",
                   "s_err_max", "swim_rms_px", "swim_max_px", "flagged_lines", "no_pose_lines",
                   "clamped_lines")
+PERSIST_COLUMNS = ("persist_error_rms_px", "persist_blur_rms_px")
 LINE_COLUMNS = ("frame", "line", "eye", "latch_t_ns", "sample_t_ns", "latency_first_ms",
                 "latency_last_ms", "s_err_rms", "s_err_max", "swim_px", "flags")
 
@@ -98,6 +106,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--allow-truncated", action="store_true",
                    help="replay a trace whose last line was cut off, dropping that line "
                         "(as tracker inspect does); without it such a trace is refused")
+    p.add_argument("--display-response", metavar="SPEC", default=None,
+                   help="the display's light after a line is written: crt:TAU_MS, hold, "
+                        "hold:RISE_MS[,FALL_MS], strobe:DUTY or measured:FILE.csv; adds the "
+                        "perceived error and smear to metrics.csv and the summary")
     p.add_argument("--stream", metavar="NAME",
                    help="TRACE is an XDF recording (*.xdf): replay this pose stream "
                         "(default: its only one)")
@@ -131,7 +143,7 @@ def replay(trace: str | os.PathLike[str], latency_ms: float, *, update: str = "s
            kernel: Literal["numpy", "numba", "gl"] | None = None,
            config: str | os.PathLike[str] | None = None, video_mode: str | None = None,
            lightfield: str | os.PathLike[str] | None = None,
-           stream: str | None = None) -> dict[str, Any]:
+           stream: str | None = None, display_response: str | None = None) -> dict[str, Any]:
     """Replay ``trace`` at ``latency_ms`` (see the module notes); returns the summary.
 
     ``trace`` may be an XDF recording (``*.xdf``): its pose stream ``stream`` (default the
@@ -151,7 +163,12 @@ def replay(trace: str | os.PathLike[str], latency_ms: float, *, update: str = "s
             "duration": duration_s, "out": str(out_dir), "save_frames": save_frames,
             "video": video, "per_line": per_line, "stereo": stereo, "plots": plots,
             "allow_truncated": allow_truncated, "force": force, "kernel": kernel,
-            **({"stream": stream} if stream is not None else {})}
+            **({"stream": stream} if stream is not None else {}),
+            **({"display_response": display_response} if display_response else {})}
+    try:
+        response = None if display_response is None else parse_response(display_response)
+    except RendererInputError as e:
+        raise CLIError(str(e)) from None
     stage = _stage(config, video_mode, lightfield)
     folder = OutputFolder(out_dir, "replay", force=force, arguments=args)
     if video:
@@ -162,7 +179,7 @@ def replay(trace: str | os.PathLike[str], latency_ms: float, *, update: str = "s
                            video=str(folder.staged(video)) if video else None,
                            per_line=per_line, stereo=stereo, plots=plots,
                            allow_truncated=allow_truncated, kernel=kernel, stage=stage,
-                           stream=stream)
+                           stream=stream, response=response)
         res["files"] = {k: str(folder.final(v)) for k, v in res["files"].items()}
     return res
 
@@ -173,7 +190,8 @@ def _replay_into(trace: str | os.PathLike[str], latency_ms: float, *, update: st
                  stereo: Literal["line", "field"] | None = None, plots: bool = True,
                  allow_truncated: bool = False,
                  kernel: Literal["numpy", "numba", "gl"] | None = None,
-                 stage: Stage | None = None, stream: str | None = None) -> dict[str, Any]:
+                 stage: Stage | None = None, stream: str | None = None,
+                 response: DisplayResponse | None = None) -> dict[str, Any]:
     """Replay ``trace`` at ``latency_ms`` into ``out_dir`` as it is; returns the summary.
 
     A trace whose last line was cut off is refused unless ``allow_truncated``; what was cut
@@ -235,7 +253,10 @@ def _replay_into(trace: str | os.PathLike[str], latency_ms: float, *, update: st
     lines: dict[str, list[np.ndarray]] = {c: [] for c in LINE_COLUMNS}
     mid = n_frames // 2
     mid_log: LineLog | None = None
-    per_frame = bool(sinks or per_line or parse_policy(cfg.policy).kind == "pixel")
+    per_frame = bool(sinks or per_line or response is not None
+                     or parse_policy(cfg.policy).kind == "pixel")
+    cols = METRIC_COLUMNS + (PERSIST_COLUMNS if response is not None else ())
+    delay_ms = None
     # Load (or compile) the kernels before the clock starts: the factor is the simulator's.
     w0 = time.perf_counter()
     if per_frame:
@@ -246,7 +267,7 @@ def _replay_into(trace: str | os.PathLike[str], latency_ms: float, *, update: st
     w0 = time.perf_counter()
     try:
         if per_frame:
-            rows: dict[str, list[float]] = {c: [] for c in METRIC_COLUMNS}
+            rows: dict[str, list[float]] = {c: [] for c in cols}
             for f in range(n_frames):
                 res = r.render_frame(delayed, f, truth=truth, metrics_only=not sinks)
                 for s in sinks:
@@ -255,6 +276,11 @@ def _replay_into(trace: str | os.PathLike[str], latency_ms: float, *, update: st
                 for c in METRIC_COLUMNS[2:]:
                     rows[c].append(res.summary[c])
                 lg = res.log
+                if response is not None:
+                    pc = perceived(lg, truth, cfg, r.lf.geometry.pixel_pitch_m, response)
+                    rows["persist_error_rms_px"].append(pc.error_rms_px)
+                    rows["persist_blur_rms_px"].append(pc.blur_rms_px)
+                    delay_ms = pc.delay_ms
                 if f == mid:
                     mid_log = lg
                 if per_line:
@@ -285,7 +311,7 @@ def _replay_into(trace: str | os.PathLike[str], latency_ms: float, *, update: st
                        "is no latency to measure: use a shallower policy or a longer trace"
                        ) from e
     met["t_s"] = np.asarray(met["frame"]) * m.frame_ns / 1e9
-    _write_csv(out / "metrics.csv", METRIC_COLUMNS, met)
+    _write_csv(out / "metrics.csv", cols, met)
     files = {"metrics": out / "metrics.csv"}
     if per_line:
         _write_csv(out / "lines.csv", LINE_COLUMNS,
@@ -307,6 +333,9 @@ def _replay_into(trace: str | os.PathLike[str], latency_ms: float, *, update: st
         "no_pose_lines": run["no_pose_lines"], "clamped_lines": run["clamped_lines"],
         "swim_rms_px": float(np.sqrt(np.mean(np.asarray(met["swim_rms_px"]) ** 2))),
         "s_err_rms": float(np.sqrt(np.mean(np.asarray(met["s_err_rms"]) ** 2))),
+        **({} if response is None else {
+            "display_response": str(response), "persist_delay_ms": delay_ms,
+            **{c: float(np.sqrt(np.mean(np.asarray(met[c]) ** 2))) for c in PERSIST_COLUMNS}}),
         "files": {k: str(v) for k, v in files.items()},
         "warnings": warnings,
         **_stage_summary(r, stage, mid_log, left, right),
@@ -379,7 +408,7 @@ def _cmd(args: argparse.Namespace) -> int:
                  per_line=args.per_line, stereo=args.stereo,
                  allow_truncated=args.allow_truncated, force=args.force, kernel=args.kernel,
                  config=args.config, video_mode=args.video_mode, lightfield=args.lightfield,
-                 stream=args.stream)
+                 stream=args.stream, display_response=args.display_response)
     for w in res["warnings"]:
         print(f"latency-lab replay: warning: {w}", file=sys.stderr)
     if args.json:
@@ -389,6 +418,11 @@ def _cmd(args: argparse.Namespace) -> int:
           f"{res['frames']} frames")
     print(f"measured latency: mean {res['latency_mean_ms']:.3f} ms, max "
           f"{res['latency_max_ms']:.3f} ms; swim RMS {res['swim_rms_px']:.3f} px")
+    if "display_response" in res:
+        print(f"display response {res['display_response']}: perceived swim RMS "
+              f"{res['persist_error_rms_px']:.3f} px, smear RMS "
+              f"{res['persist_blur_rms_px']:.3f} px, {res['persist_delay_ms']:.3f} ms added "
+              "for a steady motion")
     print(f"lines latched before the first pose (left out of the latency): "
           f"{res['no_pose_lines']}; lines clamped to an edge view: {res['clamped_lines']}")
     st, geo = res["stimulus"], res["geometry"]
