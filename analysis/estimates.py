@@ -7,7 +7,10 @@ For each session, :func:`session_thresholds` gives rows of ``thresholds.csv``:
     study's ``reversals_used``), after skipping the first k; and, as staircase ``all``, the
     mean of the staircases' estimates (the design's estimate). These rows have an SD but no
     confidence interval: successive reversals of one staircase are correlated, so an interval
-    from their SD would be too narrow. The ML rows carry the interval.
+    from their SD would be too narrow. The ML rows carry the interval. A staircase without a
+    counted reversal has no reversal threshold (``n/a``, flagged ``few_reversals``): the rule
+    of :func:`protocols.staircase_threshold`, which ``latency-lab session`` prints too; the
+    row ``all`` is then the mean of the other staircases, flagged.
 ``ml_<function>``
     A maximum-likelihood fit (:func:`protocols.fit.fit_psychometric`) of all main-phase trials
     (staircase ``all``) and, optionally, of each staircase's trials, with the guess rate 0.5,
@@ -17,6 +20,8 @@ For each session, :func:`session_thresholds` gives rows of ``thresholds.csv``:
 
 The threshold's proportion correct defaults to the staircases' own target: for an
 n-down-1-up rule, :math:`p = 2^{-1/n}` (70.7 % for 2-down-1-up).
+
+Every row's ``flags`` say why its estimate may mislead, one code each (:mod:`analysis.flags`).
 """
 
 from __future__ import annotations
@@ -29,8 +34,9 @@ from typing import Any
 import numpy as np
 
 from analysis._errors import AnalysisInputError
+from analysis.flags import fit_flags, join_flags, staircase_flags
 from analysis.load import SessionData
-from protocols import PsychometricFit, StudyConfig, fit_psychometric, reversal_threshold
+from protocols import PsychometricFit, StudyConfig, fit_psychometric, staircase_threshold
 from protocols.fit import DEFAULT_LAPSE
 from protocols.psychometric import FUNCTIONS
 
@@ -42,6 +48,7 @@ THRESHOLD_COLUMNS = (
     "participant", "session", "staircase", "method", "threshold_ms", "ci_low_ms",
     "ci_high_ms", "flags", "sd_ms", "n_trials", "n_reversals", "p_threshold", "slope",
     "lapse", "deviance", "deviance_p", "true_threshold_ms", "baseline_ms", "flagged_trials",
+    "excluded",
 )
 #: The columns ``--total-latency`` adds to ``thresholds.csv``: the threshold and its interval
 #: as total latency (the session's baseline plus the injected latency); empty where the
@@ -79,6 +86,10 @@ class AnalysisOptions:
         Report thresholds as total latency (the session's baseline plus the injected
         latency) as well as injected: :data:`TOTAL_COLUMNS` in ``thresholds.csv`` and
         ``total:<method>`` rows in ``summary.csv``.
+    reference : (mean_ms, sd_ms) or (mean_ms, sd_ms, n), optional
+        A published group result to show beside the group's (``--reference-ms 15.0,3.1``;
+        the paper's is :data:`analysis.PAPER`). None: no reference is shown, unless the
+        study config of the sessions names one (``analysis.reference_ms``).
     """
 
     reversals: int | None = None
@@ -93,6 +104,7 @@ class AnalysisOptions:
     per_staircase_fits: bool = True
     seed: int = 0
     total_latency: bool = False
+    reference: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         def bad(name: str, why: str) -> AnalysisInputError:
@@ -119,6 +131,25 @@ class AnalysisOptions:
             raise bad("ci_kind", "must be parametric or nonparametric")
         if self.expanded and self.ci_kind != "parametric":
             object.__setattr__(self, "expanded", False)
+        if self.reference is not None:
+            ref = tuple(self.reference)
+            ok = len(ref) in (2, 3) and all(isinstance(v, int | float) and math.isfinite(v)
+                                            for v in ref) and ref[1] >= 0
+            if ok and len(ref) == 3:
+                ok = float(ref[2]).is_integer() and ref[2] >= 1
+            if not ok:
+                raise bad("reference", "must be (mean_ms, sd_ms) or (mean_ms, sd_ms, n), "
+                          "finite, with sd_ms >= 0 and n a whole number >= 1")
+            object.__setattr__(self, "reference", ref)
+
+    @property
+    def reference_dict(self) -> dict[str, Any] | None:
+        """The reference as ``{"mean_ms", "sd_ms", "n"}`` (n None if not given), or None."""
+        if self.reference is None:
+            return None
+        r = self.reference
+        return {"mean_ms": float(r[0]), "sd_ms": float(r[1]),
+                "n": int(r[2]) if len(r) > 2 else None}
 
     def to_dict(self) -> dict[str, Any]:
         return {f.name: getattr(self, f.name) for f in fields(self)}
@@ -161,7 +192,7 @@ def _seed(opts: AnalysisOptions, participant: str, session: int, staircase: str)
 
 
 def _fit_row(base: dict[str, Any], fit: PsychometricFit, opts: AnalysisOptions,
-             staircase: str) -> dict[str, Any]:
+             staircase: str, extra_flags: list[str]) -> dict[str, Any]:
     row = dict(base, staircase=staircase, method=opts.method, n_reversals=None, sd_ms=None)
     row["threshold_ms"] = fit.threshold()
     row["p_threshold"] = fit.p_threshold
@@ -169,17 +200,24 @@ def _fit_row(base: dict[str, Any], fit: PsychometricFit, opts: AnalysisOptions,
     row["lapse"] = fit.params["lapse"]
     row["deviance"] = fit.deviance
     row["n_trials"] = fit.n
-    flags = list(fit.flags)
+    ci: tuple[float, float] | None = None
     if fit.n:
-        lo, hi = fit.ci(level=opts.ci_level, kind=opts.ci_kind,  # type: ignore[arg-type]
-                        expanded=opts.expanded)
-        row["ci_low_ms"], row["ci_high_ms"] = lo, hi
+        ci = fit.ci(level=opts.ci_level, kind=opts.ci_kind,  # type: ignore[arg-type]
+                    expanded=opts.expanded)
+        row["ci_low_ms"], row["ci_high_ms"] = ci
         row["deviance_p"] = fit.deviance_p()
     else:
         row["ci_low_ms"], row["ci_high_ms"] = fit.stimulus_range
         row["deviance_p"] = None
-    row["flags"] = "; ".join(flags)
+    row["flags"] = join_flags(fit_flags(fit, ci, row["deviance_p"]) + extra_flags)
     return row
+
+
+def _reversal_flag(flag: str, who: str = "") -> list[str]:
+    """The shared rule's flag (:func:`protocols.staircase_threshold`) as a coded flag."""
+    if not flag:
+        return []
+    return [f"{'no_trials' if flag == 'no trials' else 'few_reversals'} ({who}{flag})"]
 
 
 def session_thresholds(sd: SessionData, opts: AnalysisOptions | None = None, *,
@@ -187,7 +225,9 @@ def session_thresholds(sd: SessionData, opts: AnalysisOptions | None = None, *,
                        ) -> tuple[list[dict[str, Any]], dict[str, PsychometricFit]]:
     """Rows of ``thresholds.csv`` for one session, and the fits by staircase (``"all"``, ...).
 
-    Every threshold is finite; a row whose estimate may mislead has ``flags`` saying why.
+    Every threshold is finite or None (a staircase without reversals has no reversal
+    threshold: :func:`protocols.staircase_threshold`, the rule ``latency-lab session`` uses
+    too); a row whose estimate may mislead has ``flags`` saying why (:mod:`analysis.flags`).
     """
     opts = opts or AnalysisOptions()
     k = opts.reversals or sd.study.reversals_used
@@ -198,33 +238,37 @@ def session_thresholds(sd: SessionData, opts: AnalysisOptions | None = None, *,
     rows: list[dict[str, Any]] = []
     estimates = []
     used_levels = []
+    all_flags: list[str] = []  # the staircases' flags, named, for the rows of "all"
+    track_flags: dict[str, list[str]] = {}
+    rev_named: list[str] = []
     for tr in sd.tracks:
-        est = reversal_threshold(tr.reversal_levels_ms, last=k, skip=opts.skip)
-        flags = [est.flag] if est.flag else []
-        if tr.levels_ms.size == 0:
-            flags = ["no trials"]
-            est_t = float(np.mean(sd.stimulus_range_ms))
-        else:
-            est_t = est.threshold_ms if est.n_used or tr.reversal_levels_ms.size else \
-                float(tr.levels_ms.mean())
-        if not tr.finished:
-            flags.append("the staircase did not finish")
-        estimates.append(est_t)
+        cfg = sd.study.staircases[tr.index]
+        est = staircase_threshold(tr.reversal_levels_ms, n_trials=int(tr.levels_ms.size),
+                                  last=k, skip=opts.skip)
+        own = staircase_flags(tr, cfg)
+        track_flags[str(tr.index)] = own
+        named = staircase_flags(tr, cfg, name=str(tr.index))
+        all_flags += named
+        if est.defined:
+            estimates.append(est.threshold_ms)
         pool = tr.reversal_levels_ms[opts.skip:]
         used_levels.append(pool[-k:] if pool.size else pool)
         rows.append(dict(base, staircase=str(tr.index), method="reversals",
-                         threshold_ms=est_t, ci_low_ms=None, ci_high_ms=None,
-                         flags="; ".join(flags), sd_ms=est.sd_ms,
+                         threshold_ms=est.threshold_ms if est.defined else None,
+                         ci_low_ms=None, ci_high_ms=None,
+                         flags=join_flags(_reversal_flag(est.flag) + own),
+                         sd_ms=est.sd_ms if math.isfinite(est.sd_ms) else None,
                          n_trials=int(tr.levels_ms.size), n_reversals=est.n_used,
                          p_threshold=p_t, slope=None, lapse=None, deviance=None,
                          deviance_p=None))
+        rev_named += _reversal_flag(est.flag, f"staircase {tr.index}: ")
     if rows:
         allused = np.concatenate(used_levels) if used_levels else np.array([])
-        flags = sorted({f for r in rows for f in r["flags"].split("; ") if f})
         rows.append(dict(base, staircase="all", method="reversals",
-                         threshold_ms=float(np.mean(estimates)), ci_low_ms=None,
-                         ci_high_ms=None, flags="; ".join(flags),
-                         sd_ms=float(allused.std(ddof=1)) if allused.size > 1 else 0.0,
+                         threshold_ms=float(np.mean(estimates)) if estimates else None,
+                         ci_low_ms=None, ci_high_ms=None,
+                         flags=join_flags(rev_named + all_flags),
+                         sd_ms=float(allused.std(ddof=1)) if allused.size > 1 else None,
                          n_trials=int(sum(r["n_trials"] for r in rows)),
                          n_reversals=int(allused.size), p_threshold=p_t, slope=None,
                          lapse=None, deviance=None, deviance_p=None))
@@ -240,7 +284,8 @@ def session_thresholds(sd: SessionData, opts: AnalysisOptions | None = None, *,
                                stimulus_range=sd.stimulus_range_ms, n_boot=opts.n_boot,
                                seed=_seed(opts, sd.participant, sd.session, name))
         fits[name] = fit
-        rows.append(_fit_row(base, fit, opts, name))
+        rows.append(_fit_row(base, fit, opts, name,
+                             all_flags if name == "all" else track_flags.get(name, [])))
     for r in rows:
         for key in ("threshold_ms", "ci_low_ms", "ci_high_ms"):
             v = r.get(key)

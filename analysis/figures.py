@@ -4,22 +4,21 @@
   the counted reversals, and the reversal and ML thresholds;
 * ``psychometric_sub-<id>.png``: each session's proportion correct per level (marker area by
   trials), the fitted function, and the threshold with its interval;
-* ``thresholds.png``: the distribution of participants' thresholds beside the paper's
-  15.0 +- 3.1 ms;
+* ``thresholds.png``: the distribution of participants' thresholds, beside a reference
+  result (e.g. the paper's 15.0 +- 3.1 ms) where one is asked for;
 * ``learning.png``: thresholds across sessions, one line per participant, with the
-  within-participant slope.
+  within-participant slope (drawn only where a participant has several sessions).
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 from types import ModuleType
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
 
-from analysis.group import PAPER
 from analysis.load import SessionData
 from labio import write_atomic
 from protocols import PsychometricFit
@@ -79,7 +78,7 @@ def staircase_figure(sessions: list[SessionData], rows: pd.DataFrame, method: st
         sel = rows[(rows["session"] == sd.session) & (rows["staircase"] == "all")]
         for meth, style in (("reversals", "--"), (method, "-")):
             r = sel[sel["method"] == meth]
-            if len(r):
+            if len(r) and pd.notna(r["threshold_ms"].iloc[0]):
                 ax.axhline(float(r["threshold_ms"].iloc[0]), color="0.3", ls=style, lw=1,
                            label=f"{meth}: {float(r['threshold_ms'].iloc[0]):.1f} ms")
         ax.set_title(f"sub-{sd.participant} ses-{sd.session}  (filled: correct, open: wrong, "
@@ -129,10 +128,14 @@ def psychometric_figure(sessions: list[SessionData], fits: dict[tuple[int, str],
     return _save(fig, path)
 
 
-def threshold_figure(thresholds: pd.DataFrame, method: str, path: Path) -> Path:
-    """Participants' thresholds (staircase ``all``) by method, with the paper's result."""
+def threshold_figure(thresholds: pd.DataFrame, method: str, path: Path, *,
+                     reference: dict[str, Any] | None = None) -> Path:
+    """Participants' thresholds (staircase ``all``) by method, with a reference result
+    (``mean_ms``, ``sd_ms``, optional ``n``; e.g. the paper's) where one is given."""
     plt = _plt()
-    comb = thresholds[thresholds["staircase"] == "all"]
+    comb = thresholds[(thresholds["staircase"] == "all")
+                      & pd.to_numeric(thresholds["threshold_ms"], errors="coerce").notna()]
+    comb = comb.assign(threshold_ms=pd.to_numeric(comb["threshold_ms"]))
     methods = [m for m in ("reversals", method) if (comb["method"] == m).any()]
     fig, ax = plt.subplots(figsize=(6.5, 3.4))
     fig.subplots_adjust(left=0.16, right=0.98, top=0.91, bottom=0.14)
@@ -143,17 +146,23 @@ def threshold_figure(thresholds: pd.DataFrame, method: str, path: Path) -> Path:
         y = i + rng.uniform(-0.12, 0.12, v.size)
         ax.plot(v, y, "o", color=_COLORS[i], alpha=0.75, ms=5)
         mu = float(v.mean())
-        sd = float(v.std(ddof=1)) if v.size > 1 else 0.0
+        sd = float(v.std(ddof=1)) if v.size > 1 else 0.0  # drawn as no bar; labelled n/a
         ax.errorbar([mu], [i + 0.3], xerr=[[sd], [sd]], fmt="D", color=_COLORS[i], capsize=4,
-                    label=f"{m}: {mu:.1f} ± {sd:.1f} ms (n={v.size})")
-    y0 = len(methods)
-    ax.errorbar([PAPER["mean_ms"]], [y0], xerr=[[PAPER["sd_ms"]], [PAPER["sd_ms"]]], fmt="D",
-                color="k", capsize=4,
-                label=f"paper: {PAPER['mean_ms']} ± {PAPER['sd_ms']} ms (n={PAPER['n']})")
-    ax.set_yticks(range(len(methods) + 1), [*methods, "paper"])
+                    label=f"{m}: {mu:.1f} ± {f'{sd:.1f}' if v.size > 1 else 'n/a'} ms "
+                          f"(n={v.size})")
+    names = list(methods)
+    if reference is not None:
+        y0 = len(methods)
+        n = f" (n={reference['n']})" if reference.get("n") else ""
+        ax.errorbar([reference["mean_ms"]], [y0], xerr=[[reference["sd_ms"]],
+                                                         [reference["sd_ms"]]], fmt="D",
+                    color="k", capsize=4,
+                    label=f"reference: {reference['mean_ms']} ± {reference['sd_ms']} ms{n}")
+        names.append("reference")
+    ax.set_yticks(range(len(names)), names)
     ax.set_xlabel("latency threshold (ms)")
     ax.set_title("Participants' thresholds (mean over sessions; bars: ± 1 SD)", fontsize=9)
-    ax.set_ylim(-0.5, len(methods) + 1.4)
+    ax.set_ylim(-0.5, len(names) + 0.4)
     ax.legend(fontsize=7, loc="upper left", ncol=2, frameon=False)
     return _save(fig, path)
 
@@ -163,6 +172,7 @@ def learning_figure(thresholds: pd.DataFrame, learn: pd.DataFrame, method: str,
     """Thresholds across sessions, one line per participant, and the pooled slope."""
     plt = _plt()
     comb = thresholds[(thresholds["staircase"] == "all") & (thresholds["method"] == method)]
+    comb = comb.assign(threshold_ms=pd.to_numeric(comb["threshold_ms"], errors="coerce"))
     fig, ax = plt.subplots(figsize=(6.5, 3.4))
     fig.subplots_adjust(left=0.1, right=0.98, top=0.91, bottom=0.14)
     for i, (p, g) in enumerate(comb.groupby("participant")):

@@ -7,20 +7,27 @@
     (``reversals``, ``ml_<function>``): ``participant, session, staircase, method,
     threshold_ms, ci_low_ms, ci_high_ms, flags``, then ``sd_ms, n_trials, n_reversals,
     p_threshold, slope, lapse, deviance, deviance_p, true_threshold_ms`` (the last only for
-    simulated studies). Empty cells: not applicable.
+    simulated studies), ..., ``excluded`` (why the group statistics left the row out; empty
+    where they use it). ``flags``: :mod:`analysis.flags`. ``n/a``: undefined or not
+    applicable (never 0).
 ``summary.csv``
-    Group statistics per method and session (:func:`analysis.group.group_summary`).
+    Group statistics per method and session (:func:`analysis.group.group_summary`), of the
+    estimates left after the exclusions (:mod:`analysis.exclusions`; by default every
+    flagged estimate is left out), with ``n_excluded`` and ``excluded`` saying which.
 ``learning.csv``
     The within-participant slope of threshold over sessions, per method.
 ``summary.json``
-    All of the above plus the options, the paper's figures, the notes, the warnings (what was
-    cut short, also at the top of both reports) and versions.
+    All of the above plus the options, the reference asked for (``paper`` and
+    ``reference``: null unless ``--reference-ms`` or the study config gives one), the
+    exclusions, the notes, the warnings (what was cut short, also at the top of both
+    reports) and versions.
 ``figures/``
-    PNG figures (:mod:`analysis.figures`).
+    PNG figures (:mod:`analysis.figures`); the learning plot only where a participant has
+    several sessions.
 ``report.md`` and ``report.html``
     The human report; the HTML embeds its figures and needs no other file.
-``sub-<id>/ses-<n>/beh/``
-    The BIDS-style export (:mod:`analysis.bids`).
+``bids/``
+    The BIDS export, a dataset of its own (:mod:`analysis.bids`).
 
 Every file is written whole to a temporary name and renamed, so a crash leaves the previous
 report or the new one, not half of either. The data directory is only read.
@@ -34,7 +41,7 @@ import json
 import math
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -44,14 +51,16 @@ import pandas as pd
 
 from analysis import figures as figs
 from analysis._errors import AnalysisFileNotFoundError, DataError
-from analysis.bids import export_bids
+from analysis.bids import check_bids_dir, export_bids
 from analysis.estimates import (
     THRESHOLD_COLUMNS,
     TOTAL_COLUMNS,
     AnalysisOptions,
     session_thresholds,
 )
-from analysis.group import PAPER, group_summary, learning
+from analysis.exclusions import Exclusions, mark_excluded
+from analysis.flags import FLAGS
+from analysis.group import group_summary, learning
 from analysis.load import StudyData, load_data
 from labio import write_atomic, write_text_atomic
 from protocols import PsychometricFit
@@ -74,6 +83,11 @@ class AnalysisResult:
     files : dict of str to Path
         Every file written, by role.
     seconds : float
+    exclusions : Exclusions
+        What the group statistics left out (explicit exclusions, flags).
+    reference : dict or None
+        The reference result shown beside the group's (``mean_ms``, ``sd_ms``, ``n``), if
+        one was asked for.
     """
 
     thresholds: pd.DataFrame
@@ -84,6 +98,36 @@ class AnalysisResult:
     options: AnalysisOptions
     files: dict[str, Path] = field(default_factory=dict)
     seconds: float = 0.0
+    exclusions: Exclusions = field(default_factory=Exclusions)
+    reference: dict[str, Any] | None = None
+
+    def exclusion_lines(self) -> list[str]:
+        """What the group statistics left out and why, one line each (the reports' and the
+        terminal's Exclusions)."""
+        ex = self.exclusions
+        out = [f"{e.label}{'' if e.session is not None else ' (every session)'}: excluded"
+               + (f", {e.reason}" if e.reason else ", no reason given")
+               + (f" [{e.source}]" if e.source else "") for e in ex.entries]
+        codes = ex.excluding_codes()
+        if codes is None:
+            out.append("Flagged estimates are left out of the group statistics "
+                       "(--include-flagged keeps them).")
+        elif codes:
+            out.append(f"Estimates with the flags {', '.join(sorted(codes))} are left out of "
+                       f"the group statistics (--exclude-flags); other flagged ones are kept.")
+        else:
+            out.append("Flagged estimates are kept in the group statistics "
+                       "(--include-flagged).")
+        comb = self.thresholds[self.thresholds["staircase"] == "all"]
+        for method, g in comb.groupby("method", sort=False):
+            left = g[g["excluded"].fillna("").astype(str) != ""] if "excluded" in g else g[:0]
+            if len(left):
+                out.append(f"{method}: {len(left)} of {len(g)} estimates left out: " + "; ".join(
+                    f"sub-{r['participant']}/ses-{r['session']} ({r['excluded']})"
+                    for r in left.to_dict("records")))
+            else:
+                out.append(f"{method}: none of {len(g)} estimates left out.")
+        return out
 
     def group_row(self, method: str | None = None) -> dict[str, Any]:
         """The group statistics of ``method`` (default the ML method) over participants."""
@@ -94,7 +138,8 @@ class AnalysisResult:
 
 
 def _csv(df: pd.DataFrame, path: Path) -> Path:
-    return write_text_atomic(path, df.to_csv(index=False, float_format="%.6g", na_rep=""))
+    """A table as CSV, ``n/a`` where a value is undefined or not applicable."""
+    return write_text_atomic(path, df.to_csv(index=False, float_format="%.6g", na_rep="n/a"))
 
 
 def _jsonable(v: Any) -> Any:
@@ -132,8 +177,8 @@ def _truth(study: StudyData) -> dict[tuple[str, int], float]:
 
 
 def _fmt(v: Any, nd: int = 2) -> str:
-    if v is None or (isinstance(v, float) and math.isnan(v)):
-        return ""
+    if v is None or v is pd.NA or (isinstance(v, float) and math.isnan(v)):
+        return "n/a"
     if isinstance(v, float):
         return f"{v:.{nd}f}"
     return str(v)
@@ -161,9 +206,18 @@ def _group_line(res: AnalysisResult) -> str:
     ci = (f", {int(res.options.ci_level * 100)} % CI of the mean [{_fmt(g['ci_low_ms'], 1)}, "
           f"{_fmt(g['ci_high_ms'], 1)}] ms" if g.get("ci_low_ms") is not None
           and not pd.isna(g.get("ci_low_ms")) else "")
-    return (f"Group threshold ({g['method']}): {g['mean_ms']:.1f} ms, SD {sd} ms across "
-            f"{g['n']} participants{ci}. The paper: {PAPER['mean_ms']} ms, SD "
-            f"{PAPER['sd_ms']} ms across {PAPER['n']} participants.")
+    n = int(g["n"])
+    who = f"{n} participant{'s' if n != 1 else ''}"
+    mean = _fmt(g.get("mean_ms"), 1)
+    left = int(g.get("n_excluded") or 0)
+    out = (f"Group threshold ({g['method']}): {mean} ms, SD {sd} ms across {who}{ci}"
+           + (f"; {left} estimate{'s' if left != 1 else ''} left out (see Exclusions)"
+              if left else "") + ".")
+    ref = res.reference
+    if ref is not None:
+        rn = f" across {ref['n']} participants" if ref.get("n") else ""
+        out += f" Reference: {ref['mean_ms']:g} ms, SD {ref['sd_ms']:g} ms{rn}."
+    return out
 
 
 def _methods(o: AnalysisOptions, study: StudyData) -> list[str]:
@@ -249,7 +303,9 @@ def _report_md(res: AnalysisResult, fig_files: dict[str, Path]) -> str:
         *[f"* {m}" for m in _methods(o, res.study)], "",
         "## Group", "",
         _md_table(res.summary, ["method", "session", "n", "mean_ms", "sd_ms", "ci_low_ms",
-                                "ci_high_ms", "median_ms", "flags"]),
+                                "ci_high_ms", "median_ms", "n_excluded", "flags"]),
+        "## Exclusions", "",
+        *[f"* {n}" for n in res.exclusion_lines()], "",
         "## Baseline per session", "",
         *[f"* {n}" for n in _baseline_notes(res)], "",
         _md_table(_baseline_table(res.study), ["participant", "session", "baseline_ms",
@@ -261,8 +317,8 @@ def _report_md(res: AnalysisResult, fig_files: dict[str, Path]) -> str:
                                  "flags"]),
         "## Thresholds", "",
         _md_table(comb, ["participant", "session", "method", "threshold_ms", "ci_low_ms",
-                         "ci_high_ms", "flags"]),
-        "All rows, per staircase too: `thresholds.csv`.", "",
+                         "ci_high_ms", "flags", "excluded"]),
+        "All rows, per staircase too: `thresholds.csv`. Flags: " + _FLAG_NOTE, "",
         "## Figures", "",
     ]
     for name, p in fig_files.items():
@@ -273,6 +329,10 @@ def _report_md(res: AnalysisResult, fig_files: dict[str, Path]) -> str:
               f"{software_version()}.", ""]
     return "\n".join(lines)
 
+
+_FLAG_NOTE = ("; ".join(f"{k}: {v}" for k, v in FLAGS.items())
+              + ". The goodness-of-fit p-value is the parametric bootstrap's (Wichmann & Hill "
+              "2001), not the chi-square approximation.")
 
 _CSS = ("body{font-family:system-ui,sans-serif;max-width:60rem;margin:2rem auto;padding:0 1rem;"
         "color:#222}table{border-collapse:collapse;font-size:.85rem;margin:.5rem 0 1.5rem}"
@@ -295,7 +355,10 @@ def _report_html(res: AnalysisResult, fig_files: dict[str, Path]) -> str:
              + "</ul>",
              "<h2>Group</h2>",
              _html_table(res.summary, ["method", "session", "n", "mean_ms", "sd_ms",
-                                       "ci_low_ms", "ci_high_ms", "median_ms", "flags"]),
+                                       "ci_low_ms", "ci_high_ms", "median_ms", "n_excluded",
+                                       "flags"]),
+             "<h2>Exclusions</h2><ul>" + "".join(
+                 f"<li>{html.escape(n)}</li>" for n in res.exclusion_lines()) + "</ul>",
              "<h2>Baseline per session</h2><ul>" + "".join(
                  f"<li>{html.escape(n)}</li>" for n in _baseline_notes(res)) + "</ul>",
              _html_table(_baseline_table(res.study), ["participant", "session", "baseline_ms",
@@ -307,7 +370,8 @@ def _report_html(res: AnalysisResult, fig_files: dict[str, Path]) -> str:
                                         "p_value", "flags"]),
              "<h2>Thresholds</h2>",
              _html_table(comb, ["participant", "session", "method", "threshold_ms",
-                                "ci_low_ms", "ci_high_ms", "flags"]),
+                                "ci_low_ms", "ci_high_ms", "flags", "excluded"]),
+             f"<p>Flags: {html.escape(_FLAG_NOTE)}</p>",
              "<h2>Figures</h2>"]
     for name, p in fig_files.items():
         data = base64.b64encode(p.read_bytes()).decode("ascii")
@@ -353,12 +417,42 @@ def _with_total_rows(summ: pd.DataFrame, thr: pd.DataFrame, level: float) -> pd.
     return pd.concat([summ, tot], ignore_index=True)
 
 
+def _several_sessions(study: StudyData) -> bool:
+    """Whether a participant has more than one session (a learning plot has a slope)."""
+    seen: set[str] = set()
+    for s in study.sessions:
+        if s.participant in seen:
+            return True
+        seen.add(s.participant)
+    return False
+
+
+def _config_reference(study: StudyData) -> dict[str, Any] | None:
+    """The reference the sessions' study config names (``analysis.reference_ms`` =
+    ``[mean, sd]`` or ``[mean, sd, n]`` in ``session.json``'s config), or None."""
+    for sd in study.sessions:
+        cfg = sd.header.get("config")
+        a = cfg.get("analysis") if isinstance(cfg, dict) else None
+        r = a.get("reference_ms") if isinstance(a, dict) else None
+        if r is None:
+            continue
+        try:
+            return AnalysisOptions(reference=tuple(r)).reference_dict
+        except (TypeError, ValueError):
+            raise DataError(f"{sd.path / 'session.json'}: config.analysis.reference_ms "
+                            f"{r!r} is not [mean_ms, sd_ms] or [mean_ms, sd_ms, n]") from None
+    return None
+
+
 def analyze(data_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str],
             options: AnalysisOptions | None = None, *, progress: Progress | None = None,
             figures: bool = True, bids: bool = True,
             extra_figures: dict[str, Path] | None = None,
             strict: bool = False,
-            data_name: str | os.PathLike[str] | None = None) -> AnalysisResult:
+            data_name: str | os.PathLike[str] | None = None,
+            exclusions: Exclusions | None = None,
+            bids_dir: str | os.PathLike[str] | None = None,
+            bids_ignore: Sequence[str] = ()) -> AnalysisResult:
     """Analyse every session of ``data_dir`` and write the report to ``out_dir``.
 
     Parameters
@@ -380,11 +474,19 @@ def analyze(data_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str],
         How the reports name the data directory (and ``StudyData.root`` of the result),
         where ``data_dir`` is only where it is now, e.g. a temporary folder that is renamed
         into place afterwards (default: ``data_dir``).
+    exclusions : Exclusions, optional
+        What the group statistics leave out (default: every flagged estimate); checked
+        against the data before anything is written.
+    bids_dir : path-like, optional
+        Where the BIDS export goes (default ``out_dir/bids``); it must be new or empty.
+    bids_ignore : sequence of str
+        Files in the BIDS root that are not BIDS (a ``.bidsignore``), e.g. a manifest.
 
     Raises
     ------
     DataError, protocols.TrialLogError
-        Bad data (see :func:`analysis.load.load_data`), naming the file.
+        Bad data (see :func:`analysis.load.load_data`), naming the file; an exclusion of a
+        participant or session that is not in the data; a ``bids_dir`` that is not empty.
     AnalysisFileNotFoundError
         An extra figure that does not exist.
     """
@@ -403,6 +505,12 @@ def analyze(data_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str],
         raise DataError(f"{study.warnings[0]}{f' (and {more} more warnings)' if more else ''}"
                         "; strict=True (on the command line --strict) makes warnings errors: "
                         "fix the data or analyse without it")
+    ex = exclusions or Exclusions()
+    ex.check(study)
+    ref = opts.reference_dict or _config_reference(study)
+    bids_root = Path(bids_dir) if bids_dir is not None else out / "bids"
+    if bids:
+        check_bids_dir(bids_root)
     truth = _truth(study)
     rows: list[dict[str, Any]] = []
     fits: dict[tuple[str, int, str], PsychometricFit] = {}
@@ -421,6 +529,7 @@ def analyze(data_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str],
     thr["staircase"] = thr["staircase"].astype(str)
     if not truth:
         thr = thr.drop(columns=["true_threshold_ms"])
+    thr = mark_excluded(thr, ex)
     if opts.total_latency:
         thr = _with_total(thr)
     summ = group_summary(thr, level=opts.ci_level)
@@ -428,7 +537,7 @@ def analyze(data_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str],
         summ = _with_total_rows(summ, thr, opts.ci_level)
     learn = learning(thr, level=opts.ci_level)
     out.mkdir(parents=True, exist_ok=True)
-    res = AnalysisResult(thr, summ, learn, study, out, opts)
+    res = AnalysisResult(thr, summ, learn, study, out, opts, exclusions=ex, reference=ref)
     res.files["thresholds"] = _csv(thr, out / "thresholds.csv")
     res.files["summary"] = _csv(summ, out / "summary.csv")
     res.files["learning"] = _csv(learn, out / "learning.csv")
@@ -457,9 +566,10 @@ def analyze(data_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str],
             if progress is not None:
                 progress(i + 1, len(study.participants), "figures")
         fig_files["threshold distribution"] = figs.threshold_figure(
-            thr, opts.method, fd / "thresholds.png")
-        fig_files["learning"] = figs.learning_figure(thr, learn, opts.method,
-                                                     fd / "learning.png")
+            thr, opts.method, fd / "thresholds.png", reference=ref)
+        if _several_sessions(study):
+            fig_files["learning"] = figs.learning_figure(thr, learn, opts.method,
+                                                         fd / "learning.png")
     for cap, src in (extra_figures or {}).items():
         src = Path(src)
         if not src.is_file():
@@ -470,7 +580,8 @@ def analyze(data_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str],
         fig_files[cap] = dst
     res.files.update({f"figure:{k}": v for k, v in fig_files.items()})
     if bids:
-        res.files.update({f"bids:{k}": v for k, v in export_bids(study, out).items()})
+        res.files.update({f"bids:{k}": v for k, v in export_bids(
+            study, bids_root, bidsignore=bids_ignore).items()})
     res.seconds = time.perf_counter() - t0
     res.files["report_md"] = write_text_atomic(out / "report.md", _report_md(res, fig_files))
     res.files["report_html"] = write_text_atomic(out / "report.html", _report_html(
@@ -479,7 +590,13 @@ def analyze(data_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str],
         "format": "latency-lab-analysis", "version": 1,
         "software_version": software_version(), "data_dir": str(study.root),
         "options": opts.to_dict(), "sessions": len(study.sessions),
-        "participants": study.participants, "paper": PAPER,
+        "participants": study.participants, "paper": ref, "reference": ref,
+        "exclusions": {"entries": [{"participant": e.participant, "session": e.session,
+                                    "reason": e.reason, "source": e.source}
+                                   for e in ex.entries],
+                       "flags": (None if ex.excluding_codes() is None
+                                 else sorted(ex.excluding_codes() or ())),
+                       "lines": res.exclusion_lines()},
         "group": _records(summ), "learning": _records(learn), "notes": study.notes,
         "warnings": study.warnings,
         "seconds": res.seconds,

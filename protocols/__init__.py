@@ -21,7 +21,7 @@ from protocols._errors import (
     TrialLogError,
 )
 from protocols.config import SessionConfig, StudyConfig, TrialConfig, load_study
-from protocols.estimate import ReversalEstimate, reversal_threshold
+from protocols.estimate import ReversalEstimate, reversal_threshold, staircase_threshold
 from protocols.fit import Bootstrap, PsychometricFit, fit_psychometric
 from protocols.interleave import Interleaved, NextTrial
 from protocols.observers import (
@@ -96,4 +96,5 @@ __all__ = [
     "run_session",
     "session_dir",
     "simulate_study",
+    "staircase_threshold",
 ]

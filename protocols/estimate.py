@@ -3,10 +3,16 @@
 The classic estimate of a transformed up-down staircase is the mean of the levels at its last
 reversals (Levitt 1971); the first reversals, made while the steps are still large, are
 skipped. ``analysis`` re-exports :func:`reversal_threshold`.
+
+:func:`staircase_threshold` is the one rule for a staircase's reported threshold, shared by
+the session runner (``latency-lab session`` prints it, ``session.json`` records it) and
+``latency-lab analyze``: a staircase without a counted reversal (after the skipped ones) has
+no threshold, NaN (written ``null`` / ``n/a``), never 0 nor the mean of the levels it visited.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -14,7 +20,8 @@ import numpy as np
 
 from protocols._errors import ProtocolInputError
 
-__all__ = ["ReversalEstimate", "reversal_threshold"]
+__all__ = ["ReversalEstimate", "reversal_threshold", "staircase_threshold",
+           "staircase_threshold_text"]
 
 
 @dataclass(frozen=True)
@@ -29,6 +36,11 @@ class ReversalEstimate:
     sd_ms: float
     n_used: int
     flag: str = ""
+
+    @property
+    def defined(self) -> bool:
+        """Whether there is a threshold (:func:`staircase_threshold` gives NaN where not)."""
+        return math.isfinite(self.threshold_ms)
 
 
 def reversal_threshold(levels_ms: Sequence[float] | np.ndarray, *, last: int | None = 8,
@@ -72,3 +84,41 @@ def reversal_threshold(levels_ms: Sequence[float] | np.ndarray, *, last: int | N
     flag = "" if used.size >= want else f"too few reversals: {used.size} of {want}"
     sd = float(used.std(ddof=1)) if used.size > 1 else 0.0
     return ReversalEstimate(float(used.mean()), sd, int(used.size), flag)
+
+
+def staircase_threshold(reversal_levels_ms: Sequence[float] | np.ndarray, *, n_trials: int,
+                        last: int | None = 8, skip: int = 0) -> ReversalEstimate:
+    """A staircase's reversal threshold under the one rule for degenerate staircases.
+
+    The mean of the last ``last`` counted reversals after skipping ``skip``
+    (:func:`reversal_threshold`), except:
+
+    * no trials: no threshold (NaN, SD NaN), flag ``"no trials"``;
+    * no counted reversal after the skipped ones: no threshold (NaN, SD NaN), flag
+      ``"no reversals"`` (or ``"too few reversals: none after skipping k"``): a staircase
+      that never turned says only that the threshold lies beyond where it went;
+    * fewer reversals than ``last``: the mean of those there are, flagged
+      ``"too few reversals: n of K"``; the SD is NaN with one reversal.
+
+    Both ``latency-lab session`` and ``latency-lab analyze`` report through this function, so
+    they agree on every log.
+    """
+    if n_trials < 0:
+        raise ProtocolInputError(f"n_trials must be >= 0, got {n_trials}")
+    est = reversal_threshold(reversal_levels_ms, last=last, skip=skip)
+    if n_trials == 0:
+        return ReversalEstimate(math.nan, math.nan, 0, "no trials")
+    if est.n_used == 0:
+        return ReversalEstimate(math.nan, math.nan, 0, est.flag)
+    if est.n_used == 1:
+        return ReversalEstimate(est.threshold_ms, math.nan, 1, est.flag)
+    return est
+
+
+def staircase_threshold_text(threshold_ms: float | None, flag: str = "") -> str:
+    """A staircase threshold as ``session`` and ``analyze`` print it: ``"12.5 ms"``, with its
+    flag in parentheses, and ``"n/a"`` where :func:`staircase_threshold` gives none (NaN, or
+    ``null`` in ``session.json``)."""
+    undefined = threshold_ms is None or not math.isfinite(threshold_ms)
+    text = "n/a" if undefined else f"{threshold_ms:.1f} ms"
+    return f"{text} ({flag})" if flag else text

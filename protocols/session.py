@@ -49,7 +49,7 @@ from protocols._errors import (
     TrialLogError,
 )
 from protocols.config import StudyConfig
-from protocols.estimate import reversal_threshold
+from protocols.estimate import staircase_threshold
 from protocols.interleave import Interleaved
 from protocols.observers import IntervalResult, Observer, TrialContext
 from protocols.schema import (
@@ -528,17 +528,18 @@ class SessionRunner:
 
     def _thresholds(self) -> list[float]:
         k = self.study.reversals_used
-        return [reversal_threshold(s.reversal_levels_ms, last=k).threshold_ms
-                for s in self.inter.staircases]
+        return [staircase_threshold(s.reversal_levels_ms, n_trials=s.n_trials,
+                                    last=k).threshold_ms for s in self.inter.staircases]
 
     def _summary(self) -> dict[str, Any]:
         k = self.study.reversals_used
         out = []
         for i, s in enumerate(self.inter.staircases):
-            est = reversal_threshold(s.reversal_levels_ms, last=k)
+            est = staircase_threshold(s.reversal_levels_ms, n_trials=s.n_trials, last=k)
             out.append({"staircase": i, "trials": s.n_trials,
                         "reversals": s.n_counted_reversals, "finished": s.finished,
-                        "finish_reason": s.finish_reason, "threshold_ms": est.threshold_ms,
+                        "finish_reason": s.finish_reason,
+                        "threshold_ms": est.threshold_ms if est.defined else None,
                         "flag": est.flag})
         return {"trials": self._trial_no, "staircases": out}
 

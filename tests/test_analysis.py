@@ -252,7 +252,12 @@ def test_degenerate_sessions_are_flagged_not_fatal(tmp_path):
     assert "all correct" in allc["flags"]
     assert math.isfinite(allc["threshold_ms"]) and allc["threshold_ms"] <= 1.0
     for x in rows["ABORT"]:
-        assert math.isfinite(x["threshold_ms"])
+        # a staircase without reversals has no reversal threshold (n/a), never 0
+        if x["method"] == "reversals":
+            assert x["threshold_ms"] is None, x
+            assert "few_reversals" in x["flags"] or "no_trials" in x["flags"], x
+        else:
+            assert math.isfinite(x["threshold_ms"])
         assert x["flags"], x
     assert any("aborted" in n for n in data.notes)
     res = analyze(tmp_path, tmp_path / "report", FAST)
@@ -277,7 +282,7 @@ def test_group_summary_matches_the_t_interval():
     lo, hi = stats.t.interval(0.95, 11, loc=v.mean(), scale=stats.sem(v))
     assert (s["ci_low_ms"], s["ci_high_ms"]) == pytest.approx((lo, hi))
     one = group_summary(_thr([("P", 1, "all", "m", 12.0)])).iloc[0]
-    assert one["sd_ms"] == 0.0 and "one participant" in one["flags"]
+    assert one["sd_ms"] is None and "one participant" in one["flags"]  # n/a, never 0
 
 
 def test_learning_slope_is_the_within_participant_slope():
@@ -303,7 +308,7 @@ def test_learning_slope_is_the_within_participant_slope():
     assert lr["ci_high"] - lr["slope_ms_per_session"] == pytest.approx(
         stats.t.ppf(0.975, 29) * se, rel=1e-6)
     one = learning(_thr([("P", 1, "all", "m", 1.0), ("Q", 1, "all", "m", 2.0)])).iloc[0]
-    assert "one session" in one["flags"]
+    assert "one session" in one["flags"] and one["slope_ms_per_session"] is None
 
 
 # --------------------------------------------------------------------------- report
@@ -325,7 +330,7 @@ def test_analyze_writes_the_whole_report_and_leaves_the_data_alone(study_dir, tm
     lr = pd.read_csv(out / "learning.csv")
     assert set(lr["method"]) == {"reversals", "ml_weibull"}
     js = json.loads((out / "summary.json").read_text())
-    assert js["sessions"] == 8 and js["paper"] == {"mean_ms": 15.0, "sd_ms": 3.1, "n": 12}
+    assert js["sessions"] == 8 and js["paper"] is None  # no reference unless asked
     assert "ml_weibull" in js["truth"]
     figs = sorted(p.name for p in (out / "figures").glob("*.png"))
     assert figs == sorted([f"staircases_sub-S0{i}.png" for i in range(1, 5)]
@@ -338,7 +343,7 @@ def test_analyze_writes_the_whole_report_and_leaves_the_data_alone(study_dir, tm
     assert len(imgs) == len(figs)
     assert all(s.startswith("data:image/png;base64,") for s in imgs)
     assert base64.b64decode(imgs[0].split(",", 1)[1])[:4] == b"\x89PNG"
-    assert "15.0 ms, SD 3.1 ms across 12 participants" in html
+    assert "Reference" not in html and "paper" not in html.lower()
     md = (out / "report.md").read_text()
     assert "figures/thresholds.png" in md and "## Learning across sessions" in md
     assert res.group_row()["n"] == 4
@@ -346,8 +351,9 @@ def test_analyze_writes_the_whole_report_and_leaves_the_data_alone(study_dir, tm
 
 def test_bids_export_has_tsv_and_sidecars_with_units(study_dir, tmp_path):
     d, _ = study_dir
-    out = tmp_path / "r"
-    analyze(d, out, AnalysisOptions(n_boot=20), figures=False)
+    out = tmp_path / "r" / "bids"
+    analyze(d, tmp_path / "r", AnalysisOptions(n_boot=20), figures=False)
+    assert not list((tmp_path / "r").glob("sub-*"))  # the export has its own root
     desc = json.loads((out / "dataset_description.json").read_text())
     assert desc["BIDSVersion"].startswith("1.") and desc["Name"]
     tsvs = sorted(out.glob("sub-*/ses-*/beh/*_beh.tsv"))

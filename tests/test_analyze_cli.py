@@ -37,14 +37,28 @@ def _one_line(capsys, code, args, *needles):
         assert n in lines[0], lines[0]
 
 
-def test_analyze_prints_the_group_beside_the_paper(data, tmp_path, capsys):
+def test_analyze_prints_the_group_and_a_reference_only_when_asked(data, tmp_path, capsys):
     out = tmp_path / "rep"
     assert main(["analyze", str(data), "--out", str(out), "--bootstrap", "100",
                  "--no-figures"]) == 0
     text = capsys.readouterr().out
     assert "ml_weibull" in text and "reversals" in text
-    assert "paper" in text and "15.0" in text and "3.1" in text
+    assert "reference" not in text and "paper" not in text
+    for f in ("report.md", "report.html"):
+        assert "Reference:" not in (out / f).read_text()
+    assert json.loads((out / "summary.json").read_text())["reference"] is None
     assert f"report: {out / 'report.html'}" in text
+    assert main(["analyze", str(data), "--out", str(out), "--bootstrap", "100",
+                 "--no-figures", "--reference-ms", "15.0,3.1,12"]) == 0
+    text = capsys.readouterr().out
+    ref = next(ln for ln in text.splitlines() if ln.startswith("reference"))
+    assert ref.split() == ["reference", "12", "15.0", "3.1"]
+    for f in ("report.md", "report.html"):
+        assert "Reference: 15 ms, SD 3.1 ms across 12 participants." in (out / f).read_text()
+    assert json.loads((out / "summary.json").read_text())["reference"] == {
+        "mean_ms": 15.0, "sd_ms": 3.1, "n": 12}
+    _one_line(capsys, 2, ["analyze", str(data), "--out", str(tmp_path / "r2"),
+                          "--reference-ms", "15"], "--reference-ms '15'", "MEAN,SD")
     thr = pd.read_csv(out / "thresholds.csv", dtype={"staircase": str})
     assert set(thr["participant"]) == {"S01", "S02", "S03"}
     assert not (out / "figures").exists()

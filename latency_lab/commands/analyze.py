@@ -3,15 +3,19 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import sys
 
-from analysis import PAPER, AnalysisOptions, AnalysisResult, analyze
+from analysis import AnalysisOptions, AnalysisResult, analyze
+from analysis.exclusions import Exclusion, Exclusions, load_exclusions
+from analysis.flags import FLAGS
 from latency_lab.errors import CLIError, user_path
-from latency_lab.outdir import OutputFolder, add_force_argument, command_arguments
+from latency_lab.outdir import MANIFEST, OutputFolder, add_force_argument, command_arguments
 from latency_lab.progress import progress
 
-__all__ = ["add_arguments", "parse_lapse", "print_group"]
+__all__ = ["add_arguments", "exclusions_from_args", "parse_lapse", "parse_reference",
+           "print_group"]
 
 
 def parse_lapse(text: str) -> float | tuple[float, float]:
@@ -26,6 +30,53 @@ def parse_lapse(text: str) -> float | tuple[float, float]:
         return float(t)
     except ValueError:
         raise CLIError(f"--lapse {text!r}: expected 'free', LO:HI or a number") from None
+
+
+def parse_reference(text: str) -> tuple[float, ...]:
+    """``--reference-ms MEAN,SD`` or ``MEAN,SD,N``: a published group result to show."""
+    try:
+        vals = tuple(float(v) for v in text.split(","))
+        if len(vals) not in (2, 3) or not all(math.isfinite(v) for v in vals) or vals[1] < 0:
+            raise ValueError
+        if len(vals) == 3:
+            if not vals[2].is_integer() or vals[2] < 1:
+                raise ValueError
+            return (vals[0], vals[1], int(vals[2]))
+        return vals
+    except ValueError:
+        raise CLIError(f"--reference-ms {text!r}: expected MEAN,SD or MEAN,SD,N in ms (e.g. "
+                       f"15.0,3.1 or 15.0,3.1,12), SD >= 0") from None
+
+
+def _ids(text: str | None) -> list[str]:
+    return [t.strip() for t in (text or "").split(",") if t.strip()]
+
+
+def exclusions_from_args(args: argparse.Namespace) -> Exclusions:
+    """The exclusions of ``--exclude``, ``--exclude-sessions``, ``--exclusions``,
+    ``--exclude-flags`` and ``--include-flagged``."""
+    entries = [Exclusion(p.removeprefix("sub-"), None, "", "--exclude")
+               for p in _ids(args.exclude)]
+    for spec in _ids(args.exclude_sessions):
+        parts = spec.strip("/").split("/")
+        try:
+            if len(parts) != 2 or not parts[0].startswith("sub-") or \
+                    not parts[1].startswith("ses-"):
+                raise ValueError
+            entries.append(Exclusion(parts[0][4:], int(parts[1][4:]), "",
+                                     "--exclude-sessions"))
+        except ValueError:
+            raise CLIError(f"--exclude-sessions {spec!r}: expected sub-<participant>/ses-<n>, "
+                           f"e.g. sub-P01/ses-2") from None
+    if args.exclusions:
+        entries += load_exclusions(args.exclusions)
+    flags = None
+    if args.exclude_flags is not None:
+        flags = tuple(_ids(args.exclude_flags))
+        if not flags:
+            raise CLIError("--exclude-flags: give one or more flag codes, comma-separated: "
+                           + ", ".join(FLAGS))
+    return Exclusions(tuple(entries), flags, bool(args.include_flagged))
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -69,6 +120,29 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "(session.json) plus the injected latency, in total:<method> rows of "
                         "summary.csv and total_* columns of thresholds.csv (empty for a "
                         "session without a baseline)")
+    p.add_argument("--include-flagged", action="store_true",
+                   help="keep flagged estimates in the group statistics (by default every "
+                        "flagged estimate is left out, and listed)")
+    p.add_argument("--exclude-flags", metavar="CODES", default=None,
+                   help="leave out of the group statistics only the estimates with one of "
+                        "these flags, comma-separated (" + ", ".join(FLAGS) + ")")
+    p.add_argument("--exclude", metavar="IDS", default=None,
+                   help="participants to leave out of the group statistics, comma-separated "
+                        "(e.g. P01,P03)")
+    p.add_argument("--exclude-sessions", metavar="SESSIONS", default=None,
+                   help="sessions to leave out, comma-separated (e.g. sub-P01/ses-2)")
+    p.add_argument("--exclusions", metavar="FILE", default=None,
+                   help="an exclusions file, TOML ([[exclude]] participant, session, reason) "
+                        "or CSV (participant,session,reason), recorded with its reasons in "
+                        "the report")
+    p.add_argument("--reference-ms", metavar="MEAN,SD[,N]", default=None,
+                   help="a published group result to show beside the group's, e.g. the "
+                        "paper's 15.0,3.1,12 (default: none, unless the study config's "
+                        "analysis.reference_ms names one)")
+    p.add_argument("--bids-out", metavar="DIR", default=None,
+                   help="write the BIDS export to DIR, its own output folder (refused if it "
+                        "is not empty and not an earlier export, unless --force), instead of "
+                        "REPORT_DIR/bids")
     p.add_argument("--json", action="store_true", help="print summary.json to stdout")
     p.add_argument("--strict", action="store_true",
                    help="make any warning (a torn last line of a trial log, a session that "
@@ -78,21 +152,32 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.set_defaults(func=_cmd)
 
 
+def _num(v: object, width: int) -> str:
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return f"{'n/a':>{width}}"
+    return f"{float(v):>{width}.1f}"  # type: ignore[arg-type]
+
+
 def print_group(res: AnalysisResult) -> None:
-    """The group table beside the paper's result."""
+    """The group table (beside the reference, where one was asked for), and what the group
+    statistics left out."""
     rows = res.summary[res.summary["session"] == "all"]
     if rows.empty:
         rows = res.summary
     print(f"{'method':<12} {'session':>7} {'n':>3} {'mean ms':>8} {'SD ms':>6} "
           f"{'95% CI of mean':>16}")
     for r in rows.to_dict("records"):
-        ci = ("" if r["ci_low_ms"] is None or (isinstance(r["ci_low_ms"], float)
-                                               and math.isnan(r["ci_low_ms"]))
+        ci = ("n/a" if r["ci_low_ms"] is None or (isinstance(r["ci_low_ms"], float)
+                                                  and math.isnan(r["ci_low_ms"]))
               else f"[{r['ci_low_ms']:.1f}, {r['ci_high_ms']:.1f}]")
-        print(f"{r['method']:<12} {r['session']:>7} {r['n']:>3} {r['mean_ms']:>8.1f} "
-              f"{r['sd_ms']:>6.1f} {ci:>16}")
-    print(f"{'paper':<12} {'':>7} {PAPER['n']:>3} {PAPER['mean_ms']:>8.1f} "
-          f"{PAPER['sd_ms']:>6.1f}")
+        print(f"{r['method']:<12} {r['session']:>7} {r['n']:>3} {_num(r['mean_ms'], 8)} "
+              f"{_num(r['sd_ms'], 6)} {ci:>16}")
+    ref = res.reference
+    if ref is not None:
+        n = "" if ref.get("n") is None else ref["n"]
+        print(f"{'reference':<12} {'':>7} {n:>3} {ref['mean_ms']:>8.1f} {ref['sd_ms']:>6.1f}")
+    for line in res.exclusion_lines():
+        print(f"excluded: {line}")
 
 
 def _cmd(args: argparse.Namespace) -> int:
@@ -102,15 +187,29 @@ def _cmd(args: argparse.Namespace) -> int:
         p_threshold=args.p_threshold, n_boot=args.bootstrap, ci_level=args.ci_level,
         ci_kind="nonparametric" if args.ci == "nonparametric" else "parametric",
         expanded=args.ci == "expanded", per_staircase_fits=not args.no_per_staircase,
-        seed=args.seed, total_latency=args.total_latency)
+        seed=args.seed, total_latency=args.total_latency,
+        reference=None if args.reference_ms is None else parse_reference(args.reference_ms))
+    excl = exclusions_from_args(args)
     folder = OutputFolder(args.out, "analyze", force=args.force,
                           arguments=command_arguments(args))
+    bids_folder = None
+    if args.bids_out is not None and not args.no_bids:
+        bids_folder = OutputFolder(args.bids_out, "analyze --bids-out", force=args.force,
+                                   arguments=command_arguments(args), flag="--bids-out")
+        a, b = bids_folder.path, folder.path
+        if a == b or b in a.parents or a in b.parents:
+            raise CLIError(f"--bids-out {args.bids_out}: is, holds or lies inside the report "
+                           f"folder (--out {args.out}), which is replaced whole; choose a "
+                           f"folder beside it for the BIDS export")
     with (progress("analyze") as cb, user_path(args.data_dir, args.out),
-          folder.writing() as tmp):
+          folder.writing() as tmp, contextlib.ExitStack() as stack):
+        btmp = None if bids_folder is None else stack.enter_context(bids_folder.writing())
         res = analyze(args.data_dir, tmp, opts, progress=cb,
                       figures=not args.no_figures, bids=not args.no_bids,
-                      strict=args.strict)
-        files = {k: folder.final(v) for k, v in res.files.items()}
+                      strict=args.strict, exclusions=excl, bids_dir=btmp,
+                      bids_ignore=(MANIFEST,) if btmp is not None else ())
+        files = {k: (bids_folder.final(v) if bids_folder is not None and k.startswith("bids:")
+                     else folder.final(v)) for k, v in res.files.items()}
     for w in res.study.warnings:
         print(f"latency-lab analyze: warning: {w}", file=sys.stderr)
     if args.json:

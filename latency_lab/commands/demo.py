@@ -32,7 +32,7 @@ from typing import Any, cast
 
 import numpy as np
 
-from analysis import AnalysisOptions, analyze
+from analysis import PAPER, AnalysisOptions, analyze
 from latency_lab._version import __version__
 from latency_lab.commands.analyze import print_group
 from latency_lab.errors import CLIError
@@ -142,7 +142,9 @@ def _run_demo(out: Path, final: Callable[[Path], Path], *, participants: int, se
 
     echo("[4/4] analysis")
     with progress("analyze") as cb:
-        res = analyze(data, report, AnalysisOptions(), progress=cb,
+        # the demo reproduces the paper's study: its report shows the paper's result beside
+        res = analyze(data, report, AnalysisOptions(reference=(
+            PAPER["mean_ms"], PAPER["sd_ms"], PAPER["n"])), progress=cb,
                       extra_figures={"frame strip": Path(strip["path"])},
                       data_name=final(data))
     print_group(res)

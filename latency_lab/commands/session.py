@@ -48,6 +48,7 @@ from protocols import (
     read_header,
     session_dir,
 )
+from protocols.estimate import staircase_threshold_text
 from protocols.observers import KeySource
 from protocols.schema import header_stage, write_header
 from protocols.session import Interrupted, check_session_ids
@@ -438,8 +439,8 @@ def _live(args: argparse.Namespace, study: StudyConfig, stage: Any,
         if window is not None:
             window.close()
     summ = read_header(res.folder).get("summary", {}).get("staircases", [])
-    th = ", ".join(f"{s['threshold_ms']:.1f} ms" + (f" ({s['flag']})" if s.get("flag") else "")
-                   for s in summ) or ", ".join(f"{t:.1f} ms" for t in res.thresholds_ms)
+    th = ", ".join(staircase_threshold_text(s.get("threshold_ms"), s.get("flag") or "")
+                   for s in summ) or ", ".join(map(staircase_threshold_text, res.thresholds_ms))
     print(f"session {res.status}: {res.n_trials} trials; staircase thresholds (reversal "
           f"averages): {th}")
     for n in pres.notices:
