@@ -837,3 +837,17 @@ def test_the_drivers_vblank_timestamps_where_there_are_none(window):
     # UST is CLOCK_MONOTONIC in µs; on a clock 5 s ahead of it, 5 s later.
     assert ust_to_host_ns(1_234_567, 9_000_000_123, 4_000_000_123) == 1_234_567_000 + 5 * 10**9
     assert ust_to_host_ns(10, 7, 7) == 10_000
+
+
+@pytest.mark.slow
+def test_the_window_in_place_bench_row(xvfb, monkeypatch):
+    from latency_lab.bench.live_window import bench_window_in_place
+
+    (row,) = bench_window_in_place(quick=True, repeat=2)
+    assert "error" not in row, row.get("error")
+    assert row["in_place_ms_per_frame"] > 0 and row["readback_ms_per_frame"] > 0
+    assert row["ratio"] == pytest.approx(row["in_place_ms_per_frame"]
+                                         / row["readback_ms_per_frame"], rel=2e-3)
+    monkeypatch.delenv("DISPLAY")
+    (row,) = bench_window_in_place(quick=True)
+    assert "xvfb-run" in row["error"]

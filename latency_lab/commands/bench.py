@@ -47,6 +47,9 @@ Benchmarks (:data:`BENCHMARKS`; each module documents its rows)
     (:mod:`latency_lab.bench.lsl_in`).
 ``session.lsl_outlets``
     What ``--lsl-poses``/``--lsl-markers`` cost (:mod:`latency_lab.bench.lsl_out`).
+``live.window_in_place``
+    A live window's frame drawn in place by the GL kernel against read back and uploaded,
+    same run (needs an X display: ``xvfb-run``; :mod:`latency_lab.bench.live_window`).
 ``fuzz.trace``, ``fuzz.trial_log``, ``fuzz.study``, ``fuzz.scene``
     The file readers under atheris for a fixed budget: executions, crashes, seconds
     (:mod:`latency_lab.bench.fuzz`).
@@ -73,6 +76,7 @@ from latency_lab.bench import fuzz as bench_fuzz
 from latency_lab.bench import live_cpu as bench_live_cpu
 from latency_lab.bench import live_gl as bench_live_gl
 from latency_lab.bench import live_slices as bench_live_slices
+from latency_lab.bench import live_window as bench_live_window
 from latency_lab.bench import lsl_in as bench_lsl_in
 from latency_lab.bench import lsl_out as bench_lsl_out
 from latency_lab.bench import mixed_reality as bench_mr
@@ -264,6 +268,7 @@ BENCHMARKS: dict[str, Benchmark] = {
     "mixed_reality.skips": _at_most(3, bench_mr.bench_skips),
     "live.gl_kernel": bench_live_gl.bench_gl_kernel,
     "live.frameslices": bench_live_slices.bench_frameslices,
+    "live.window_in_place": bench_live_window.bench_window_in_place,
     "session.lsl_outlets": bench_lsl_out.bench_lsl_outlets,
     # Fuzzing of the file readers, 60 s each (5 s --quick; LATENCY_LAB_FUZZ_SECONDS).
     **{f"fuzz.{t}": bench_fuzz.bench_rows(t) for t in bench_fuzz.HARNESSES},
