@@ -184,6 +184,15 @@ def _fmt(v: Any, nd: int = 2) -> str:
     return str(v)
 
 
+def _plural(n: int, word: str) -> str:
+    return f"{n} {word}{'' if n == 1 else 's'}"
+
+
+def _count(study: StudyData) -> str:
+    return (f"{_plural(len(study.sessions), 'session')}, "
+            f"{_plural(len(study.participants), 'participant')}")
+
+
 def _md_table(df: pd.DataFrame, cols: list[str]) -> str:
     head = "| " + " | ".join(cols) + " |\n|" + "|".join("---" for _ in cols) + "|\n"
     body = "".join("| " + " | ".join(_fmt(r[c]) for c in cols) + " |\n"
@@ -216,7 +225,7 @@ def _group_line(res: AnalysisResult) -> str:
     ref = res.reference
     if ref is not None:
         rn = f" across {ref['n']} participants" if ref.get("n") else ""
-        out += f" Reference: {ref['mean_ms']:g} ms, SD {ref['sd_ms']:g} ms{rn}."
+        out += f" Reference: {ref['mean_ms']:.1f} ms, SD {ref['sd_ms']:.1f} ms{rn}."
     return out
 
 
@@ -295,8 +304,7 @@ def _report_md(res: AnalysisResult, fig_files: dict[str, Path]) -> str:
     comb = res.thresholds[res.thresholds["staircase"] == "all"]
     lines = [
         "# Latency threshold report", "",
-        f"Data: `{res.study.root}` ({len(res.study.sessions)} sessions, "
-        f"{len(res.study.participants)} participants).", "",
+        f"Data: `{res.study.root}` ({_count(res.study)}).", "",
         _group_line(res), "",
         *_warnings_md(res.study.warnings),
         "## Methods", "",
@@ -346,8 +354,7 @@ def _report_html(res: AnalysisResult, fig_files: dict[str, Path]) -> str:
              f"report</title><style>{_CSS}</style></head><body>",
              "<h1>Latency threshold report</h1>",
              f"<p>Data: <code>{html.escape(str(res.study.root))}</code> "
-             f"({len(res.study.sessions)} sessions, {len(res.study.participants)} "
-             f"participants).</p>",
+             f"({_count(res.study)}).</p>",
              f"<p><strong>{html.escape(_group_line(res))}</strong></p>",
              *_warnings_html(res.study.warnings),
              "<h2>Methods</h2><ul>" + "".join(

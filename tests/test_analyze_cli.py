@@ -54,7 +54,7 @@ def test_analyze_prints_the_group_and_a_reference_only_when_asked(data, tmp_path
     ref = next(ln for ln in text.splitlines() if ln.startswith("reference"))
     assert ref.split() == ["reference", "12", "15.0", "3.1"]
     for f in ("report.md", "report.html"):
-        assert "Reference: 15 ms, SD 3.1 ms across 12 participants." in (out / f).read_text()
+        assert "Reference: 15.0 ms, SD 3.1 ms across 12 participants." in (out / f).read_text()
     assert json.loads((out / "summary.json").read_text())["reference"] == {
         "mean_ms": 15.0, "sd_ms": 3.1, "n": 12}
     _one_line(capsys, 2, ["analyze", str(data), "--out", str(tmp_path / "r2"),

@@ -148,6 +148,8 @@ def _run_demo(out: Path, final: Callable[[Path], Path], *, participants: int, se
                       extra_figures={"frame strip": Path(strip["path"])},
                       data_name=final(data))
     print_group(res)
+    echo(f"reference: the paper's result, {PAPER['mean_ms']} ms, SD {PAPER['sd_ms']} ms "
+         f"across {PAPER['n']} participants")
     truth = np.array([p.threshold_ms for p in people])
     echo(f"simulated participants' true thresholds: {truth.mean():.1f} ms, SD "
          f"{truth.std(ddof=1) if truth.size > 1 else 0.0:.1f} ms")
