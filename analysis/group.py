@@ -134,14 +134,14 @@ def group_summary(thresholds: pd.DataFrame, *, level: float = 0.95,
             rows.append({"method": method, "session": str(ses),
                          **_describe(pd.to_numeric(us["threshold_ms"]).to_numpy(float),
                                      level),
-                         **_baselines(us), "n_excluded": len(left),
+                         **_baselines(gs), "n_excluded": len(left),
                          "excluded": "; ".join(left)})
         if g["session"].nunique() > 1:
             per = (u.assign(threshold_ms=pd.to_numeric(u["threshold_ms"]))
                    .groupby("participant")["threshold_ms"].mean().to_numpy(float))
             left = _left_out(g, u)
             rows.append({"method": method, "session": "all", **_describe(per, level),
-                         **_baselines(u), "n_excluded": len(left),
+                         **_baselines(g), "n_excluded": len(left),
                          "excluded": "; ".join(left)})
     return pd.DataFrame(rows, columns=list(SUMMARY_COLUMNS))
 
