@@ -113,8 +113,9 @@ def _with(**changes):
      r"lights\[0\].direction: a point light has no direction"),
     (_with(lights=[{"type": "spot", "position": [0, 1, 0], "inner_deg": 40,
                     "outer_deg": 30}]), r"lights\[0\]: inner_deg must be less"),
-    (_with(lights=[{"type": "point", "position": [0, 1, 0]},
-                   {"type": "point", "position": [0, 1, 1]}]), r"at most 8 shadow maps"),
+    # (shadow maps are limited by the GL's texture units: tests/test_mr_textures.py)
+    (_with(lights=[{"type": "point", "position": [0, 1, k]} for k in range(5)]),
+     r"lights: at most 4 lights, got 5"),
     (_with(lights=[{"type": "directional", "direction": [0, 0, 0]}]),
      r"lights\[0\].direction: must be a non-zero vector"),
     (_with(ambient=[0.1, "x", 0.1]), r"ambient: must be a finite number"),

@@ -91,12 +91,13 @@ def _checker(size: int = 64, cells: int = 2, tilt: float = 0.6) -> np.ndarray:
 def geometry_probe(scene: MRScene, folder: str | os.PathLike[str], *,
                    uv_scale: float = 1.0) -> MRScene:
     """``scene`` with every object's material given a checker normal map (written to
-    ``folder``/:data:`CHECKER_FILE`) at ``uv_scale``; meshes, lights and the rest as they
-    are. Render it and its reference, then :func:`edge_error_px`."""
+    ``folder``/:data:`CHECKER_FILE`) at ``uv_scale``, sampled at its full resolution as
+    the reference samples it (no mipmaps, which would blur the far edges); meshes, lights
+    and the rest as they are. Render it and its reference, then :func:`edge_error_px`."""
     path = os.path.join(os.fspath(folder), CHECKER_FILE)
     with open(path, "wb") as fh:
         fh.write(encode_png(_checker()))
     objs = tuple(replace(o, material=replace(o.material, normal_map=path, uv_scale=uv_scale,
-                                             reflectivity=0.0))
+                                             reflectivity=0.0, mipmaps=False))
                  for o in scene.objects)
     return replace(scene, objects=objs)

@@ -15,9 +15,14 @@ PCF (one per directional or spot light, six 2D maps per point light, since moder
 attach a cube-map face to a framebuffer), and Schlick-Fresnel reflections of an environment
 that mixes an HDR light probe (a cube map, linear) with the live camera image (sRGB, decoded
 in the shader) warped into a reflection map (:func:`~renderer_sim.mixed_reality.camera.camera_uv`).
-Pictures (normal maps, camera frames) are uploaded bottom row first, so that texture
-coordinates are GL's and the meshes' (v = 0 at the bottom;
-:mod:`~renderer_sim.mixed_reality.textures`).
+Pictures (normal maps, albedo maps, camera frames) are uploaded bottom row first, so that
+texture coordinates are GL's and the meshes' (v = 0 at the bottom;
+:mod:`~renderer_sim.mixed_reality.textures`). Albedo maps and camera frames are sRGB textures
+(GL decodes each texel to linear before it filters); albedo and normal maps (linear data) are
+mipmapped with trilinear and, where the GL has the extension, 16x anisotropic filtering.
+Texture units are allocated from the GL's ``GL_MAX_TEXTURE_IMAGE_UNITS``
+(:mod:`~renderer_sim.mixed_reality.units`): a scene that needs more is refused before
+anything is drawn.
 The output is linear colour times the exposure, optionally Reinhard tone-mapped, encoded to
 8-bit sRGB.
 
@@ -83,10 +88,17 @@ from renderer_sim.mixed_reality.limits import (
     view_framebuffer_bytes,
 )
 from renderer_sim.mixed_reality.mesh import Mesh, tessellate
-from renderer_sim.mixed_reality.scene import Material, MRScene, SceneObject, normal_map_image
+from renderer_sim.mixed_reality.scene import (
+    Light,
+    Material,
+    MRScene,
+    SceneObject,
+    normal_map_image,
+)
 from renderer_sim.mixed_reality.shaders import ProgramSources, Variant, light_uniforms
 from renderer_sim.mixed_reality.shadows import SHADOW_SIZE, ShadowMaps, light_matrices
-from renderer_sim.mixed_reality.textures import gl_rows
+from renderer_sim.mixed_reality.textures import gl_rows, read_texture
+from renderer_sim.mixed_reality.units import allocate_units, max_texture_units
 
 if TYPE_CHECKING:
     import moderngl
@@ -101,6 +113,9 @@ __all__ = ["SHADOW_SIZE", "SKIPS", "RenderStats", "Renderer", "frustum_visible",
 #: objects and clusters of triangles culled per module frustum, and no tessellation of edges
 #: at constant depth (where the linear HPO rasterisation is exact).
 SKIPS = ("variants", "shadow_cache", "culling", "flat_edges")
+
+#: GL's 8-bit sRGB texture format (decoded to linear before filtering).
+GL_SRGB8 = 0x8C41
 
 
 @dataclass
@@ -252,9 +267,20 @@ class Renderer:
         if self._feed is not None:  # before the long steps; a video's frames are checked again
             check_gl_size(f"the camera feed {self._feed.name!r}: a frame", self._feed.width,
                           self._feed.height, ctx.info)
+        self.use_normal = f["normal_maps"] or all_on
+        self.use_albedo = sc.uses_albedo_maps or all_on
         # Shadow maps; without the variants every light gets them.
-        self.shadows = ShadowMaps(ctx, sc.lights, [self.use_shadows and (lt.shadows or all_on)
-                                                   for lt in sc.lights], self.lo, self.hi)
+        casting = [self.use_shadows and (lt.shadows or all_on) for lt in sc.lights]
+        # Texture units from the GL's budget, checked before any map is made.
+        n_maps = sum((6 if lt.type == "point" else 1) for lt, on in zip(sc.lights, casting,
+                                                                          strict=True) if on)
+        #: The texture unit of each sampler (``shadow_maps``: the first of the maps).
+        self.units = allocate_units(
+            [("ox_tex", 1), ("env_tex", int(self.use_env)), ("camera_tex", int(self.use_camera)),
+             ("normal_tex", int(self.use_normal)), ("albedo_tex", int(self.use_albedo)),
+             ("shadow_maps", n_maps)], max_texture_units(ctx.info), scene=sc.name,
+            lights=sc.lights, skip=not all_on)
+        self.shadows = ShadowMaps(ctx, sc.lights, casting, self.lo, self.hi)
         self.sources = ProgramSources(sc.lights, self.shadows.first,
                                       max(self.shadows.n_maps, 1), SHADOW_SIZE,
                                       sc.tone_map == "reinhard")
@@ -274,9 +300,15 @@ class Renderer:
             self.env_tex.filter = (ctx.LINEAR, ctx.LINEAR)
         self.camera_tex: moderngl.Texture | None = None
         self._camera_t: float | None = None
-        # Normal maps, per material.
+        # Normal maps and albedo maps, per material.
         self.normal_tex: dict[str, moderngl.Texture] = {}
         self._flat_normal: moderngl.Texture | None = None
+        self.albedo_tex: dict[str, moderngl.Texture] = {}
+        self._white: moderngl.Texture | None = None
+        #: Anisotropic filtering for the mipmapped textures, where the GL has it (0: none).
+        self.anisotropy = (min(16.0, float(ctx.max_anisotropy)) if {
+            "GL_EXT_texture_filter_anisotropic", "GL_ARB_texture_filter_anisotropic"}
+            & set(ctx.extensions) else 0.0)
         # Programs and objects.
         self.programs: dict[Variant, moderngl.Program] = {}
         self.objects: list[_Object] = [self._make_object(obj) for obj in sc.objects]
@@ -318,6 +350,8 @@ class Renderer:
         self.stats.triangles += mesh.n_faces
         if nm:
             self._normal_texture(obj.material)
+        if obj.material.albedo_map or "variants" not in self.skips:
+            self._albedo_texture(obj.material)
         return o
 
     def _set_bounds(self, lo: np.ndarray, hi: np.ndarray) -> None:
@@ -370,7 +404,8 @@ class Renderer:
         all_on = "variants" not in self.skips
         reflect = self.use_reflect and (mat.reflectivity > 0 or all_on)
         return Variant(pinhole, self.use_shadows, reflect, self.use_env and reflect,
-                       self.use_camera and reflect, bool(mat.normal_map) or all_on)
+                       self.use_camera and reflect, bool(mat.normal_map) or all_on,
+                       bool(mat.albedo_map) or all_on)
 
     def _program(self, mat: Material, pinhole: bool) -> moderngl.Program:
         key = self._key(mat, pinhole)
@@ -385,19 +420,55 @@ class Renderer:
     def _normal_texture(self, mat: Material) -> moderngl.Texture:
         ctx = self.ctx
         if mat.normal_map:
-            if mat.normal_map not in self.normal_tex:
+            key = f"{mat.normal_map}|{mat.mipmaps}"
+            if key not in self.normal_tex:
                 img = normal_map_image(mat.normal_map, self.scene.base_dir)
                 check_gl_size(f"the normal map {mat.normal_map!r}", img.shape[1],
                               img.shape[0], ctx.info)
-                # a picture, row 0 at the top: uploaded bottom row first (v = 0)
-                t = ctx.texture((img.shape[1], img.shape[0]), 3, gl_rows(img).tobytes(),
-                                dtype="f4" if img.dtype == np.float32 else "f1")
-                t.filter = (ctx.LINEAR, ctx.LINEAR)
-                self.normal_tex[mat.normal_map] = t
-            return self.normal_tex[mat.normal_map]
+                # linear data (not sRGB), mipmapped
+                self.normal_tex[key] = self._picture_texture(img, srgb=False,
+                                                             mipmaps=mat.mipmaps)
+            return self.normal_tex[key]
         if self._flat_normal is None:
             self._flat_normal = ctx.texture((1, 1), 3, bytes([128, 128, 255]))
         return self._flat_normal
+
+    def _picture_texture(self, img: np.ndarray, *, srgb: bool,
+                         mipmaps: bool = True) -> moderngl.Texture:
+        """A picture (row 0 at the top) as a mipmapped texture, uploaded bottom row first
+        (v = 0), with trilinear and (where the GL has it) anisotropic filtering. 8-bit
+        pictures with ``srgb`` get an sRGB format (GL decodes texels to linear before it
+        filters them, mipmaps included); float pictures are linear."""
+        ctx = self.ctx
+        h, w = img.shape[:2]
+        if img.dtype == np.float32:
+            t = ctx.texture((w, h), 3, gl_rows(img).tobytes(), dtype="f4")
+        else:
+            t = ctx.texture((w, h), 3, gl_rows(img).tobytes(),
+                            **({"internal_format": GL_SRGB8} if srgb else {}))
+        if not mipmaps:  # level 0, LINEAR: as the reference samples
+            t.filter = (ctx.LINEAR, ctx.LINEAR)
+            return t
+        t.build_mipmaps()
+        t.filter = (ctx.LINEAR_MIPMAP_LINEAR, ctx.LINEAR)
+        if self.anisotropy > 1:
+            t.anisotropy = self.anisotropy
+        return t
+
+    def _albedo_texture(self, mat: Material) -> moderngl.Texture:
+        ctx = self.ctx
+        if mat.albedo_map:
+            key = f"{mat.albedo_map}|{mat.mipmaps}"
+            if key not in self.albedo_tex:
+                img = read_texture(mat.albedo_map, "albedo map")
+                check_gl_size(f"the albedo map {mat.albedo_map!r}", img.shape[1],
+                              img.shape[0], ctx.info)
+                self.albedo_tex[key] = self._picture_texture(img, srgb=True,
+                                                             mipmaps=mat.mipmaps)
+            return self.albedo_tex[key]
+        if self._white is None:
+            self._white = ctx.texture((1, 1), 3, bytes([255, 255, 255]))
+        return self._white
 
     def _names(self, prog: moderngl.Program) -> frozenset[str]:
         """The program's uniform and attribute names (moderngl's ``in`` is a linear scan)."""
@@ -427,6 +498,21 @@ class Renderer:
         """Re-render the shadow maps before the next module (lights or geometry moved)."""
         self.shadows.valid = False
 
+    def set_lights(self, lights: Iterable[Light]) -> None:
+        """Move or turn the scene's lights (on this display): ``lights`` are the scene's, one
+        for one, of the same types and shadow flags (the shader variants do not change). The
+        shadow maps are refitted and re-rendered before the next module."""
+        new = tuple(lights)
+        old = self.scene.lights
+        if len(new) != len(old) or any((a.type, a.shadows) != (b.type, b.shadows)
+                                       for a, b in zip(new, old, strict=True)):
+            raise RendererInputError("set_lights: give the scene's lights, one for one, of "
+                                     "the same types and shadow flags")
+        self.scene = replace(self.scene, lights=new)
+        self._light_arrays = light_uniforms(new)
+        self.shadows.lights = new
+        self.shadows.fit(self.lo, self.hi)
+
     def _render_shadows(self) -> None:
         if not self.shadows.n_maps:
             return
@@ -446,7 +532,8 @@ class Renderer:
             check_gl_size(f"the camera feed {self._feed.name!r}: a frame", w, h, self.ctx.info)
             if self.camera_tex is not None:
                 self.camera_tex.release()
-            self.camera_tex = self.ctx.texture((w, h), 3)
+            # sRGB: GL decodes the frame to linear before it filters it
+            self.camera_tex = self.ctx.texture((w, h), 3, internal_format=GL_SRGB8)
             self.camera_tex.filter = (self.ctx.LINEAR, self.ctx.LINEAR)
             self.camera_tex.repeat_x = self.camera_tex.repeat_y = False
         self.camera_tex.write(gl_rows(img).tobytes())  # bottom row first: v = 0
@@ -472,18 +559,17 @@ class Renderer:
 
     def _bind_shared(self, prog: moderngl.Program) -> None:
         names = self._names(prog)
-        unit = 0
-        self.ox_tex.use(unit)
+        units = self.units
+        self.ox_tex.use(units["ox_tex"])
         if "ox_tex" in names:
-            prog["ox_tex"] = unit
-        unit += 1
+            prog["ox_tex"] = units["ox_tex"]
         if self.env_tex is not None and "env_tex" in names:
-            self.env_tex.use(unit)
-            prog["env_tex"] = unit
+            self.env_tex.use(units["env_tex"])
+            prog["env_tex"] = units["env_tex"]
             prog["env_intensity"] = float(self.scene.environment.intensity)
-        unit += 1
         if "camera_tex" in names:
             cam = self.scene.camera
+            unit = units["camera_tex"]
             if self.camera_tex is not None:
                 self.camera_tex.use(unit)
             prog["camera_tex"] = unit
@@ -493,23 +579,26 @@ class Renderer:
             prog["cam_mix"] = float(cam.mix)
             prog["cam_gain"] = float(cam.gain)
             prog["cam_on"] = 1.0 if self.features["camera"] else 0.0
-        unit += 1
         if "shadow_maps" in names:
-            self.shadows.bind(prog, names, unit + 1)
+            self.shadows.bind(prog, names, units["shadow_maps"])
 
-    def _set_material(self, prog: moderngl.Program, mat: Material, unit: int) -> None:
+    def _set_material(self, prog: moderngl.Program, mat: Material) -> None:
         vals = {"albedo": tuple(float(v) for v in mat.albedo), "ks": float(mat.specular),
                 "shininess": float(mat.shininess), "reflectivity": float(mat.reflectivity),
                 "ambient": tuple(float(v) for v in self.scene.ambient),
                 "uv_scale": float(mat.uv_scale),
-                "nm_on": 1.0 if mat.normal_map else 0.0}
+                "nm_on": 1.0 if mat.normal_map else 0.0,
+                "am_on": 1.0 if mat.albedo_map else 0.0}
         names = self._names(prog)
         for k, v in vals.items():
             if k in names:
                 prog[k] = v
         if "normal_tex" in names:
-            self._normal_texture(mat).use(unit)
-            prog["normal_tex"] = unit
+            self._normal_texture(mat).use(self.units["normal_tex"])
+            prog["normal_tex"] = self.units["normal_tex"]
+        if "albedo_tex" in names:
+            self._albedo_texture(mat).use(self.units["albedo_tex"])
+            prog["albedo_tex"] = self.units["albedo_tex"]
 
     def _depth_ab(self, w_lo: float, w_hi: float, front_is_far: bool) -> tuple[float, float]:
         w_lo, w_hi = w_lo * 0.98, w_hi * 1.02
@@ -555,7 +644,7 @@ class Renderer:
             self._set_common(prog, centre, screen_lo, screen_size, size, depth_ab, row)
             self._bind_shared(prog)
             write_uniform_arrays(prog, self._light_arrays, self._names(prog))
-            self._set_material(prog, o.mat, unit=15)
+            self._set_material(prog, o.mat)
             for first, count in runs:
                 o.vaos[key].render(vertices=3 * count, first=3 * first)
             self.stats.draws += 1
@@ -650,11 +739,12 @@ class Renderer:
         for o in getattr(self, "objects", []):
             o.release()
         for name in ("ox_tex", "env_tex", "camera_tex", "quad", "colour_tex", "depth_rb", "fbo",
-                     "warp_tex", "warp_fbo", "_flat_normal", "shadows"):
+                     "warp_tex", "warp_fbo", "_flat_normal", "_white", "shadows"):
             obj = getattr(self, name, None)
             if obj is not None:
                 obj.release()
         for objs in (getattr(self, "programs", {}), getattr(self, "normal_tex", {}),
+                     getattr(self, "albedo_tex", {}),
                      getattr(self, "sky_vao", {}), getattr(self, "sky_prog", {})):
             for obj in objs.values():
                 obj.release()

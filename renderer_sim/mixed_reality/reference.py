@@ -39,6 +39,7 @@ from renderer_sim.mixed_reality.reference_inputs import (
     linear_to_srgb8,
     read_picture,
     sample_picture,
+    srgb_to_linear,
 )
 from renderer_sim.mixed_reality.scene import NORMAL_MAPS, MRScene
 
@@ -226,6 +227,15 @@ class ReferenceTracer:
             if nm and nm not in NORMAL_MAPS and nm not in self.normal_maps:
                 self.normal_maps[nm] = read_picture(
                     nm if os.path.isabs(nm) else os.path.join(sc.base_dir, nm))
+        # albedo maps, decoded to linear texel by texel (IEC 61966-2-1) before filtering, as
+        # GL does for sRGB textures; EXR holds linear values already
+        self.albedo_maps: dict[str, np.ndarray] = {}
+        for o in sc.objects:
+            am = o.material.albedo_map
+            if am and am not in self.albedo_maps:
+                pic = read_picture(am)
+                self.albedo_maps[am] = (pic if am.lower().endswith(".exr")
+                                        else srgb_to_linear(pic))
 
     def close(self) -> None:
         if self._own_feed and self.feed is not None:
@@ -280,6 +290,12 @@ class ReferenceTracer:
         ks = np.array([m.specular for m in mats])[objs]
         shin = np.array([m.shininess for m in mats])[objs]
         refl = np.array([m.reflectivity for m in mats])[objs]
+        for k, m in enumerate(mats):
+            sel = objs == k
+            if m.albedo_map and sel.any():
+                albedo[sel] = albedo[sel] * sample_picture(
+                    self.albedo_maps[m.albedo_map], uv[sel, 0] * m.uv_scale,
+                    uv[sel, 1] * m.uv_scale, repeat=True)
         for k, m in enumerate(mats):
             if not m.normal_map:
                 continue

@@ -34,7 +34,10 @@ File format (TOML shown; JSON has the same structure)::
     reflectivity = 0.6
     normal_map = "bumps"    # "bumps", "ripples" or a .png/.jpg/.exr file (tangent space,
                             # linear, x along +u, y along +v: green up; see textures.py)
-    uv_scale = 1.0
+    albedo_map = "wood.png" # optional colour texture: a .png/.jpg/.jpeg file (8-bit sRGB,
+                            # decoded to linear by the GL before filtering, mipmapped) or
+                            # an .exr file (linear); it multiplies albedo; uv as normal_map
+    uv_scale = 1.0          # texture coordinates times this, for normal_map and albedo_map
 
     [[objects]]
     name = "vase"
@@ -56,6 +59,19 @@ File format (TOML shown; JSON has the same structure)::
     outer_deg = 30.0
     shadows = true
 
+    [[animation.objects]]   # optional: motion, for render --frames N --fps F (animation.py)
+    name = "vase"           # an object above
+    move_m_s = [0.01, 0.0, 0.0]        # metres per second, scaled with the scene
+    spin_deg_s = [0.0, 90.0, 0.0]      # degrees per second about x, then y, then z, about
+                                       # the centre of the object's bounds
+
+    [[animation.lights]]
+    light = 0               # the index of a light above
+    turn_deg_s = 30.0       # its direction turns this fast about `axis` (right-handed)
+    axis = [0.0, 1.0, 0.0]
+    pivot = [0.0, 0.0, -0.06]          # optional: its position orbits this point too (a
+                                       # point light turns only about a pivot)
+
 Coordinates are the display's: the screen is the plane z = 0, y up, the viewers at z > 0;
 objects behind the screen (z < 0) sit "inside" the display, as in a museum case.
 """
@@ -72,6 +88,7 @@ from typing import Any
 import numpy as np
 
 from renderer_sim._errors import RendererFileNotFoundError, RendererInputError
+from renderer_sim.mixed_reality.animation import Animation, parse_animation
 from renderer_sim.mixed_reality.environment import PROBES
 from renderer_sim.mixed_reality.hpo import HPODisplay
 from renderer_sim.mixed_reality.limits import ResourceLimitError
@@ -83,6 +100,8 @@ __all__ = ["BUILTIN_SCENES", "NORMAL_MAPS", "CameraSpec", "Environment", "Light"
            "scene_names"]
 
 MAX_LIGHTS = 4
+#: Formerly the most shadow maps a scene could have; the renderer now allocates texture
+#: units from the GL's GL_MAX_TEXTURE_IMAGE_UNITS (:mod:`.units`) and refuses what it cannot.
 MAX_SHADOW_MAPS = 8
 NORMAL_MAPS = ("bumps", "ripples")
 
@@ -96,6 +115,10 @@ class Material:
     reflectivity: float = 0.0
     normal_map: str | None = None
     uv_scale: float = 1.0
+    albedo_map: str | None = None
+    #: Texture maps mipmapped (trilinear, anisotropic where the GL has it); False: level 0
+    #: with LINEAR filtering only, as the reference samples (the geometry probe's checker).
+    mipmaps: bool = True
 
 
 @dataclass(frozen=True)
@@ -162,6 +185,8 @@ class MRScene:
     exposure: float = 1.0
     tone_map: str = "none"
     base_dir: str = "."
+    #: Motion over time (:mod:`~renderer_sim.mixed_reality.animation`); empty: still.
+    animation: Animation = field(default_factory=Animation)
 
     # -- what the scene needs --------------------------------------------------------------
     @property
@@ -187,6 +212,10 @@ class MRScene:
     @property
     def uses_normal_maps(self) -> bool:
         return any(o.material.normal_map for o in self.objects)
+
+    @property
+    def uses_albedo_maps(self) -> bool:
+        return any(o.material.albedo_map for o in self.objects)
 
     def features(self) -> dict[str, bool]:
         """Which optional parts of the renderer the scene needs."""
@@ -226,7 +255,8 @@ class MRScene:
                                                          else 1.0))
                        for lt in self.lights)
         return replace(self, objects=objs, lights=lights, screen_w_m=float(screen_w_m),
-                       tessellation_m=self.tessellation_m * s)
+                       tessellation_m=self.tessellation_m * s,
+                       animation=self.animation.scaled(s))
 
 
 def _scaled3(v: tuple[float, float, float], s: float) -> tuple[float, float, float]:
@@ -267,10 +297,11 @@ def normal_map_image(spec: str, base_dir: str = ".", size: int = 256) -> np.ndar
 # -- parsing ----------------------------------------------------------------------------------
 
 _TOP = {"name", "screen_w_m", "tessellation_m", "ambient", "background", "exposure",
-        "tone_map", "environment", "camera", "materials", "objects", "lights"}
+        "tone_map", "environment", "camera", "materials", "objects", "lights", "animation"}
 _ENV = {"probe", "intensity", "skybox"}
 _CAM = {"source", "fov_deg", "mix", "gain"}
-_MAT = {"albedo", "specular", "shininess", "reflectivity", "normal_map", "uv_scale"}
+_MAT = {"albedo", "specular", "shininess", "reflectivity", "normal_map", "uv_scale",
+        "albedo_map"}
 _OBJ = {"name", "mesh", "params", "material", "position", "rotation_deg", "scale",
         "cast_shadows"}
 _LIGHT = {"type", "position", "direction", "colour", "intensity", "inner_deg", "outer_deg",
@@ -412,6 +443,17 @@ def parse_scene(data: dict, *, source: str = "<scene>", base_dir: str = ".") -> 
                     raise c.err(f"{where}.normal_map", str(e)) from None
                 nm = path
             mat = replace(mat, normal_map=nm)
+        if "albedo_map" in m:
+            am = c.string(m["albedo_map"], f"{where}.albedo_map")
+            path = am if os.path.isabs(am) else os.path.join(base_dir, am)
+            if not os.path.isfile(path):
+                raise RendererFileNotFoundError(f"{source}: {where}.albedo_map: {path}: no "
+                                                f"such file")
+            try:
+                check_texture_path(path)
+            except RendererInputError as e:
+                raise c.err(f"{where}.albedo_map", str(e)) from None
+            mat = replace(mat, albedo_map=path)
         materials[mname] = mat
     objs = d.get("objects")
     if not isinstance(objs, list) or not objs:
@@ -503,10 +545,11 @@ def parse_scene(data: dict, *, source: str = "<scene>", base_dir: str = ".") -> 
         if "shadows" in lt:
             light = replace(light, shadows=c.boolean(lt["shadows"], f"{where}.shadows"))
         lights.append(light)
-    n_maps = sum(lt.n_shadow_maps for lt in lights)
-    if n_maps > MAX_SHADOW_MAPS:
-        raise c.err("lights", f"at most {MAX_SHADOW_MAPS} shadow maps (a point light takes "
-                              f"6, the others 1), the lights need {n_maps}")
+    # The shadow maps are limited by the GL's texture units, checked by the renderer
+    # (renderer_sim.mixed_reality.units), not by a fixed number here.
+    if "animation" in d:
+        kw["animation"] = parse_animation(d["animation"], c, [o.name for o in objects],
+                                          lights)
     return MRScene(objects=tuple(objects), lights=tuple(lights), **kw)
 
 

@@ -138,7 +138,8 @@ vec3 environment(vec3 r) {
 #endif
 #ifdef CAMERA
     vec3 uvw = camera_uvw(r, cam_tan, cam_aspect);
-    vec3 cam = srgb_decode(texture(camera_tex, uvw.xy).rgb) * cam_gain;
+    // an sRGB texture: GL decodes the texels to linear before it filters them
+    vec3 cam = texture(camera_tex, uvw.xy).rgb * cam_gain;
     e = mix(e, cam, uvw.z * cam_mix * cam_on);
 #endif
     return e;
@@ -178,11 +179,17 @@ uniform vec3 l_dir[4];      // unit direction the light travels (directional, sp
 uniform vec3 l_col[4];      // colour * intensity
 uniform vec2 l_cone[4];     // cos(outer), cos(inner)
 uniform float l_cast[4];    // 1: the light casts shadows (0 only with skips off)
+#if defined(NORMAL_MAP) || defined(ALBEDO_MAP)
+uniform float uv_scale;
+#endif
 #ifdef NORMAL_MAP
 uniform sampler2D normal_tex;
-uniform float uv_scale;
 uniform float nm_on;
 in vec4 v_tangent;
+#endif
+#ifdef ALBEDO_MAP
+uniform sampler2D albedo_tex;   // sRGB (decoded before filtering) or linear float
+uniform float am_on;
 #endif
 #ifdef SHADOWS
 uniform sampler2DShadow shadow_maps[%(n_maps)d];
@@ -214,7 +221,11 @@ void main() {
     vec3 nm = normalize(t * tn.x + b * tn.y + n * tn.z);
     n = normalize(mix(n, nm, nm_on));
 #endif
-    vec3 c = albedo * ambient;
+    vec3 kd = albedo;
+#ifdef ALBEDO_MAP
+    kd *= mix(vec3(1.0), texture(albedo_tex, v_uv * uv_scale).rgb, am_on);
+#endif
+    vec3 c = kd * ambient;
     vec3 l; vec3 L; float atten; float ndl; float vis; vec3 h; float dist;
 %(lights)s
 #ifdef REFLECT
@@ -242,7 +253,7 @@ _LIGHT_SHADE = """
 %(shadow)s
     if (ndl > 0.0) {
         h = normalize(l + v);
-        c += vis * atten * l_col[%(i)d] * (albedo * ndl + ks * pow(max(dot(n, h), 0.0), shininess));
+        c += vis * atten * l_col[%(i)d] * (kd * ndl + ks * pow(max(dot(n, h), 0.0), shininess));
     }
 """
 
@@ -299,7 +310,7 @@ def light_uniforms(lights: Sequence[Light]) -> dict[str, np.ndarray]:
 class Variant(NamedTuple):
     """Which optional parts a program has (each a ``#define``): a pinhole camera instead of
     a module, shadow lookups, Schlick reflections, the light probe and the camera image in
-    them, and a tangent frame for a normal map."""
+    them, a tangent frame for a normal map, and an albedo (colour) texture."""
 
     pinhole: bool
     shadows: bool
@@ -307,6 +318,7 @@ class Variant(NamedTuple):
     environment: bool
     camera: bool
     normal_map: bool
+    albedo_map: bool = False
 
     @property
     def name(self) -> str:
@@ -342,7 +354,7 @@ class ProgramSources:
         names = [("PINHOLE", variant.pinhole), ("SHADOWS", variant.shadows),
                  ("REFLECT", variant.reflect), ("ENVIRONMENT", variant.environment),
                  ("CAMERA", variant.camera), ("NORMAL_MAP", variant.normal_map),
-                 ("REINHARD", self.reinhard)]
+                 ("ALBEDO_MAP", variant.albedo_map), ("REINHARD", self.reinhard)]
         return "\n".join(f"#define {n}" for n, on in names if on)
 
     def _parts(self, variant: Variant) -> dict[str, str | int]:
