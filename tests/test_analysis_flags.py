@@ -424,3 +424,20 @@ def test_a_bids_export_into_a_non_empty_folder_is_refused(twelve, tmp_path, caps
     assert main(["analyze", str(twelve), "--out", str(tmp_path / "rep"), "--bootstrap", "20",
                  "--no-figures", "--bids-out", str(tmp_path / "rep" / "b")]) == 2
     assert "replaced whole" in capsys.readouterr().err
+
+
+def test_the_study_config_can_name_the_reference(twelve, tmp_path):
+    d = tmp_path / "data"
+    shutil.copytree(twelve / "sub-S01", d / "sub-S01")
+    h = d / "sub-S01" / "ses-1" / "session.json"
+    hd = json.loads(h.read_text())
+    hd["config"]["analysis"] = {"reference_ms": [15.0, 3.1, 12]}
+    h.write_text(json.dumps(hd))
+    res = analyze(d, tmp_path / "rep", AnalysisOptions(n_boot=20), figures=False, bids=False)
+    assert res.reference == {"mean_ms": 15.0, "sd_ms": 3.1, "n": 12}
+    assert "Reference: 15.0 ms, SD 3.1 ms across 12 participants." in (
+        tmp_path / "rep" / "report.md").read_text()
+    hd["config"]["analysis"] = {"reference_ms": [15.0]}
+    h.write_text(json.dumps(hd))
+    with pytest.raises(ValueError, match=r"session.json: config.analysis.reference_ms"):
+        analyze(d, tmp_path / "rep2", AnalysisOptions(n_boot=20), figures=False, bids=False)
