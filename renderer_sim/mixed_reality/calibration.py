@@ -33,6 +33,14 @@ samples the source with ``texture()`` (``LINEAR`` filtering, ``CLAMP_TO_EDGE``) 
 order. Both paths decide *inside* on the same float32 sum ``c + dx`` (and ``r + dy``), so
 they agree on which pixels are black.
 
+Linear light
+------------
+Module images are sRGB-encoded; interpolating the codes would darken every edge (a
+black/white edge warped by half a pixel would give code 128, 0.22 in linear light). With
+``srgb=True`` (:func:`warp_numpy` and :class:`GLWarp`; the renderer warps so) the four
+texels are decoded to linear light (IEC 61966-2-1), interpolated, and the result encoded
+again: the half-pixel edge gives 0.5 linear, code 188. Alpha stays linear.
+
 An integer translation (``dx = a``, ``dy = b`` everywhere, integers) therefore shifts the image
 exactly, with black entering at the border; the identity calibration (all zeros) reproduces it
 exactly.
@@ -59,6 +67,7 @@ import numpy as np
 
 from labio import write_atomic
 from renderer_sim._errors import RendererFileNotFoundError, RendererInputError
+from renderer_sim.mixed_reality.colour import SRGB_GLSL, srgb_decode, srgb_encode
 from renderer_sim.mixed_reality.gl import QUAD_VS, quad_buffer
 from renderer_sim.mixed_reality.hpo import HPODisplay
 
@@ -325,7 +334,8 @@ class Calibration:
 
 
 # ------------------------------------------------------------------------------ numpy warp
-def warp_numpy(image: np.ndarray, dx: np.ndarray, dy: np.ndarray) -> np.ndarray:
+def warp_numpy(image: np.ndarray, dx: np.ndarray, dy: np.ndarray, *,
+               srgb: bool = False) -> np.ndarray:
     """Warp one module image with its displacement maps (the reference of :class:`GLWarp`).
 
     Parameters
@@ -336,6 +346,9 @@ def warp_numpy(image: np.ndarray, dx: np.ndarray, dy: np.ndarray) -> np.ndarray:
         Output pixel ``(r, c)`` samples ``image`` at ``x = c + dx[r, c]``,
         ``y = r + dy[r, c]`` (texel centres at integers), bilinearly with clamp-to-edge
         inside the image's pixel area and 0 outside it (see the module notes).
+    srgb : bool, optional
+        The image's first three channels are sRGB codes (uint8, or floats in [0, 1]):
+        interpolate in linear light and encode the result again (see the module notes).
 
     Returns
     -------
@@ -375,6 +388,14 @@ def warp_numpy(image: np.ndarray, dx: np.ndarray, dy: np.ndarray) -> np.ndarray:
     x1 = np.minimum(x0 + 1, w - 1)
     y1 = np.minimum(y0 + 1, h - 1)
     src = img.astype(np.float64, copy=False)
+    scale = 255.0 if img.dtype == np.uint8 else 1.0
+    if srgb:
+        src = src.copy()
+        if src.ndim == 2:
+            src = srgb_decode(src / scale)
+        else:
+            src[..., :3] = srgb_decode(src[..., :3] / scale)
+            src[..., 3:] /= scale
     if img.ndim == 3:
         fx = fx[..., None]
         fy = fy[..., None]
@@ -385,6 +406,12 @@ def warp_numpy(image: np.ndarray, dx: np.ndarray, dy: np.ndarray) -> np.ndarray:
         top = src[y0, x0] * (1.0 - fx) + src[y0, x1] * fx
         bottom = src[y1, x0] * (1.0 - fx) + src[y1, x1] * fx
         out = np.where(inside_b, top * (1.0 - fy) + bottom * fy, 0.0)
+    if srgb:
+        if out.ndim == 2:
+            out = srgb_encode(out) * scale
+        else:
+            out[..., :3] = srgb_encode(out[..., :3])
+            out *= scale
     if img.dtype == np.uint8:
         return np.clip(np.rint(out), 0, 255).astype(np.uint8)
     return out.astype(img.dtype)
@@ -397,10 +424,12 @@ uniform sampler2D src;     // the rendered module image, GL row order (row 0 = i
 uniform sampler2D disp;    // RG32F (dx, dy) in image coordinates, stored in GL row order
 uniform vec2 size;         // (W, H)
 uniform int exact;         // 1: bilinear from four texelFetch in fp32; 0: texture() LINEAR
+uniform int srgb;          // 1: the texels are sRGB: interpolate in linear light
 out vec4 colour;
-
+@SRGB_GLSL@
 vec4 fetch(int c, int r) {  // image texel (column c, row r; row 0 = image top)
-    return texelFetch(src, ivec2(c, int(size.y) - 1 - r), 0);
+    vec4 t = texelFetch(src, ivec2(c, int(size.y) - 1 - r), 0);
+    return srgb == 1 ? vec4(srgb_decode(t.rgb), t.a) : t;
 }
 
 void main() {
@@ -412,7 +441,7 @@ void main() {
         colour = vec4(0.0);
         return;
     }
-    if (exact == 0) {
+    if (exact == 0 && srgb == 0) {
         // GL row of the sample is H - 1 - y; texture coordinates put texel centres at +1/2.
         colour = texture(src, vec2((x + 0.5) / size.x, (size.y - 0.5 - y) / size.y));
         return;
@@ -430,8 +459,9 @@ void main() {
     vec4 top = fetch(c0, r0) * (1.0 - fx) + fetch(c1, r0) * fx;
     vec4 bottom = fetch(c0, r1) * (1.0 - fx) + fetch(c1, r1) * fx;
     colour = top * (1.0 - fy) + bottom * fy;
+    if (srgb == 1) colour.rgb = srgb_encode(colour.rgb);
 }
-"""
+""".replace("@SRGB_GLSL@", SRGB_GLSL)
 
 
 class GLWarp:
@@ -450,6 +480,9 @@ class GLWarp:
         difference -- within one level for 8-bit images. True: bilinear from four
         ``texelFetch`` in fp32 in the shader, which matches :func:`warp_numpy` to float32
         rounding on any GPU.
+    srgb : bool, optional
+        The source holds sRGB codes: decode the four texels to linear light, interpolate and
+        encode (as :func:`warp_numpy` with ``srgb=True``; always the four-fetch path).
 
     Notes
     -----
@@ -467,13 +500,14 @@ class GLWarp:
     """
 
     def __init__(self, ctx: moderngl.Context, calibration: Calibration, *,
-                 exact: bool = False):
+                 exact: bool = False, srgb: bool = False):
         if not isinstance(calibration, Calibration):
             raise TypeError(f"calibration must be a Calibration, got "
                             f"{type(calibration).__name__}")
         self.ctx = ctx
         self.calibration = calibration
         self.exact = bool(exact)
+        self.srgb = bool(srgb)
         self._maps: dict[int, moderngl.Texture] = {}
         self._prog = ctx.program(vertex_shader=QUAD_VS, fragment_shader=_FS)
         self._quad = quad_buffer(ctx)
@@ -484,6 +518,7 @@ class GLWarp:
         self._prog["disp"] = 1
         self._prog["size"] = (float(calibration.width), float(calibration.height))
         self._prog["exact"] = int(self.exact)
+        self._prog["srgb"] = int(self.srgb)
         self._released = False
 
     @property

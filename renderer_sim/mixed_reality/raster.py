@@ -330,7 +330,7 @@ class Renderer:
         self.warp_fbo: moderngl.Framebuffer | None = None
         if calibration is not None:
             calibration.check(d)
-            self.warp = GLWarp(ctx, calibration)
+            self.warp = GLWarp(ctx, calibration, srgb=True)  # in linear light
             self.warp_tex = ctx.texture((d.module_w, d.module_h), 4)
             self.warp_fbo = ctx.framebuffer(color_attachments=[self.warp_tex])
         bg = np.asarray(sc.background, dtype=np.float64) * sc.exposure
