@@ -109,7 +109,7 @@ def test_exr_normal_map_has_the_same_orientation(gl, tmp_path, monkeypatch):
 
     class FakeV3:
         @staticmethod
-        def imread(path):  # imageio returns rows top first, as the file stores them
+        def imread(path, **kw):  # imageio returns rows top first, as the file stores them
             assert str(path) == str(p)
             return picture
 

@@ -229,7 +229,7 @@ def test_hdr_through_imageio_and_its_errors(tmp_path, monkeypatch):
 
     class FakeV3:
         @staticmethod
-        def imread(path):
+        def imread(path, **kw):  # plugin="opencv", flags=cv2.IMREAD_UNCHANGED
             assert str(path) == str(p)
             return flat
 
@@ -245,7 +245,7 @@ def test_hdr_through_imageio_and_its_errors(tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "imageio", None)
     monkeypatch.setitem(sys.modules, "imageio.v3", None)
     with pytest.raises(MissingDependencyError,
-                       match=r"env\.hdr.*pip install 'latency-lab\[video\]'"):
+                       match=r"env\.hdr.*pip install 'latency-lab\[probes\]'"):
         load_probe(p)
 
 

@@ -67,7 +67,6 @@ from renderer_sim._errors import (
     RendererFileNotFoundError,
     RendererInputError,
 )
-from renderer_sim._optional import VIDEO_HINT
 from renderer_sim.mixed_reality._sampling import bilinear
 
 __all__ = ["PROBES", "direction_to_face", "equirect_to_cube", "face_directions",
@@ -298,20 +297,37 @@ def _read_pfm(path: Path) -> np.ndarray:
     return np.repeat(img, 3, axis=2) if c == 1 else img
 
 
+#: The extra that reads ``.hdr`` and ``.exr`` images: imageio and its OpenCV plugin
+#: (opencv-python-headless before 5.0: the 5.x wheels are built without OpenEXR).
+PROBES_HINT = "pip install 'latency-lab[probes]'"
+
+
 def _read_image_imageio(path: Path) -> np.ndarray:
+    """An ``.hdr`` (Radiance RGBE) or ``.exr`` image as floats, RGB, row 0 at the top,
+    through imageio's ``opencv`` plugin (the ``probes`` extra)."""
+    ext = path.suffix.lower()
     try:
-        # imageio (the optional video extra) is imported only for .hdr and .exr files.
+        # imageio and OpenCV (the optional probes extra) are imported only for these files.
         import imageio.v3 as iio
     except ImportError:
         raise MissingDependencyError(
-            f"{path}: reading {path.suffix} images needs imageio, which is not "
-            f"installed: {VIDEO_HINT}") from None
+            f"{path}: reading {ext} images needs imageio, which is not installed: "
+            f"{PROBES_HINT}") from None
+    # OpenCV's EXR codec is off unless this is set before its first use
+    os.environ.setdefault("OPENCV_IO_ENABLE_OPENEXR", "1")
     try:
-        return np.asarray(iio.imread(path))
+        import cv2
+    except ImportError:
+        raise MissingDependencyError(
+            f"{path}: reading {ext} images needs imageio's opencv plugin "
+            f"(opencv-python-headless), which is not installed: {PROBES_HINT}") from None
+    try:
+        # IMREAD_UNCHANGED keeps the floats (the default converts to 8 bits); the plugin
+        # turns OpenCV's BGR into RGB
+        return np.asarray(iio.imread(path, plugin="opencv", flags=cv2.IMREAD_UNCHANGED))
     except Exception as e:
-        raise RendererInputError(f"{path}: imageio could not read it ({e}); .hdr and .exr need an "
-                                 "imageio plugin that reads them, e.g. pip install "
-                                 "opencv-python-headless") from None
+        raise RendererInputError(f"{path}: not a readable {ext} image ({e}); OpenCV reads "
+                                 f".hdr and, before version 5, .exr: {PROBES_HINT}") from None
 
 
 def equirect_to_cube(img: np.ndarray, size: int = 64) -> np.ndarray:

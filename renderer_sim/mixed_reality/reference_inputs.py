@@ -197,8 +197,7 @@ def read_picture(path: str) -> np.ndarray:
         with Image.open(path) as im:
             pic = np.asarray(im.convert("RGB") if im.mode not in ("L", "RGB") else im)
     elif ext == ".exr":
-        import imageio.v3 as iio  # a third-party decoder, as the renderer's
-        pic = np.asarray(iio.imread(path))
+        pic = _read_float_image(path)
     else:
         raise RendererInputError(f"{path}: the reference reads no {ext!r} pictures")
     if pic.ndim == 2:
@@ -326,6 +325,15 @@ class CubeMap:
         return out
 
 
+def _read_float_image(path: str) -> np.ndarray:
+    """An ``.hdr`` or ``.exr`` picture as floats, RGB, row 0 at the top: OpenCV through
+    imageio, a third-party decoder (the renderer's too), with its EXR codec switched on."""
+    os.environ.setdefault("OPENCV_IO_ENABLE_OPENEXR", "1")
+    import cv2
+    import imageio.v3 as iio
+    return np.asarray(iio.imread(path, plugin="opencv", flags=cv2.IMREAD_UNCHANGED))
+
+
 def _read_pfm(path: str) -> np.ndarray:
     """A Portable Float Map as (H, W, 3), row 0 at the top (the file stores the bottom
     row first; a negative scale is little-endian)."""
@@ -346,11 +354,7 @@ class EquirectProbe:
     direction: u wraps, v clamps."""
 
     def __init__(self, path: str):
-        if path.lower().endswith(".pfm"):
-            pic = _read_pfm(path)
-        else:
-            import imageio.v3 as iio  # a third-party decoder
-            pic = np.asarray(iio.imread(path))
+        pic = _read_pfm(path) if path.lower().endswith(".pfm") else _read_float_image(path)
         self.pic = np.asarray(pic, dtype=np.float64)[..., :3]
 
     def __call__(self, dirs: np.ndarray) -> np.ndarray:
