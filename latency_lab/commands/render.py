@@ -18,6 +18,12 @@ from collections.abc import Iterator
 import numpy as np
 
 from labio import write_atomic
+from latency_lab.commands._render_frames import (
+    add_frame_arguments,
+    check_arguments,
+    render_frames,
+    wanted,
+)
 from latency_lab.errors import CLIError, user_path
 from latency_lab.outdir import OutputFolder, add_force_argument, command_arguments
 from renderer_sim.images import encode_png
@@ -98,6 +104,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--max-triangles", type=int, default=MAX_TRIANGLES, metavar="N",
                    help="refuse a scene whose meshes, built or tessellated, would have more "
                         f"triangles than this (default {MAX_TRIANGLES})")
+    add_frame_arguments(p)  # --workers, --scheduler, --frames, --fps
     p.set_defaults(func=_cmd)
 
 
@@ -202,6 +209,7 @@ def _cmd(args: argparse.Namespace) -> int:
 def _render(args: argparse.Namespace) -> int:
     display = get_display(args.display)
     modules = parse_modules(args.modules, display.n_modules)
+    check_arguments(args)  # --workers, --scheduler, --frames, --fps
     with user_path(args.scene):
         scene = load_scene(args.scene)
     views = []
@@ -228,6 +236,8 @@ def _render(args: argparse.Namespace) -> int:
     # --out is checked before the long steps: a camera, a render
     folder = OutputFolder(args.out, "render", force=args.force,
                           arguments=command_arguments(args))
+    if wanted(args):  # on a dask cluster, or an animation
+        return render_frames(args, scene, display, modules, views, folder, max_bytes)
     camera = None
     if args.camera:
         with user_path(args.camera):  # video:PATH
