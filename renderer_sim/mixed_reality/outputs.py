@@ -110,7 +110,7 @@ def _background(background: Any) -> np.ndarray:
 
 
 def observer_view(display: HPODisplay, module_images: Any, eye_x: float, *,
-                  background: Any = 0) -> np.ndarray:
+                  background: Any = 0, blend: bool = False) -> np.ndarray:
     """What an eye at ``x = eye_x`` on the observer line sees of the module images.
 
     Screen column ``c`` shows column ``c`` of the image of module
@@ -128,12 +128,20 @@ def observer_view(display: HPODisplay, module_images: Any, eye_x: float, *,
     background : int or (3,) ints, optional
         Colour of the columns that no module lights for this eye; default 0 (black).
 
+    blend : bool, optional
+        False (default): each column from the nearest module, as above. True: as a display
+        shows it, every module whose ray passes near the eye adds its column weighted by the
+        screen's diffusion profile at the eye (:func:`diffusion_weights`), in linear light;
+        the bands between modules blend away.
+
     Returns
     -------
     (H, W, 3) uint8 ndarray
     """
     imgs = _module_stack(display, module_images)
     bg = _background(background)
+    if blend:
+        return _blended_view(display, imgs, float(eye_x), bg)
     k, seen = display.eye_view(float(eye_x))
     out = np.empty((display.module_h, display.module_w, 3), dtype=np.uint8)
     out[:, ~seen] = bg
@@ -142,6 +150,34 @@ def observer_view(display: HPODisplay, module_images: Any, eye_x: float, *,
     for m in np.unique(ks):
         c = cols[ks == m]
         out[:, c] = imgs[int(m)][:, c]
+    return out
+
+
+def diffusion_weights(display: HPODisplay, eye_x: float) -> np.ndarray:
+    """(N, W) weights of each module's column for an eye at ``eye_x`` on the observer line:
+    the screen's diffusion profile, a Gaussian in the distance between the module's ray and
+    the eye with its half maximum at the footprint's edge (``D tan(δ/2)``), cut off at twice
+    that; each column's weights sum to 1 where any module reaches it, else 0."""
+    if not math.isfinite(eye_x):
+        raise RendererInputError(f"eye_x must be finite, got {eye_x!r}")
+    f = display.footprint_m()
+    miss = np.abs(display.origin_x() - float(eye_x))
+    sigma = f / math.sqrt(2 * math.log(2))
+    w = np.where(miss <= 2 * f, np.exp(-0.5 * (miss / sigma) ** 2), 0.0)
+    total = w.sum(axis=0, keepdims=True)
+    return np.where(total > 0, w / np.where(total > 0, total, 1.0), 0.0)
+
+
+def _blended_view(display: HPODisplay, imgs: Any, eye_x: float, bg: np.ndarray) -> np.ndarray:
+    from renderer_sim.mixed_reality.colour import srgb_decode, to_srgb8
+
+    w = diffusion_weights(display, eye_x)
+    acc = np.zeros((display.module_h, display.module_w, 3))
+    for m in np.flatnonzero(w.any(axis=1)):
+        cols = np.flatnonzero(w[m])
+        acc[:, cols] += w[m, cols][None, :, None] * srgb_decode(imgs[int(m)][:, cols])
+    out = to_srgb8(acc)
+    out[:, w.sum(axis=0) == 0] = bg
     return out
 
 
