@@ -371,7 +371,8 @@ class WebcamCamera(CameraFeed):
         self.device = device
         self.name = f"webcam:{device}"
         self._first: np.ndarray | None = None
-        self._cap = cv2.VideoCapture(device)
+        # (typed: cv2's own stubs, where the wheel has them, know no None)
+        self._cap: Any = cv2.VideoCapture(device)
         if not self._cap.isOpened():
             self._cap.release()
             self._cap = None

@@ -443,9 +443,10 @@ class Renderer:
         h, w = img.shape[:2]
         if img.dtype == np.float32:
             t = ctx.texture((w, h), 3, gl_rows(img).tobytes(), dtype="f4")
+        elif srgb:
+            t = ctx.texture((w, h), 3, gl_rows(img).tobytes(), internal_format=GL_SRGB8)
         else:
-            t = ctx.texture((w, h), 3, gl_rows(img).tobytes(),
-                            **({"internal_format": GL_SRGB8} if srgb else {}))
+            t = ctx.texture((w, h), 3, gl_rows(img).tobytes())
         if not mipmaps:  # level 0, LINEAR: as the reference samples
             t.filter = (ctx.LINEAR, ctx.LINEAR)
             return t
