@@ -100,18 +100,16 @@ class DisplayResponse:
         edges = np.linspace(0.0, end, samples + 1)
         tau = 0.5 * (edges[:-1] + edges[1:])
         if self.kind == "crt":
-            h = np.exp(-tau / (self.tau_ms * ms))
+            h = _decay(tau, self.tau_ms * ms)
         elif self.kind == "hold":
-            h = np.ones_like(tau)
-            if self.rise_ms > 0:
-                h = 1.0 - np.exp(-np.minimum(tau, period_ns) / (self.rise_ms * ms))
-            if self.fall_ms > 0:
-                after = tau >= period_ns
-                h = np.where(after, h * np.exp(-(tau - period_ns) / (self.fall_ms * ms)), h)
-                if self.rise_ms > 0:  # the level reached at T, falling from there
-                    top = 1.0 - math.exp(-period_ns / (self.rise_ms * ms))
-                    h = np.where(after, top * np.exp(-(tau - period_ns) / (self.fall_ms * ms)),
-                                 h)
+            rise = (1.0 - _decay(np.minimum(tau, period_ns), self.rise_ms * ms)
+                    if self.rise_ms > 0 else np.ones_like(tau))
+            h = rise
+            if self.fall_ms > 0:  # after T the level reached falls
+                top = (1.0 - float(_decay(np.array([period_ns]), self.rise_ms * ms)[0])
+                       if self.rise_ms > 0 else 1.0)
+                fall = top * _decay(np.maximum(tau - period_ns, 0.0), self.fall_ms * ms)
+                h = np.where(tau >= period_ns, fall, rise)
         elif self.kind == "strobe":
             h = np.ones_like(tau)
         else:
@@ -121,6 +119,12 @@ class DisplayResponse:
         if not total > 0:
             raise RendererInputError(f"display response {self}: it emits no light")
         return tau, h / total
+
+
+def _decay(t: np.ndarray, tau: float) -> np.ndarray:
+    """``exp(-t / tau)`` for ``t >= 0``, without underflow (0 beyond 600 time constants)."""
+    x = t / tau
+    return np.where(x < 600.0, np.exp(-np.minimum(x, 600.0)), 0.0)
 
 
 def _float(text: str, what: str) -> float:

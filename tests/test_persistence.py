@@ -15,7 +15,7 @@ import sys
 import numpy as np
 import pytest
 from hyp import examples
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from renderer_sim import JITRenderer, PoseTimeline, RenderConfig, synthetic_lightfield
@@ -98,6 +98,8 @@ def test_lcd_transitions_add_to_the_hold_and_a_measured_box_is_a_hold(tmp_path):
 @settings(max_examples=examples(30), deadline=None)
 @given(kind=st.sampled_from(["crt", "hold", "strobe"]), a=st.floats(0.05, 30.0),
        b=st.floats(0.0, 20.0), period_ms=st.floats(2.0, 50.0))
+@example(kind="hold", a=1.0, b=0.00390625, period_ms=3.0)  # exp underflowed (CI)
+@example(kind="hold", a=1.0, b=0.0078125, period_ms=3.0)  # exp overflowed where unused
 def test_weights_are_a_distribution_on_the_support(kind, a, b, period_ms):
     spec = {"crt": f"crt:{a}", "hold": f"hold:{b},{b / 2}", "strobe": f"strobe:{min(a, 30) / 30}"
             }[kind]
