@@ -181,8 +181,10 @@ def run_participant(design: Design, participant: SimulatedParticipant, *,
     ml = next(r for r in rows if r["method"] == "ml_weibull")
     truth = participant.threshold_ms
     return {"design": design.label(), "participant": participant.participant,
-            "true_threshold_ms": truth, "reversal_ms": rev["threshold_ms"],
-            "ml_ms": ml["threshold_ms"], "ml_ci_low_ms": ml["ci_low_ms"],
+            # A staircase with no reversal has no reversal threshold (None): NaN here, and
+            # the summary counts it apart.
+            "true_threshold_ms": truth, "reversal_ms": _ms(rev["threshold_ms"]),
+            "ml_ms": _ms(ml["threshold_ms"]), "ml_ci_low_ms": ml["ci_low_ms"],
             "ml_ci_high_ms": ml["ci_high_ms"],
             "covered": bool(ml["ci_low_ms"] <= truth <= ml["ci_high_ms"]),
             "trials": res.n_trials, "flags": "; ".join(f for f in (rev["flags"], ml["flags"])
@@ -277,6 +279,11 @@ def _one_thread_in_workers() -> None:
     numba.set_num_threads(1)
 
 
+def _ms(v: Any) -> float:
+    """A threshold in ms, NaN where there is none (None)."""
+    return float("nan") if v is None else float(v)
+
+
 def _summarise(designs: list[Design], rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     out = []
     for d in designs:
@@ -290,10 +297,12 @@ def _summarise(designs: list[Design], rows: list[dict[str, Any]]) -> list[dict[s
                                "participants": len(rs)}
         row["steps"] = "/".join(f"{s:g}" for s in d.steps)
         for name, key in (("reversal", "reversal_ms"), ("ml", "ml_ms")):
-            e = np.array([r[key] for r in rs]) - t
-            row[f"{name}_bias_ms"] = float(e.mean())
-            row[f"{name}_sd_ms"] = float(e.std(ddof=1)) if e.size > 1 else 0.0
-            row[f"{name}_rmse_ms"] = float(np.sqrt((e**2).mean()))
+            e = np.array([r[key] for r in rs], dtype=np.float64) - t
+            e = e[np.isfinite(e)]  # estimates that do not exist are left out, and counted
+            row[f"{name}_missing"] = len(rs) - int(e.size)
+            row[f"{name}_bias_ms"] = float(e.mean()) if e.size else None
+            row[f"{name}_sd_ms"] = float(e.std(ddof=1)) if e.size > 1 else None
+            row[f"{name}_rmse_ms"] = float(np.sqrt((e**2).mean())) if e.size else None
         row["ml_ci_coverage"] = float(np.mean([r["covered"] for r in rs]))
         row["trials_mean"] = float(np.mean([r["trials"] for r in rs]))
         out.append(row)

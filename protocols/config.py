@@ -255,6 +255,9 @@ class StudyConfig:
     trial: TrialConfig = field(default_factory=TrialConfig)
     session: SessionConfig = field(default_factory=SessionConfig)
     reversals_used: int = 10
+    #: A published result to show beside the study's thresholds in the reports (``[mean_ms,
+    #: sd_ms]`` or ``[mean_ms, sd_ms, n]``; ``[analysis] reference_ms``); None: none shown.
+    reference_ms: tuple[float, ...] | None = None
     stimulus: StimulusConfig = field(default_factory=StimulusConfig)
     geometry: GeometryConfig = field(default_factory=GeometryConfig)
 
@@ -271,6 +274,17 @@ class StudyConfig:
         if not isinstance(self.reversals_used, int) or self.reversals_used < 1:
             raise ConfigError(f"analysis.reversals_used must be an integer >= 1, got "
                               f"{self.reversals_used!r}")
+        r = self.reference_ms
+        if r is not None:
+            ok = (isinstance(r, tuple | list) and len(r) in (2, 3)
+                  and all(isinstance(v, int | float) and not isinstance(v, bool)
+                          and math.isfinite(v) for v in r)
+                  and r[1] >= 0 and (len(r) == 2 or (float(r[2]).is_integer() and r[2] >= 1)))
+            if not ok:
+                raise ConfigError(f"analysis.reference_ms must be [mean_ms, sd_ms] or "
+                                  f"[mean_ms, sd_ms, n] (sd >= 0, n a whole number >= 1), "
+                                  f"got {r!r}")
+            object.__setattr__(self, "reference_ms", tuple(float(v) for v in r))
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -280,6 +294,9 @@ class StudyConfig:
             "trial": dataclasses.asdict(self.trial),
             "session": dataclasses.asdict(self.session),
             "reversals_used": self.reversals_used,
+            # Only where set: the default design's dict (and hash) stays as it was.
+            **({"analysis": {"reference_ms": list(self.reference_ms)}}
+               if self.reference_ms is not None else {}),
             # Only where they are not the defaults: the default design's dict and hash stay
             # those of the logs written before these tables existed (which resume).
             **({"stimulus": self.stimulus.to_dict()}
@@ -294,6 +311,7 @@ class StudyConfig:
             staircases=tuple(StaircaseConfig.from_dict(s) for s in d["staircases"]),
             order=d["order"], seed=d["seed"], trial=TrialConfig(**d["trial"]),
             session=SessionConfig(**d["session"]), reversals_used=d.get("reversals_used", 10),
+            reference_ms=d.get("analysis", {}).get("reference_ms"),
             stimulus=StimulusConfig(**d.get("stimulus", {})),
             geometry=GeometryConfig(**d.get("geometry", {})))
 
@@ -374,7 +392,7 @@ def study_from_mapping(raw: dict[str, Any], *, source: str = "<config>") -> Stud
     sess = raw.get("session", {})
     _known(source, "session", sess, {f.name for f in dataclasses.fields(SessionConfig)})
     ana = raw.get("analysis", {})
-    _known(source, "analysis", ana, {"reversals_used"})
+    _known(source, "analysis", ana, {"reversals_used", "reference_ms"})
     stim = raw.get("stimulus", {})
     _known(source, "stimulus", stim, {"lightfield", "pattern", "camera_spacing_m"})
     geo = raw.get("geometry", {})
@@ -386,6 +404,7 @@ def study_from_mapping(raw: dict[str, Any], *, source: str = "<config>") -> Stud
                            seed=inter.get("seed"), trial=TrialConfig(**trial),
                            session=SessionConfig(**sess),
                            reversals_used=ana.get("reversals_used", 10),
+                           reference_ms=ana.get("reference_ms"),
                            stimulus=StimulusConfig(**stim, base_dir=base),
                            geometry=GeometryConfig(**geo))
     except ConfigError as e:

@@ -439,5 +439,24 @@ def test_the_study_config_can_name_the_reference(twelve, tmp_path):
         tmp_path / "rep" / "report.md").read_text()
     hd["config"]["analysis"] = {"reference_ms": [15.0]}
     h.write_text(json.dumps(hd))
-    with pytest.raises(ValueError, match=r"session.json: config.analysis.reference_ms"):
+    with pytest.raises(ValueError, match=r"session.json: .*analysis.reference_ms must be"):
         analyze(d, tmp_path / "rep2", AnalysisOptions(n_boot=20), figures=False, bids=False)
+
+
+def test_the_study_config_names_the_reference_that_the_report_shows(tmp_path):
+    """[analysis] reference_ms in the study TOML reaches session.json's config and from
+    there the report; without it no reference is shown; a bad one is a one-line error."""
+    from protocols import ConfigError, StudyConfig, load_study
+
+    cfg = tmp_path / "study.toml"
+    cfg.write_text("[analysis]\nreference_ms = [15.0, 3.1, 12]\n")
+    study = load_study(cfg)
+    assert study.reference_ms == (15.0, 3.1, 12.0)
+    d = study.to_dict()
+    assert d["analysis"] == {"reference_ms": [15.0, 3.1, 12.0]}
+    assert StudyConfig.from_dict(d) == study
+    assert "analysis" not in StudyConfig().to_dict()  # the default design's dict unchanged
+    for bad in ("[15.0]", "[15.0, -1]", "[15.0, 3.1, 0.5]", '["a", 1]', "[15.0, nan]"):
+        cfg.write_text(f"[analysis]\nreference_ms = {bad}\n")
+        with pytest.raises(ConfigError, match=r"study.toml: analysis.reference_ms must be"):
+            load_study(cfg)

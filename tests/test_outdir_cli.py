@@ -67,11 +67,11 @@ def test_analyze_refuses_a_foreign_folder_and_replaces_its_own_report_whole(tmp_
     rep2 = tmp_path / "rep2"
     assert _cli("analyze", str(many), "--out", str(rep2), "--bootstrap", "20",
                 "--no-figures").returncode == 0
-    assert {p.name for p in rep2.glob("sub-*")} == {"sub-S01", "sub-S02", "sub-S03"}
+    assert {p.name for p in (rep2 / "bids").glob("sub-*")} == {"sub-S01", "sub-S02", "sub-S03"}
     r = _cli("analyze", str(real), "--out", str(rep2), "--bootstrap", "20", "--no-figures")
     assert r.returncode == 0, r.stderr
-    parts = pd.read_csv(rep2 / "participants.tsv", sep="\t")
-    assert {p.name for p in rep2.glob("sub-*")} == set(parts["participant_id"]) == {
+    parts = pd.read_csv(rep2 / "bids" / "participants.tsv", sep="\t")
+    assert {p.name for p in (rep2 / "bids").glob("sub-*")} == set(parts["participant_id"]) == {
         "sub-S01", "sub-S02"}  # sub-S03 of the earlier report is gone
     m = json.loads((rep2 / MANIFEST).read_text())
     assert m["command"] == "analyze" and m["arguments"]["data_dir"] == str(real)
@@ -132,7 +132,7 @@ def test_simulate_marks_every_session_and_analyze_names_the_pooling(tmp_path, re
     assert main(["analyze", str(sim), "--out", str(rep), "--bootstrap", "20",
                  "--no-figures"]) == 0
     assert "pools" not in capsys.readouterr().err
-    parts = pd.read_csv(rep / "participants.tsv", sep="\t", dtype=str)
+    parts = pd.read_csv(rep / "bids" / "participants.tsv", sep="\t", dtype=str)
     assert list(parts["simulated"]) == ["true", "true"]
     # pooled with a real participant: said on stderr, in the reports and participants.tsv
     mixed = tmp_path / "mixed"
@@ -148,7 +148,7 @@ def test_simulate_marks_every_session_and_analyze_names_the_pooling(tmp_path, re
     assert "pools 1 simulated participant (S02) with 1 real participant (S01)" in err
     for f in ("report.md", "report.html", "summary.json"):
         assert "pools 1 simulated participant" in (rep / f).read_text(), f
-    parts = pd.read_csv(rep / "participants.tsv", sep="\t", dtype=str)
+    parts = pd.read_csv(rep / "bids" / "participants.tsv", sep="\t", dtype=str)
     assert dict(zip(parts["source_id"], parts["simulated"], strict=True)) == {
         "S01": "false", "S02": "true"}
 

@@ -251,7 +251,8 @@ def test_analyze_reports_the_baseline_and_total_latency(tmp_path):
     out = tmp_path / "rep"
     p = subprocess.run([sys.executable, "-m", "latency_lab", "analyze", str(data), "--out",
                         str(out), "--bootstrap", "20", "--no-figures", "--no-bids",
-                        "--total-latency"], capture_output=True, text=True, timeout=120)
+                        "--total-latency", "--include-flagged"], capture_output=True,
+                       text=True, timeout=120)
     assert p.returncode == 0, p.stderr
     thr = pd.read_csv(out / "thresholds.csv", dtype={"staircase": str})
     a, b = thr[thr["participant"] == "A"], thr[thr["participant"] == "B"]

@@ -6,6 +6,7 @@ import argparse
 import json
 import math
 import sys
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -108,11 +109,12 @@ def _cmd(args: argparse.Namespace) -> int:
             rows.append({"participant": p.participant, "session": s,
                          "true_threshold_ms": round(max(1.0, p.threshold_ms
                                                        - args.learning_ms * (s - 1)), 3),
-                         "estimate_ms": round(float(np.mean(run.thresholds_ms)), 3),
+                         "estimate_ms": _mean_ms(run.thresholds_ms),
                          "trials": run.n_trials, "folder": folders[k - 1]})
-    est = np.array([r["estimate_ms"] for r in rows if r["session"] == 1])
-    group = {"n": int(est.size), "mean_ms": float(est.mean()),
-             "sd_ms": float(est.std(ddof=1)) if est.size > 1 else 0.0,
+    est = np.array([r["estimate_ms"] for r in rows if r["session"] == 1
+                    and r["estimate_ms"] is not None], dtype=np.float64)
+    group: dict[str, Any] = {"n": int(est.size), "mean_ms": float(est.mean()) if est.size else None,
+             "sd_ms": float(est.std(ddof=1)) if est.size > 1 else None,
              "paper": {"n": 12, "mean_ms": 15.0, "sd_ms": 3.1}}
     if args.json:
         print(json.dumps({"sessions": rows, "group": group}, indent=2))
@@ -121,11 +123,25 @@ def _cmd(args: argparse.Namespace) -> int:
           f"{'trials':>6s}")
     for r in rows:
         print(f"{r['participant']:12s} {r['session']:7d} {r['true_threshold_ms']:8.2f} "
-              f"{r['estimate_ms']:12.2f} {r['trials']:6d}")
-    print(f"group (session 1): {group['mean_ms']:.1f} ms, SD {group['sd_ms']:.1f} ms across "
-          f"{group['n']} participants (paper: 15.0 ms, SD 3.1 ms across 12)")
+              f"{_fmt(r['estimate_ms'], '12.2f')} {r['trials']:6d}")
+    print(f"group (session 1): {_fmt(group['mean_ms'], '.1f')} ms, SD "
+          f"{_fmt(group['sd_ms'], '.1f')} ms across {group['n']} participant"
+          f"{'' if group['n'] == 1 else 's'} (paper: 15.0 ms, SD 3.1 ms across 12)")
     print(f"data written to {args.out}")
     return 0
+
+
+def _mean_ms(values: Sequence[float | None]) -> float | None:
+    """The mean of a session's staircase thresholds, rounded; None where none has one (a
+    staircase with no reversal has no threshold, protocols.staircase_threshold)."""
+    v = [float(x) for x in values if x is not None and math.isfinite(x)]
+    return round(float(np.mean(v)), 3) if v else None
+
+
+def _fmt(v: float | None, spec: str) -> str:
+    """A figure, or n/a where it is undefined (never 0)."""
+    width = "".join(ch for ch in spec.split(".")[0] if ch.isdigit())
+    return format(v, spec) if v is not None else format("n/a", f">{width or 1}")
 
 
 def _folder(args: argparse.Namespace) -> OutputFolder:
