@@ -191,3 +191,20 @@ def test_a_worker_that_dies_mid_render_leaves_no_output(tmp_path):
     assert "left while rendering frame" in lines[0] and "nothing was written" in lines[0]
     assert not out.exists()  # no half-rendered animation stands as complete
     assert not list(tmp_path.glob(".anim.partial-*"))
+
+
+@pytest.mark.slow
+def test_the_distributed_bench_rows_measure_their_overheads():
+    from latency_lab.bench.mixed_reality import bench_distributed
+
+    rows = bench_distributed(quick=True, display_name="small", local=(1,), simulated=(1, 2))
+    assert [(r["mode"], r["workers"]) for r in rows] == [
+        ("one_process", 0), ("local", 1), ("simulated_remote", 1), ("simulated_remote", 2)]
+    for r in rows[1:]:
+        assert r["seconds_per_frame"] >= r["render_s"] > 0 and r["overhead_s"] > 0
+        assert r["assembly_s"] >= 0 and r["scatter_s"] > 0  # museum-case sends its camera
+        assert r["image_mb_per_frame"] == pytest.approx(16 * 320 * 240 * 3 / 1e6)
+    two = rows[-1]
+    assert two["transfer_s"] > 0 and two["worker_render_s_min"] <= two["render_s"]
+    assert two["seconds_per_frame"] == pytest.approx(
+        two["render_s"] + two["transfer_s"] + two["assembly_s"])

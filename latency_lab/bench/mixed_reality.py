@@ -33,6 +33,17 @@ All on the ``small`` preset, headless through EGL (llvmpipe on the CPU machines)
     speed-up over none; the goal is at least 2x on the ``plain`` scene (no shadows, no
     reflections). Also an off-axis variant of ``plain`` that many modules do not see, for
     the frustum culling.
+``mixed_reality.distributed``
+    The ``large`` preset (museum case; every 10th module with ``--quick``) on dask.distributed
+    (:mod:`latency_lab.render_cluster`): ``seconds_per_frame`` in one process (``mode``
+    ``one_process``, the baseline), on 1 and 2 worker processes of this machine (``local``,
+    sharing its cores: the client's wall time per frame) and on 1, 2, 4 and 8 simulated
+    remote workers (``simulated_remote``: a LocalCluster whose workers render their share of
+    a frame one at a time, as if each had its own machine; the frame takes the slowest
+    share's ``render_s`` plus ``transfer_s``, every share's scheduling, picture scatter and
+    image transfer as the client measured it, summed because one client link takes them all,
+    plus ``assembly_s``, the client putting the modules in order). ``overhead_s`` is what a
+    frame costs beyond rendering; ``image_mb_per_frame`` what comes back over the wire.
 """
 
 from __future__ import annotations
@@ -67,7 +78,8 @@ from renderer_sim.mixed_reality.scene import BUILTIN_SCENES, parse_scene
 if TYPE_CHECKING:  # moderngl is optional (the [render] extra); the GL code imports it itself
     import moderngl
 
-__all__ = ["bench_features", "bench_large", "bench_skips", "bench_tessellation"]
+__all__ = ["bench_distributed", "bench_features", "bench_large", "bench_skips",
+           "bench_tessellation"]
 
 Row = dict[str, Any]
 
@@ -274,4 +286,95 @@ def _skips(ctx: moderngl.Context, *, quick: bool, repeat: int) -> list[Row]:
         finally:
             for r in rs:
                 r.release()
+    return rows
+
+
+def bench_distributed(*, quick: bool = False, repeat: int = 3, display_name: str = "large",
+                      local: tuple[int, ...] = (1, 2),
+                      simulated: tuple[int, ...] = (1, 2, 4, 8)) -> list[Row]:
+    """``mixed_reality.distributed``: the large preset's seconds per frame on dask workers
+    (see the module notes); rows ``mode`` = ``one_process``, ``local`` (1 and 2 worker
+    processes on this machine, sharing its cores) and ``simulated_remote`` (1, 2, 4, 8
+    workers of a LocalCluster, each worker's share timed alone, as if it had a machine).
+    ``display_name``, ``local`` and ``simulated`` make it smaller for the tests."""
+    try:  # the workers make their own contexts; this one only says whether there is GL
+        create_context().release()
+    except GLUnavailable as e:
+        return [{"skipped": str(e)}]
+    try:
+        import distributed  # noqa: F401 - the [sweep] extra
+    except ImportError:  # pragma: no cover - dev installs have it
+        return [{"skipped": "dask.distributed is not installed: pip install "
+                            "'latency-lab[sweep]'"}]
+    from latency_lab.render_cluster import RenderCluster
+
+    display = get_display(display_name)
+    step = 10 if quick and display.n_modules >= 100 else 1
+    modules = list(range(0, display.n_modules, step))
+    scene = load_scene("museum-case")
+    reps = 1 if quick else max(1, repeat)
+    times = [(i + 1) / 30 for i in range(reps)]
+    base = {"scene": scene.name, "display": display.name, "modules": len(modules),
+            "module_pixels": len(modules) * display.module_w * display.module_h}
+    rows: list[Row] = []
+    # One process, no dask: the baseline (the camera read and uploaded by the renderer).
+    with Renderer(scene, display) as r:
+        r.render(modules=modules[:1])
+        ts = []
+        for t in times:
+            t0 = time.perf_counter()
+            r.render(t_s=t, modules=modules)
+            ts.append(time.perf_counter() - t0)
+        one = statistics.median(ts)
+        renderer = r.ctx.info.get("GL_RENDERER", "?")
+        cam = r._feed  # the scene's synthetic camera: the pictures the client will send
+        pictures = {t: np.ascontiguousarray(cam.frame(t)) for t in [0.0, *times]} \
+            if cam is not None else {}
+    rows.append({**base, "mode": "one_process", "workers": 0, "seconds_per_frame": one,
+                 "render_s": one, "overhead_s": 0.0, "speedup_vs_one_process": 1.0,
+                 "renderer": renderer})
+    job = {"scene": scene, "display": display, "tessellation_m": None, "calibration": None,
+           "skip": True, "camera": (cam.name, cam.width, cam.height) if cam else None}
+    image_bytes = len(modules) * display.module_w * display.module_h * 3
+
+    def row(mode: str, n: int, frames: list[dict[str, float]]) -> Row:
+        med = {k: statistics.median(f[k] for f in frames) for k in frames[0]}
+        return {**base, "mode": mode, "workers": n, **med,
+                "speedup_vs_one_process": one / med["seconds_per_frame"],
+                "image_mb_per_frame": image_bytes / 1e6, "renderer": renderer}
+
+    for n in local:  # worker processes on this machine, all at once
+        with RenderCluster(workers=n) as cl:
+            cl.start_job(job, modules)
+            cl.render(0.0, pictures.get(0.0))  # each worker makes its renderer
+            frames = []
+            for t in times:
+                res = cl.render(t, pictures.get(t))
+                frames.append({"seconds_per_frame": res.wall_s, "render_s": res.render_s,
+                               "scatter_s": res.scatter_s, "assembly_s": res.assembly_s,
+                               "overhead_s": res.overhead_s})
+            rows.append(row("local", n, frames))
+    with RenderCluster(workers=max(simulated)) as cl:  # simulated remote machines
+        for n in simulated:
+            assignment = cl.start_job(job, modules, workers=cl.workers[:n])
+            for j in range(len(assignment)):  # each worker makes its renderer, alone
+                cl.collect(cl.submit(0.0, pictures.get(0.0), only=[j]))
+            frames = []
+            for t in times:
+                parts = [cl.collect(cl.submit(t, pictures.get(t), only=[j]))
+                         for j in range(len(assignment))]
+                t0 = time.perf_counter()
+                whole = np.concatenate([p.images for p in parts])
+                order = np.argsort([k for _, m in assignment for k in m], kind="stable")
+                whole = whole[order]
+                assembly = time.perf_counter() - t0
+                render = max(p.render_s for p in parts)
+                # the client's link takes every part in turn: their transfer adds up
+                transfer = sum(p.wall_s - p.render_s - p.assembly_s for p in parts)
+                frames.append({"seconds_per_frame": render + transfer + assembly,
+                               "render_s": render, "transfer_s": transfer,
+                               "scatter_s": sum(p.scatter_s for p in parts),
+                               "assembly_s": assembly, "overhead_s": transfer + assembly,
+                               "worker_render_s_min": min(p.render_s for p in parts)})
+            rows.append(row("simulated_remote", n, frames))
     return rows

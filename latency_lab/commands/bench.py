@@ -28,8 +28,9 @@ Benchmarks (:data:`BENCHMARKS`; each module documents its rows)
     The two parsers on a damaged buffer of 10^6 frames, and the emulator streaming at 5 kHz
     over a real pseudo-terminal to the serial source (:mod:`latency_lab.bench.tracker`).
 ``mixed_reality.*``
-    ``mixed_reality.tessellation``, ``.features``, ``.large`` and ``.skips``: the
-    mixed-reality renderer's speed and accuracy (:mod:`latency_lab.bench.mixed_reality`).
+    ``mixed_reality.tessellation``, ``.features``, ``.large``, ``.skips`` and
+    ``.distributed`` (the large display on 1-8 dask workers): the mixed-reality renderer's
+    speed and accuracy (:mod:`latency_lab.bench.mixed_reality`).
 ``live.cpu_loaded``
     The numba kernel's real-time factor idle and with one busy core, before and after issue
     13's schedule, in the same run (:mod:`latency_lab.bench.live_cpu`).
@@ -266,6 +267,7 @@ BENCHMARKS: dict[str, Benchmark] = {
     "mixed_reality.features": _at_most(3, bench_mr.bench_features),
     "mixed_reality.large": _at_most(3, bench_mr.bench_large),
     "mixed_reality.skips": _at_most(3, bench_mr.bench_skips),
+    "mixed_reality.distributed": _at_most(3, bench_mr.bench_distributed),
     "live.gl_kernel": bench_live_gl.bench_gl_kernel,
     "live.frameslices": bench_live_slices.bench_frameslices,
     "live.window_in_place": bench_live_window.bench_window_in_place,
