@@ -279,6 +279,11 @@ def _one_thread_in_workers() -> None:
     numba.set_num_threads(1)
 
 
+def _nan(v: float | None) -> float:
+    """NaN for an undefined statistic (None), for a figure (matplotlib skips NaN)."""
+    return float("nan") if v is None else float(v)
+
+
 def _ms(v: Any) -> float:
     """A threshold in ms, NaN where there is none (None)."""
     return float("nan") if v is None else float(v)
@@ -396,7 +401,8 @@ def write_sweep(res: dict[str, Any], out_dir: str | os.PathLike[str]) -> dict[st
     out.mkdir(parents=True, exist_ok=True)
     files = {"designs": out / "designs.csv", "participants": out / "participants.csv",
              "json": out / "sweep.json", "figure": out / "sweep.png"}
-    pd.DataFrame(res["designs"]).to_csv(files["designs"], index=False, float_format="%.6g")
+    pd.DataFrame(res["designs"]).to_csv(files["designs"], index=False, float_format="%.6g",
+                                        na_rep="n/a")
     pd.DataFrame(res["participants"]).to_csv(files["participants"], index=False,
                                              float_format="%.6g")
     files["json"].write_text(json.dumps(res, indent=2, default=str) + "\n")
@@ -415,8 +421,8 @@ def _figure(designs: list[dict[str, Any]], path: Path) -> None:
                         wspace=0.08)
     y = np.arange(n)
     for off, name, c in ((-0.15, "reversal", "C0"), (0.15, "ml", "C1")):
-        ax.errorbar([d[f"{name}_bias_ms"] for d in designs], y + off,
-                    xerr=[d[f"{name}_sd_ms"] for d in designs], fmt="o", color=c, capsize=3,
+        ax.errorbar([_nan(d[f"{name}_bias_ms"]) for d in designs], y + off,
+                    xerr=[_nan(d[f"{name}_sd_ms"]) for d in designs], fmt="o", color=c, capsize=3,
                     label=f"{name} (bias ± SD)")
     ax.axvline(0, color="0.5", lw=0.8)
     ax.set_yticks(y, [d["design"].replace(" ", "\n", 2) for d in designs], fontsize=6)

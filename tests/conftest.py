@@ -16,6 +16,7 @@ images and the bit-exactness tests mean the same on a machine with a GPU driver.
 from __future__ import annotations
 
 import os
+import signal
 
 import numpy as np
 import pytest
@@ -39,6 +40,13 @@ os.environ["__EGL_VENDOR_LIBRARY_FILENAMES"] = os.environ.get(
     "LATENCY_LAB_TEST_EGL_VENDOR", "/usr/share/glvnd/egl_vendor.d/50_mesa.json")
 os.environ["LIBGL_ALWAYS_SOFTWARE"] = "1"
 os.environ["GALLIUM_DRIVER"] = "llvmpipe"
+
+# A test run started in the background by a non-interactive shell (`cmd &`, nohup) inherits
+# SIGINT ignored, and so would every session the tests start: the tests that press Ctrl-C
+# (SIGINT) would see sessions run to the end. A Python handler here makes the children the
+# tests exec start with SIGINT's default action, as from a terminal.
+if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 @pytest.fixture(autouse=True)

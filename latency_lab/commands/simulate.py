@@ -182,8 +182,9 @@ def _sweep(args: argparse.Namespace) -> int:
     print(f"{'design':<{w}} {'rev bias':>8} {'rev SD':>7} {'ML bias':>8} {'ML SD':>6} "
           f"{'ML cover':>8} {'trials':>6}")
     for d in res["designs"]:
-        print(f"{d['design']:<{w}} {d['reversal_bias_ms']:>8.2f} {d['reversal_sd_ms']:>7.2f} "
-              f"{d['ml_bias_ms']:>8.2f} {d['ml_sd_ms']:>6.2f} {d['ml_ci_coverage']:>8.2f} "
+        print(f"{d['design']:<{w}} {_fmt(d['reversal_bias_ms'], '8.2f')} "
+              f"{_fmt(d['reversal_sd_ms'], '7.2f')} {_fmt(d['ml_bias_ms'], '8.2f')} "
+              f"{_fmt(d['ml_sd_ms'], '6.2f')} {d['ml_ci_coverage']:>8.2f} "
               f"{d['trials_mean']:>6.0f}")
     print(f"results: {files['designs']} (figure {files['figure']})")
     return 0
