@@ -22,10 +22,11 @@
     exclusions, the notes, the warnings (what was cut short, also at the top of both
     reports) and versions.
 ``figures/``
-    PNG figures (:mod:`analysis.figures`); the learning plot only where a participant has
-    several sessions.
+    The figures (:mod:`analysis.figures`), each as a PNG at 300 dpi and an SVG; the paired
+    and learning plots only where a participant has several sessions.
 ``report.md`` and ``report.html``
-    The human report; the HTML embeds its figures and needs no other file.
+    The human report; the HTML embeds its figures' PNGs (it needs no other file) and links
+    their SVGs; the Markdown links both.
 ``bids/``
     The BIDS export, a dataset of its own (:mod:`analysis.bids`).
 
@@ -329,8 +330,13 @@ def _report_md(res: AnalysisResult, fig_files: dict[str, Path]) -> str:
         "All rows, per staircase too: `thresholds.csv`. Flags: " + _FLAG_NOTE, "",
         "## Figures", "",
     ]
+    lines += [_FIG_NOTE, ""]
     for name, p in fig_files.items():
-        lines += [f"![{name}]({p.relative_to(res.out_dir).as_posix()})", ""]
+        rel = _rel(res, p)
+        svg = figs.svg_path(p)
+        lines += [f"![{name}]({rel})", ""]
+        if svg.is_file():
+            lines += [f"{name}: [PNG, {figs.DPI} dpi]({rel}), [SVG]({_rel(res, svg)})", ""]
     if res.study.notes:
         lines += ["## Notes", ""] + [f"* {n}" for n in res.study.notes] + [""]
     lines += [f"Analysed in {res.seconds:.1f} s with latency-lab "
@@ -341,6 +347,18 @@ def _report_md(res: AnalysisResult, fig_files: dict[str, Path]) -> str:
 _FLAG_NOTE = ("; ".join(f"{k}: {v}" for k, v in FLAGS.items())
               + ". The goodness-of-fit p-value is the parametric bootstrap's (Wichmann & Hill "
               "2001), not the chi-square approximation.")
+
+_FIG_NOTE = (f"Each figure is in figures/ as a PNG at {figs.DPI} dpi and as an SVG (vector), "
+             f"at journal column widths ({figs.SINGLE_IN:g} or {figs.DOUBLE_IN:g} in).")
+
+
+def _rel(res: AnalysisResult, p: Path) -> str:
+    """``p`` relative to the report folder (as the reports link it), else as it is."""
+    try:
+        return p.resolve().relative_to(res.out_dir.resolve()).as_posix()
+    except ValueError:
+        return p.as_posix()
+
 
 _CSS = ("body{font-family:system-ui,sans-serif;max-width:60rem;margin:2rem auto;padding:0 1rem;"
         "color:#222}table{border-collapse:collapse;font-size:.85rem;margin:.5rem 0 1.5rem}"
@@ -380,11 +398,15 @@ def _report_html(res: AnalysisResult, fig_files: dict[str, Path]) -> str:
                                 "ci_low_ms", "ci_high_ms", "flags", "excluded"]),
              f"<p>Flags: {html.escape(_FLAG_NOTE)}</p>",
              "<h2>Figures</h2>"]
+    parts.append(f"<p>{html.escape(_FIG_NOTE)}</p>")
     for name, p in fig_files.items():
         data = base64.b64encode(p.read_bytes()).decode("ascii")
+        svg = figs.svg_path(p)
+        link = (f" (<a href='{html.escape(_rel(res, svg))}'>SVG</a>, "
+                f"<a href='{html.escape(_rel(res, p))}'>PNG</a>)" if svg.is_file() else "")
         parts.append(f"<figure><img alt='{html.escape(name)}' "
                      f"src='data:image/png;base64,{data}'><figcaption>"
-                     f"{html.escape(name)}</figcaption></figure>")
+                     f"{html.escape(name)}{link}</figcaption></figure>")
     if res.study.notes:
         parts.append("<h2>Notes</h2><ul>" + "".join(f"<li>{html.escape(n)}</li>"
                                                     for n in res.study.notes) + "</ul>")
@@ -562,19 +584,24 @@ def analyze(data_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str],
                 ses, prow, opts.method, fd / f"staircases_sub-{p}.png")
             pf = {(s.session, "all"): fits[(p, s.session, "all")] for s in ses}
             cis = {}
+            flg: dict[int, str] = {}
             for s in ses:
                 sel = ml[(ml["participant"] == p) & (ml["session"] == s.session)
                          & (ml["staircase"] == "all")]
                 if len(sel):
                     cis[s.session] = (float(sel["ci_low_ms"].iloc[0]),
                                       float(sel["ci_high_ms"].iloc[0]))
+                    f = sel["flags"].iloc[0]
+                    flg[s.session] = f if isinstance(f, str) else ""
             fig_files[f"psychometric sub-{p}"] = figs.psychometric_figure(
-                ses, pf, fd / f"psychometric_sub-{p}.png", ci=cis)
+                ses, pf, fd / f"psychometric_sub-{p}.png", ci=cis, flags=flg)
             if progress is not None:
                 progress(i + 1, len(study.participants), "figures")
         fig_files["threshold distribution"] = figs.threshold_figure(
             thr, opts.method, fd / "thresholds.png", reference=ref)
         if _several_sessions(study):
+            fig_files["thresholds between sessions"] = figs.paired_figure(
+                thr, opts.method, fd / "paired.png")
             fig_files["learning"] = figs.learning_figure(thr, learn, opts.method,
                                                          fd / "learning.png")
     for cap, src in (extra_figures or {}).items():
@@ -584,6 +611,8 @@ def analyze(data_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str],
         dst = src
         if not src.resolve().is_relative_to(out.resolve()):
             dst = write_atomic(out / "figures" / src.name, src.read_bytes())
+            if figs.svg_path(src).is_file():  # its vector version goes with it
+                write_atomic(figs.svg_path(dst), figs.svg_path(src).read_bytes())
         fig_files[cap] = dst
     res.files.update({f"figure:{k}": v for k, v in fig_files.items()})
     if bids:

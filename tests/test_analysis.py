@@ -335,9 +335,10 @@ def test_analyze_writes_the_whole_report_and_leaves_the_data_alone(study_dir, tm
     figs = sorted(p.name for p in (out / "figures").glob("*.png"))
     assert figs == sorted([f"staircases_sub-S0{i}.png" for i in range(1, 5)]
                           + [f"psychometric_sub-S0{i}.png" for i in range(1, 5)]
-                          + ["thresholds.png", "learning.png"])
+                          + ["thresholds.png", "paired.png", "learning.png"])
     for f in figs:
         assert (out / "figures" / f).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert (out / "figures" / f).with_suffix(".svg").is_file()
     html = (out / "report.html").read_text()
     imgs = re.findall(r"src='([^']*)'", html)
     assert len(imgs) == len(figs)

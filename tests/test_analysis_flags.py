@@ -247,6 +247,7 @@ def test_undefined_statistics_are_n_a_never_0(twelve, tmp_path, capsys):
     lr = pd.read_csv(rep / "learning.csv", keep_default_na=False)
     assert set(lr["slope_ms_per_session"]) == {"n/a"}
     assert not (rep / "figures" / "learning.png").exists()  # one session: no learning plot
+    assert not (rep / "figures" / "paired.png").exists()  # nor one between sessions
     assert (rep / "figures" / "thresholds.png").exists()
     df = pd.DataFrame({"participant": ["A", "B"], "session": [1, 1], "staircase": "all",
                        "method": "m", "threshold_ms": [10.0, 12.0], "flags": ["x (y)", ""]})

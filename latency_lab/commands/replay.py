@@ -22,9 +22,10 @@ standard deviation per line, RMS over the lines); the summary gives them over th
 ``lines.csv`` (``--per-line``)
     One row per drawn line of every frame: latch time, latency of its first and last pixel,
     registration error and swim.
-``latency_across_frame.png``, ``registration_error.png``
+``latency_across_frame.png``, ``registration_error.png`` (and ``.svg`` of each)
     Latency down the raster lines of the middle frame (it grows down the frame for
-    ``frame:K``, stays flat per scanline), and the registration error over time.
+    ``frame:K``, stays flat per scanline), and the swim and the registration error over
+    time, each in its own panel (:mod:`analysis.figures`).
 ``frames/`` (``--save-frames``), ``--video FILE``
     The rendered frames.
 
@@ -47,7 +48,6 @@ from pathlib import Path
 from typing import Any, BinaryIO, Literal
 
 import numpy as np
-from matplotlib.figure import Figure
 
 from labio import write_atomic
 from latency_lab.errors import CLIError, user_path
@@ -372,33 +372,19 @@ def _stage_summary(r: JITRenderer, stage: Stage | None, mid_log: LineLog | None,
 
 def _plots(out: Path, log: LineLog, met: dict[str, np.ndarray], latency_ms: float,
            policy: str, mode: str) -> dict[str, Path]:
+    """The two plots (:mod:`analysis.figures`: PNG at 300 dpi and SVG each)."""
+    from analysis import figures as figs
+
     files = {}
-    fig = Figure(figsize=(6.5, 3.4))
-    ax = fig.subplots()
-    fig.subplots_adjust(left=0.11, right=0.98, top=0.9, bottom=0.14)
-    ax.plot(log.line, log.latency_first_ns / 1e6, lw=1, label="first pixel of the line")
-    ax.plot(log.line, log.latency_last_ns / 1e6, lw=1, label="last pixel of the line")
-    ax.set_xlabel("raster line")
-    ax.set_ylabel("motion-to-photon latency (ms)")
-    ax.set_title(f"Latency across frame {log.frame} ({policy}, {latency_ms:g} ms injected, "
-                 f"{mode})", fontsize=9)
-    ax.legend(fontsize=7)
-    p = out / "latency_across_frame.png"
-    fig.savefig(p, dpi=90)
-    files["latency_plot"] = p
-    fig = Figure(figsize=(6.5, 3.4))
-    ax = fig.subplots()
-    fig.subplots_adjust(left=0.11, right=0.89, top=0.9, bottom=0.14)
-    ax.plot(met["t_s"], met["swim_rms_px"], lw=1, color="C0")
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("swim RMS (px)", color="C0")
-    ax2 = ax.twinx()
-    ax2.plot(met["t_s"], met["s_err_rms"], lw=1, color="C1")
-    ax2.set_ylabel("registration error RMS (views)", color="C1")
-    ax.set_title(f"Registration error over time ({policy}, {latency_ms:g} ms)", fontsize=9)
-    p = out / "registration_error.png"
-    fig.savefig(p, dpi=90)
-    files["error_plot"] = p
+    files["latency_plot"] = figs.latency_across_frame_figure(
+        np.asarray(log.line), log.latency_first_ns / 1e6, log.latency_last_ns / 1e6,
+        out / "latency_across_frame.png",
+        title=f"Latency across frame {log.frame} ({policy}, {latency_ms:g} ms injected, {mode})")
+    files["error_plot"] = figs.registration_figure(
+        met["t_s"], met["swim_rms_px"], met["s_err_rms"], out / "registration_error.png",
+        title=f"Registration error over time ({policy}, {latency_ms:g} ms)")
+    files["latency_plot_svg"] = figs.svg_path(files["latency_plot"])
+    files["error_plot_svg"] = figs.svg_path(files["error_plot"])
     return files
 
 
