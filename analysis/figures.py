@@ -618,8 +618,10 @@ def difference_strip_figure(columns: Sequence[tuple[np.ndarray, np.ndarray, str,
             for ax in axes[:, j]:
                 ax.set_xticks([])
                 ax.set_yticks([])
+                for sp in ax.spines.values():
+                    sp.set_visible(False)
         if im is not None:
-            cb = fig.colorbar(im, ax=list(axes[1, :]), location="right", shrink=0.9,
+            cb = fig.colorbar(im, ax=list(axes[1, :]), location="right", shrink=1.0,
                               fraction=0.05, pad=0.02)
             cb.set_label(f"difference ({units})")
         if title:

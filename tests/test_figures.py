@@ -62,10 +62,13 @@ def study(tmp_path_factory):
 def test_analyze_writes_every_figure_in_both_formats_with_nothing_clipped(study, tmp_path,
                                                                           drawn):
     out = tmp_path / "r"
+    img = np.full((6, 8), 100.0)
+    strip = figs.difference_strip_figure([(img, img - 90.0, "a", "b")],
+                                         tmp_path / "src" / "strip.png")
     res = analyze(study, out, AnalysisOptions(n_boot=20, reference=(15.0, 3.1, 12)),
-                  bids=False)
+                  bids=False, extra_figures={"frame strip": strip})
     names = {"staircases_sub-S01.png", "psychometric_sub-S01.png", "thresholds.png",
-             "paired.png", "learning.png"}
+             "paired.png", "learning.png", "strip.png"}  # the extra one with its SVG
     assert set(drawn) == names
     for name, (_, bad) in drawn.items():
         assert bad == [], name
