@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
+import renderer_sim.mixed_reality.material_textures as material_textures
 import renderer_sim.mixed_reality.raster as raster
 from renderer_sim.images import encode_png
 from renderer_sim.mixed_reality import reference_inputs as ri
@@ -207,7 +208,8 @@ def test_the_reference_lights_the_top_and_catches_an_upside_down_upload(gl, tmp_
     assert g[25:45, 60:100].mean() > 150 and g[75:95, 60:100].mean() < 60  # top lit
     with Renderer(scene, D, ctx=gl) as r:
         good = psnr(r.render(), refs)
-    monkeypatch.setattr(raster, "gl_rows", np.ascontiguousarray)  # the old bug: rows as read
+    for mod in (raster, material_textures):  # the old bug: rows uploaded as read
+        monkeypatch.setattr(mod, "gl_rows", np.ascontiguousarray)
     with Renderer(scene, D, ctx=gl) as r:
         bad = psnr(r.render(), refs)
     assert good > 35 and bad < 20, (good, bad)

@@ -10,7 +10,7 @@ import pytest
 from helpers import one_line_error
 
 from renderer_sim.images import encode_png
-from renderer_sim.mixed_reality import raster, units
+from renderer_sim.mixed_reality import material_textures, units
 from renderer_sim.mixed_reality.colour import psnr
 from renderer_sim.mixed_reality.hpo import HPODisplay
 from renderer_sim.mixed_reality.raster import Renderer
@@ -158,7 +158,7 @@ def test_an_albedo_map_is_decoded_from_srgb_and_matches_the_reference(gl, tmp_pa
     # (anisotropic filtering integrates over each pixel's footprint where the reference
     # samples a point: the cells' edges differ by a few levels, 35 dB)
     good = psnr(imgs, refs)
-    monkeypatch.setattr(raster, "GL_SRGB8", 0x8051)  # GL_RGB8: the texels filtered undecoded
+    monkeypatch.setattr(material_textures, "GL_SRGB8", 0x8051)  # GL_RGB8: filtered undecoded
     with Renderer(scene, D, ctx=gl) as r:
         bad = psnr(r.render(), refs)
     assert good > 32 and bad < 20, (good, bad)

@@ -87,17 +87,17 @@ from renderer_sim.mixed_reality.limits import (
     lightfield_bytes,
     view_framebuffer_bytes,
 )
+from renderer_sim.mixed_reality.material_textures import GL_SRGB8, MaterialTextures
 from renderer_sim.mixed_reality.mesh import Mesh, tessellate
 from renderer_sim.mixed_reality.scene import (
     Light,
     Material,
     MRScene,
     SceneObject,
-    normal_map_image,
 )
 from renderer_sim.mixed_reality.shaders import ProgramSources, Variant, light_uniforms
 from renderer_sim.mixed_reality.shadows import SHADOW_SIZE, ShadowMaps, light_matrices
-from renderer_sim.mixed_reality.textures import gl_rows, read_texture
+from renderer_sim.mixed_reality.textures import gl_rows
 from renderer_sim.mixed_reality.units import allocate_units, max_texture_units
 
 if TYPE_CHECKING:
@@ -113,9 +113,6 @@ __all__ = ["SHADOW_SIZE", "SKIPS", "RenderStats", "Renderer", "frustum_visible",
 #: objects and clusters of triangles culled per module frustum, and no tessellation of edges
 #: at constant depth (where the linear HPO rasterisation is exact).
 SKIPS = ("variants", "shadow_cache", "culling", "flat_edges")
-
-#: GL's 8-bit sRGB texture format (decoded to linear before filtering).
-GL_SRGB8 = 0x8C41
 
 
 @dataclass
@@ -301,14 +298,8 @@ class Renderer:
         self.camera_tex: moderngl.Texture | None = None
         self._camera_t: float | None = None
         # Normal maps and albedo maps, per material.
-        self.normal_tex: dict[str, moderngl.Texture] = {}
-        self._flat_normal: moderngl.Texture | None = None
-        self.albedo_tex: dict[str, moderngl.Texture] = {}
-        self._white: moderngl.Texture | None = None
-        #: Anisotropic filtering for the mipmapped textures, where the GL has it (0: none).
-        self.anisotropy = (min(16.0, float(ctx.max_anisotropy)) if {
-            "GL_EXT_texture_filter_anisotropic", "GL_ARB_texture_filter_anisotropic"}
-            & set(ctx.extensions) else 0.0)
+        self.textures = MaterialTextures(ctx, self.scene.base_dir)
+        self.anisotropy = self.textures.anisotropy
         # Programs and objects.
         self.programs: dict[Variant, moderngl.Program] = {}
         self.objects: list[_Object] = [self._make_object(obj) for obj in sc.objects]
@@ -349,9 +340,9 @@ class Renderer:
         o.vaos[key] = _vao(ctx, self._program(obj.material, pinhole=False), o)
         self.stats.triangles += mesh.n_faces
         if nm:
-            self._normal_texture(obj.material)
+            self.textures.normal(obj.material)
         if obj.material.albedo_map or "variants" not in self.skips:
-            self._albedo_texture(obj.material)
+            self.textures.albedo(obj.material)
         return o
 
     def _set_bounds(self, lo: np.ndarray, hi: np.ndarray) -> None:
@@ -416,60 +407,6 @@ class Renderer:
             self.stats.programs[key.name] = self.sources.defines(key).replace(
                 "#define ", "").replace("\n", " ") or "(none)"
         return prog
-
-    def _normal_texture(self, mat: Material) -> moderngl.Texture:
-        ctx = self.ctx
-        if mat.normal_map:
-            key = f"{mat.normal_map}|{mat.mipmaps}"
-            if key not in self.normal_tex:
-                img = normal_map_image(mat.normal_map, self.scene.base_dir)
-                check_gl_size(f"the normal map {mat.normal_map!r}", img.shape[1],
-                              img.shape[0], ctx.info)
-                # linear data (not sRGB), mipmapped
-                self.normal_tex[key] = self._picture_texture(img, srgb=False,
-                                                             mipmaps=mat.mipmaps)
-            return self.normal_tex[key]
-        if self._flat_normal is None:
-            self._flat_normal = ctx.texture((1, 1), 3, bytes([128, 128, 255]))
-        return self._flat_normal
-
-    def _picture_texture(self, img: np.ndarray, *, srgb: bool,
-                         mipmaps: bool = True) -> moderngl.Texture:
-        """A picture (row 0 at the top) as a mipmapped texture, uploaded bottom row first
-        (v = 0), with trilinear and (where the GL has it) anisotropic filtering. 8-bit
-        pictures with ``srgb`` get an sRGB format (GL decodes texels to linear before it
-        filters them, mipmaps included); float pictures are linear."""
-        ctx = self.ctx
-        h, w = img.shape[:2]
-        if img.dtype == np.float32:
-            t = ctx.texture((w, h), 3, gl_rows(img).tobytes(), dtype="f4")
-        elif srgb:
-            t = ctx.texture((w, h), 3, gl_rows(img).tobytes(), internal_format=GL_SRGB8)
-        else:
-            t = ctx.texture((w, h), 3, gl_rows(img).tobytes())
-        if not mipmaps:  # level 0, LINEAR: as the reference samples
-            t.filter = (ctx.LINEAR, ctx.LINEAR)
-            return t
-        t.build_mipmaps()
-        t.filter = (ctx.LINEAR_MIPMAP_LINEAR, ctx.LINEAR)
-        if self.anisotropy > 1:
-            t.anisotropy = self.anisotropy
-        return t
-
-    def _albedo_texture(self, mat: Material) -> moderngl.Texture:
-        ctx = self.ctx
-        if mat.albedo_map:
-            key = f"{mat.albedo_map}|{mat.mipmaps}"
-            if key not in self.albedo_tex:
-                img = read_texture(mat.albedo_map, "albedo map")
-                check_gl_size(f"the albedo map {mat.albedo_map!r}", img.shape[1],
-                              img.shape[0], ctx.info)
-                self.albedo_tex[key] = self._picture_texture(img, srgb=True,
-                                                             mipmaps=mat.mipmaps)
-            return self.albedo_tex[key]
-        if self._white is None:
-            self._white = ctx.texture((1, 1), 3, bytes([255, 255, 255]))
-        return self._white
 
     def _names(self, prog: moderngl.Program) -> frozenset[str]:
         """The program's uniform and attribute names (moderngl's ``in`` is a linear scan)."""
@@ -595,10 +532,10 @@ class Renderer:
             if k in names:
                 prog[k] = v
         if "normal_tex" in names:
-            self._normal_texture(mat).use(self.units["normal_tex"])
+            self.textures.normal(mat).use(self.units["normal_tex"])
             prog["normal_tex"] = self.units["normal_tex"]
         if "albedo_tex" in names:
-            self._albedo_texture(mat).use(self.units["albedo_tex"])
+            self.textures.albedo(mat).use(self.units["albedo_tex"])
             prog["albedo_tex"] = self.units["albedo_tex"]
 
     def _depth_ab(self, w_lo: float, w_hi: float, front_is_far: bool) -> tuple[float, float]:
@@ -740,12 +677,11 @@ class Renderer:
         for o in getattr(self, "objects", []):
             o.release()
         for name in ("ox_tex", "env_tex", "camera_tex", "quad", "colour_tex", "depth_rb", "fbo",
-                     "warp_tex", "warp_fbo", "_flat_normal", "_white", "shadows"):
+                     "warp_tex", "warp_fbo", "textures", "shadows"):
             obj = getattr(self, name, None)
             if obj is not None:
                 obj.release()
-        for objs in (getattr(self, "programs", {}), getattr(self, "normal_tex", {}),
-                     getattr(self, "albedo_tex", {}),
+        for objs in (getattr(self, "programs", {}),
                      getattr(self, "sky_vao", {}), getattr(self, "sky_prog", {})):
             for obj in objs.values():
                 obj.release()
