@@ -308,15 +308,8 @@ def frame_strip(track: EyeTrack, latencies_ms: list[float], path: str | os.PathL
     mask = r.view_mask()
     out: dict[str, Any] = {"frame": f, "latencies_ms": list(latencies_ms), "rmse": [],
                            "swim_px": []}
-    # matplotlib (the analysis extra) only for this figure: a live session, which imports this
-    # module for its traces and light field, must run without it.
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(3.2 * len(latencies_ms), 5.2))
-    axes = fig.subplots(2, len(latencies_ms), squeeze=False)
-    fig.subplots_adjust(left=0.02, right=0.98, top=0.9, bottom=0.02, wspace=0.05,
-                        hspace=0.12)
-    for j, lat in enumerate(latencies_ms):
+    columns = []
+    for lat in latencies_ms:
         delayed, truth, _ = interval_timelines(track, start, n, round(lat * 1e6), pre=pre)
         res = r.render_frame(delayed, f, truth=truth)
         img = drawn(res).astype(np.float64)
@@ -324,17 +317,17 @@ def frame_strip(track: EyeTrack, latencies_ms: list[float], path: str | os.PathL
         rmse = intensity_rmse(drawn(res), ideal, mask)
         out["rmse"].append(rmse)
         out["swim_px"].append(float(res.summary["swim_rms_px"]))
-        axes[0, j].imshow(img, cmap="gray", vmin=0, vmax=255, interpolation="nearest")
-        axes[0, j].set_title(f"{lat:g} ms: swim {res.summary['swim_rms_px']:.2f} px", fontsize=9)
-        axes[1, j].imshow(np.where(mask, img - ideal, 0.0), cmap="RdBu", vmin=-60, vmax=60,
-                          interpolation="nearest")
-        axes[1, j].set_title(f"minus ideal: RMSE {rmse:.1f} grey levels", fontsize=8)
-        for ax in axes[:, j]:
-            ax.set_axis_off()
-    fig.suptitle(f"Frame {f} from the same head motion at each latency (per-scanline "
-                 f"viewpoints, {m.name})", fontsize=9)
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(p, dpi=80)
+        columns.append((img, np.where(mask, img - ideal, 0.0),
+                        f"{lat:g} ms: swim {res.summary['swim_rms_px']:.2f} px",
+                        f"minus ideal: RMSE {rmse:.1f}"))
+    # matplotlib (the analysis extra) only for this figure: a live session, which imports this
+    # module for its traces and light field, must run without it. A PNG at 300 dpi and an SVG
+    # beside it; the differences on a diverging colour scale centred on 0, with a colour bar.
+    from analysis.figures import difference_strip_figure
+
+    p = difference_strip_figure(
+        columns, Path(path), limit=60.0,
+        title=f"Frame {f} from the same head motion at each latency (per-scanline "
+              f"viewpoints, {m.name})")
     out["path"] = str(p)
     return out

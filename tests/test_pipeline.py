@@ -69,6 +69,7 @@ def test_presenter_refuses_intervals_longer_than_the_track(track, tmp_path):
 def test_frame_strip_shows_error_growing_with_latency(track, tmp_path):
     r = frame_strip(track, [0.0, 20.0, 40.0], tmp_path / "strip.png")
     assert (tmp_path / "strip.png").read_bytes()[:4] == b"\x89PNG"
+    assert (tmp_path / "strip.svg").read_text().lstrip().startswith("<?xml")  # and as SVG
     assert r["rmse"][0] < 1.0 < r["rmse"][1] < r["rmse"][2]
     assert r["swim_px"][0] < r["swim_px"][1] < r["swim_px"][2]
 
