@@ -37,7 +37,10 @@ level) give the bound it ran into, and a flag that says so.
 Bootstrap
 ---------
 ``"parametric"``: :math:`k^*_j \sim \mathrm{Binomial}(n_j, \hat\psi_j)` at the tested levels.
-``"nonparametric"``: trials resampled with replacement. Each sample is refitted (warm-started
+``"nonparametric"``: trials resampled with replacement, drawn from the counts (how many land
+on each level is :math:`\mathrm{Multinomial}(N, n_j / N)`, of which
+:math:`\mathrm{Binomial}(n^*_j, k_j / n_j)` are correct: the same distribution, at a cost
+that grows with the levels, not the trials). Each sample is refitted (warm-started
 from the estimate), all of them in one compiled loop. Confidence intervals are percentile
 intervals of the refitted thresholds. By default the parametric interval is *expanded* over
 the slope's uncertainty (Wichmann & Hill 2001b; see
@@ -167,7 +170,6 @@ class PsychometricFit:
     seed: int = 0
     _lo: np.ndarray = field(default_factory=lambda: np.zeros(3), repr=False)
     _hi: np.ndarray = field(default_factory=lambda: np.zeros(3), repr=False)
-    _trials: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)
     _boot: dict[tuple[str, int, int], Bootstrap] = field(default_factory=dict, repr=False)
     _expanded: dict[tuple[int, int], list[Bootstrap]] = field(default_factory=dict, repr=False)
 
@@ -269,18 +271,16 @@ class PsychometricFit:
         if kind == "parametric":
             bs = self._parametric(self._theta(), n, rng, kind, seed)
         else:
-            if self._trials is None:
-                raise ProtocolInputError("the non-parametric bootstrap needs the trials, and "
-                                         "this fit was made from counts")
-            li, cor = self._trials
-            ntr = li.size
-            nl = self.levels.size
-            pick = rng.integers(0, ntr, size=(n, ntr))
-            flat = (li[pick] + nl * np.arange(n)[:, None]).ravel()
-            nn = np.bincount(flat, minlength=n * nl).reshape(n, nl)
-            kk = np.bincount(flat, weights=cor[pick].ravel().astype(np.float64),
-                             minlength=n * nl).reshape(n, nl)
-            bs = self._refit(kind, nn, np.rint(kk).astype(np.int64), self._theta(), seed)
+            # Resampling the trials with replacement, drawn from the counts: how many of the
+            # resampled trials fall on each level is multinomial over the levels' shares, and
+            # of those at a level each is correct with the level's observed proportion. The
+            # same distribution as picking trials, at a cost that grows with the levels, not
+            # the trials (10^5 trials took 12 s; tests/test_fit.py checks the moments
+            # against an explicit resampling of trials).
+            ntr = int(self.n_trials.sum())
+            nn = rng.multinomial(ntr, self.n_trials / ntr, size=n)
+            kk = rng.binomial(nn, self.n_correct / self.n_trials)
+            bs = self._refit(kind, nn, kk.astype(np.int64), self._theta(), seed)
         self._boot[key] = bs
         return bs
 
@@ -383,16 +383,13 @@ def _saturated_nll(n: np.ndarray, k: np.ndarray) -> np.ndarray:
 
 
 def _pool(levels: np.ndarray, correct: np.ndarray, n_trials: np.ndarray | None):
-    if n_trials is None:
-        lv, inv = np.unique(levels, return_inverse=True)
-        nn = np.bincount(inv, minlength=lv.size)
-        kk = np.bincount(inv, weights=correct.astype(np.float64), minlength=lv.size)
-        return lv, nn.astype(np.int64), np.rint(kk).astype(np.int64), (inv.astype(np.int64),
-                                                                      correct.astype(np.int64))
+    """Binomial counts per distinct level: ``(levels, n_trials, n_correct)``, from trials
+    (``n_trials`` None) or from counts."""
     lv, inv = np.unique(levels, return_inverse=True)
-    nn = np.bincount(inv, weights=n_trials.astype(np.float64), minlength=lv.size)
+    nn = (np.bincount(inv, minlength=lv.size) if n_trials is None
+          else np.bincount(inv, weights=n_trials.astype(np.float64), minlength=lv.size))
     kk = np.bincount(inv, weights=correct.astype(np.float64), minlength=lv.size)
-    return lv, np.rint(nn).astype(np.int64), np.rint(kk).astype(np.int64), None
+    return lv, np.rint(nn).astype(np.int64), np.rint(kk).astype(np.int64)
 
 
 def fit_psychometric(
@@ -497,7 +494,7 @@ def fit_psychometric(
     if n_boot < 1:
         raise ProtocolInputError(f"n_boot must be >= 1, got {n_boot}")
 
-    lv, nn, kk, trials = _pool(x, y, nt)
+    lv, nn, kk = _pool(x, y, nt)
     keep = nn > 0
     lv, nn, kk = lv[keep], nn[keep], kk[keep]
     if stimulus_range is None:
@@ -574,4 +571,4 @@ def fit_psychometric(
     return PsychometricFit(function, float(guess), float(p_threshold), params, lv, nn, kk,
                            -float(nll), max(0.0, 2.0 * (float(nll) - sat)), tuple(flags),
                            (float(lo), float(hi)), int(status), int(n_boot), int(seed),
-                           lob, hib, trials)
+                           lob, hib)

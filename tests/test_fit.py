@@ -113,8 +113,38 @@ def test_counts_and_trials_give_the_same_fit():
     assert a.params == pytest.approx(b.params)
     assert a.ci(n=200) == b.ci(n=200)
     assert a.ci(n=200, kind="nonparametric")[0] < a.threshold()
-    with pytest.raises(ValueError, match="needs the trials"):
-        b.ci(kind="nonparametric")
+    # The resampling is drawn from the counts: trials and counts give the same interval.
+    assert a.ci(n=200, kind="nonparametric") == b.ci(n=200, kind="nonparametric")
+
+
+def test_the_nonparametric_resampling_has_the_moments_of_picking_trials():
+    """The multinomial-binomial draw from the counts against an explicit resampling of the
+    trials with replacement (the textbook bootstrap, written here on its own): the same
+    mean and covariance of the resampled counts per level, to Monte Carlo error."""
+    rng = np.random.default_rng(11)
+    levels = np.repeat([2.0, 6.0, 10.0, 20.0], [7, 30, 13, 50])
+    correct = rng.random(levels.size) < np.interp(levels, [2, 20], [0.55, 0.95])
+    f = fit_psychometric(levels, correct, function="logistic", seed=2)
+    n = 20000
+    bs_rng = np.random.default_rng([f.seed, 1, n])
+    nn = bs_rng.multinomial(levels.size, f.n_trials / levels.size, size=n)
+    kk = bs_rng.binomial(nn, f.n_correct / f.n_trials)
+    ref = np.random.default_rng(99)
+    pick = ref.integers(0, levels.size, size=(n, levels.size))
+    lv_idx = np.searchsorted(f.levels, levels)[pick]
+    ref_nn = np.stack([(lv_idx == j).sum(axis=1) for j in range(f.levels.size)], axis=1)
+    ref_kk = np.stack([((lv_idx == j) & correct[pick]).sum(axis=1)
+                       for j in range(f.levels.size)], axis=1)
+    for a, b in ((nn, ref_nn), (kk, ref_kk)):
+        # within 4 standard errors of the difference of two independent estimates
+        ca, cb = np.cov(a.T), np.cov(b.T)
+        se_mean = np.sqrt(2 * np.diag(cb) / n)
+        np.testing.assert_array_less(np.abs(a.mean(axis=0) - b.mean(axis=0)), 4 * se_mean)
+        d = np.sqrt(np.diag(cb))
+        se_cov = np.sqrt(2 * (np.outer(d, d) ** 2 + cb**2) / n)
+        np.testing.assert_array_less(np.abs(ca - cb), 4 * se_cov + 1e-9)
+    bs = f.bootstrap(200, "nonparametric")
+    assert bs.thresholds.size == 200 and np.all(np.isfinite(bs.thresholds))
 
 
 def test_intervals_are_reproducible_nested_and_cached():
@@ -225,3 +255,14 @@ def test_agrees_with_psignifit_within_1_ms():
     diffs = np.array(diffs)
     assert len(diffs) >= 60
     assert np.abs(diffs).max() < 1.0, diffs
+
+
+def test_the_fit_scaling_bench_rows():
+    from latency_lab.bench.analysis import bench_fit_scaling
+
+    rows = bench_fit_scaling(quick=True, repeat=1)
+    assert [r["trials"] for r in rows] == [100, 1000, 10_000]
+    for r in rows:
+        assert r["seconds_fit_and_default_ci"] > 0 and r["seconds_fit_and_nonparametric_ci"] > 0
+        assert r["psignifit_timing"] == "skipped (--quick)" and r["goal_met"] is None
+        assert 5 < r["threshold_ms"] < 40  # the simulated observer's threshold is ~15 ms

@@ -6,6 +6,12 @@
     goal is at most 0.2 s. Alongside, the plain 1000-sample parametric interval, and the
     ratio to psignifit 4's time for one fit of the same kind of data (live when psignifit
     is installed, else the time recorded by ``scripts/psignifit_reference.py``).
+``analysis.fit_scaling``
+    Fit plus interval on 100, 1,000 and 10,000 trials (a 2IFC Weibull observer on 15 levels):
+    the default (expanded parametric) interval and the non-parametric one, each drawn from
+    the binomial counts per level, so neither grows with the trials; psignifit 4's one fit
+    of the same data beside them where it is installed (goal: at least 30x faster in every
+    row).
 ``analysis.psignifit``
     Agreement with psignifit 4's ``threshold(0.707)`` on the recorded reference datasets
     (``tests/data/psignifit_fits.json``): the largest and median differences per function;
@@ -120,6 +126,52 @@ def bench_fit(*, quick: bool = False, repeat: int = 5) -> list[dict[str, Any]]:
             "speedup_vs_psignifit": (psig / med) if psig else None,
         })
     return rows
+
+
+def bench_fit_scaling(*, quick: bool = False, repeat: int = 3) -> list[dict[str, Any]]:
+    """The ``analysis.fit_scaling`` rows (module notes)."""
+    rng = np.random.default_rng(8)
+    levels = np.arange(2.0, 62.0, 4.0)
+    fit_psychometric(levels, np.ones(levels.size)).ci()  # compile
+    rows = []
+    for ntr in (100, 1000, 10_000):
+        x = rng.choice(levels, ntr)
+        y = rng.random(ntr) < 0.5 + 0.48 * (1 - np.exp(-((x / 15.0) ** 3.5)))
+        lv = np.unique(x)
+        data = {"levels_ms": lv, "n_correct": [int(y[x == v].sum()) for v in lv],
+                "n_trials": [int((x == v).sum()) for v in lv]}
+        ts, tn = [], []
+        for r in range(max(1, repeat)):
+            t0 = time.perf_counter()
+            f = fit_psychometric(x, y, stimulus_range=(0, 100), seed=r)
+            f.ci()
+            ts.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            g = fit_psychometric(x, y, stimulus_range=(0, 100), seed=r)
+            g.ci(kind="nonparametric", expanded=False)
+            tn.append(time.perf_counter() - t0)
+        med = statistics.median(ts)
+        psig, how = ((None, "skipped (--quick)") if quick
+                     else _psignifit_live(data, repeat))
+        rows.append({"trials": ntr, "levels": int(lv.size),
+                     "threshold_ms": round(f.threshold(), 3),
+                     "seconds_fit_and_default_ci": med,
+                     "seconds_fit_and_nonparametric_ci": statistics.median(tn),
+                     "psignifit_seconds_one_fit": psig, "psignifit_timing": how,
+                     "speedup_vs_psignifit": (psig / med) if psig else None,
+                     "goal": "at least 30x faster than one psignifit fit",
+                     "goal_met": (psig / med >= 30) if psig else None})
+    return rows
+
+
+def _psignifit_live(data: dict[str, Any], repeat: int) -> tuple[float | None, str]:
+    """psignifit's one Weibull fit of ``data``, live, where it is installed (no recorded
+    figure stands for these datasets)."""
+    try:
+        import psignifit  # noqa: F401
+    except ImportError:
+        return None, "psignifit is not installed (pip install psignifit)"
+    return _psignifit_seconds("weibull", data, repeat)
 
 
 def bench_psignifit(*, quick: bool = False, repeat: int = 1) -> list[dict[str, Any]]:

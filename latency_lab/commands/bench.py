@@ -251,6 +251,7 @@ BENCHMARKS: dict[str, Benchmark] = {
     "renderer": _at_most(3, bench_renderer.renderer_rows),
     "renderer.persistence": bench_persistence.bench_persistence,
     "analysis.fit": bench_analysis.bench_fit,
+    "analysis.fit_scaling": bench_analysis.bench_fit_scaling,
     "analysis.psignifit": bench_analysis.bench_psignifit,
     "analysis.coverage": bench_analysis.bench_coverage,
     "analysis.bootstrap_cost": bench_analysis.bench_bootstrap_cost,
