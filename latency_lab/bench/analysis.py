@@ -31,6 +31,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import statistics
@@ -167,9 +168,7 @@ def bench_fit_scaling(*, quick: bool = False, repeat: int = 3) -> list[dict[str,
 def _psignifit_live(data: dict[str, Any], repeat: int) -> tuple[float | None, str]:
     """psignifit's one Weibull fit of ``data``, live, where it is installed (no recorded
     figure stands for these datasets)."""
-    try:
-        import psignifit  # noqa: F401
-    except ImportError:
+    if importlib.util.find_spec("psignifit") is None:
         return None, "psignifit is not installed (pip install psignifit)"
     return _psignifit_seconds("weibull", data, repeat)
 
