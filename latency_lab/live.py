@@ -871,6 +871,10 @@ class LivePresenter:
             try:
                 self._frames(start + round(info.duration_s * 1e9), summaries, start,
                              timing=timing)
+                if not summaries and self.pump.last_rx_ns < start:
+                    # No pose came in the whole interval (a tracker that stopped as it
+                    # began, before the silence reached --dropout-ms): a dropout too.
+                    raise _Dropout
             except _Dropout:
                 self.pump.stop_capture()  # the interval starts again, and so does its trace
                 self._recover(info)

@@ -366,6 +366,27 @@ def test_the_inter_stimulus_interval_is_blank(tmp_path):
     assert not any(blank for t, blank in shown if t <= end)  # the stimulus before
 
 
+def test_an_interval_without_a_single_new_pose_is_a_dropout(tmp_path):
+    """A tracker that stops just as an interval begins leaves the interval without a frame
+    of its own before the silence reaches --dropout-ms: that is a dropout (recovered, or
+    the session aborted as 'did not come back'), not 'no frame was rendered'."""
+    from protocols import AbortSession, IntervalInfo
+
+    pres, clock, _ = _presenter("vsync")
+    pump_poses = pres._pump
+    pump_poses()
+    stopped_at = clock.t
+    pres._pump = lambda: 0  # the tracker has stopped: nothing new arrives
+    pres.pump.last_rx_ns = stopped_at
+    pres.pump.set_latency = lambda *a, **k: None
+    pres.pump.stop_capture = lambda: None
+    pres.recover_s = 0.2
+    clock.t += 1_000_000  # the interval starts after the last sample
+    with pytest.raises(AbortSession, match="did not come back"):
+        pres.present_interval(IntervalInfo(1, "main", 1, 5.0, 0.2, 0.0, "t.csv", tmp_path))
+    assert any("tracker dropout" in n for n in pres.notices)
+
+
 @pytest.mark.parametrize(("period_scale", "why"), [
     (0.06, "virtual: the swaps did not wait for the vertical blank"),
     (1.02, "virtual: the display's period")])

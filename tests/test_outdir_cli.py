@@ -202,7 +202,8 @@ def test_replay_into_its_own_output_and_a_video_inside_it(tmp_path, capsys):
     res = json.loads(capsys.readouterr().out)
     assert res["files"]["metrics"] == str(out / "metrics.csv")
     assert set(_tree(out)) == {"metrics.csv", "latency_across_frame.png",
-                               "registration_error.png", MANIFEST}  # nothing stale
+                               "latency_across_frame.svg", "registration_error.png",
+                               "registration_error.svg", MANIFEST}  # nothing stale
     # a video elsewhere must not go into participant data either
     data = tmp_path / "data" / "sub-P01" / "ses-1"
     data.mkdir(parents=True)
