@@ -323,7 +323,7 @@ def frame_strip(track: EyeTrack, latencies_ms: list[float], path: str | os.PathL
     # matplotlib (the analysis extra) only for this figure: a live session, which imports this
     # module for its traces and light field, must run without it. A PNG at 300 dpi and an SVG
     # beside it; the differences on a diverging colour scale centred on 0, with a colour bar.
-    from analysis.figures import difference_strip_figure
+    from analysis.sim_figures import difference_strip_figure
 
     p = difference_strip_figure(
         columns, Path(path), limit=60.0,

@@ -16,7 +16,7 @@ import pandas as pd
 import pytest
 from PIL import Image
 
-from analysis import AnalysisOptions, analyze, fit_psychometric
+from analysis import AnalysisOptions, analyze, fit_psychometric, sim_figures
 from analysis import figures as figs
 from analysis.load import StaircaseTrack
 from protocols import draw_participants, simulate_study
@@ -24,8 +24,8 @@ from protocols import draw_participants, simulate_study
 
 @pytest.fixture
 def drawn(monkeypatch):
-    """Every figure :mod:`analysis.figures` saves, by file name, checked for what lies
-    outside its canvas before it is written."""
+    """Every figure :mod:`analysis.figures` and :mod:`analysis.sim_figures` save, by file
+    name, checked for what lies outside its canvas before it is written."""
     seen: dict[str, tuple[object, list[str]]] = {}
     save = figs._save
 
@@ -33,7 +33,8 @@ def drawn(monkeypatch):
         seen[Path(path).name] = (fig, figs.outside_canvas(fig))
         return save(fig, path)
 
-    monkeypatch.setattr(figs, "_save", spy)
+    for mod in (figs, sim_figures):
+        monkeypatch.setattr(mod, "_save", spy)
     return seen
 
 
@@ -63,7 +64,7 @@ def test_analyze_writes_every_figure_in_both_formats_with_nothing_clipped(study,
                                                                           drawn):
     out = tmp_path / "r"
     img = np.full((6, 8), 100.0)
-    strip = figs.difference_strip_figure([(img, img - 90.0, "a", "b")],
+    strip = sim_figures.difference_strip_figure([(img, img - 90.0, "a", "b")],
                                          tmp_path / "src" / "strip.png")
     res = analyze(study, out, AnalysisOptions(n_boot=20, reference=(15.0, 3.1, 12)),
                   bids=False, extra_figures={"frame strip": strip})
@@ -193,7 +194,7 @@ def test_threshold_dot_plot_draws_flagged_estimates_hollow_and_lists_them(tmp_pa
 def test_difference_images_have_a_diverging_colour_scale_centred_on_0(tmp_path, drawn):
     img = np.full((20, 30), 128.0)
     diff = np.linspace(-10, 40, 600).reshape(20, 30)
-    png = figs.difference_strip_figure([(img, diff, "0 ms", "minus ideal"),
+    png = sim_figures.difference_strip_figure([(img, diff, "0 ms", "minus ideal"),
                                         (img, -diff, "20 ms", "minus ideal")],
                                        tmp_path / "d.png", title="strip")
     _check_files(png, (figs.DOUBLE_IN,))
@@ -209,25 +210,25 @@ def test_difference_images_have_a_diverging_colour_scale_centred_on_0(tmp_path, 
 def test_replay_curves_that_coincide_stay_visible_and_the_legend_says_so(tmp_path, drawn):
     t = np.linspace(0, 3, 50)
     err = np.abs(np.sin(t * 3))
-    figs.registration_figure(t, 1.625 * err, err, tmp_path / "reg.png", title="x")
+    sim_figures.registration_figure(t, 1.625 * err, err, tmp_path / "reg.png", title="x")
     fig, bad = drawn["reg.png"]
     assert bad == [] and len(fig.axes) == 2  # one panel each: neither curve hides the other
     assert all(len(ax.get_lines()) == 1 for ax in fig.axes)
     assert fig.axes[0].get_lines()[0].get_linestyle() != fig.axes[1].get_lines()[0].get_linestyle()
     labels = " ".join(x.get_text() for x in fig.legends[0].get_texts())
     assert "1.625 px per view" in labels and "coincide" in labels
-    figs.registration_figure(t, 1.625 * err + t, err, tmp_path / "reg2.png")
+    sim_figures.registration_figure(t, 1.625 * err + t, err, tmp_path / "reg2.png")
     assert "coincide" not in " ".join(x.get_text() for x in drawn["reg2.png"][0].legends[0]
                                       .get_texts())
     line = np.arange(480)
     first = 32.0 + line * 0.03
-    figs.latency_across_frame_figure(line, first, first + 0.02, tmp_path / "lat.png")
+    sim_figures.latency_across_frame_figure(line, first, first + 0.02, tmp_path / "lat.png")
     fig, bad = drawn["lat.png"]
     a, b = fig.axes[0].get_lines()
     assert bad == [] and a.get_zorder() < b.get_zorder() and b.get_marker() == "x"
     assert a.get_linewidth() > b.get_linewidth()  # the one under shows around the one above
     assert "coincide" in fig.legends[0].get_texts()[1].get_text()
-    figs.latency_across_frame_figure(line, first, first + 3.0, tmp_path / "lat2.png")
+    sim_figures.latency_across_frame_figure(line, first, first + 3.0, tmp_path / "lat2.png")
     assert "coincide" not in drawn["lat2.png"][0].legends[0].get_texts()[1].get_text()
 
 

@@ -25,7 +25,7 @@ standard deviation per line, RMS over the lines); the summary gives them over th
 ``latency_across_frame.png``, ``registration_error.png`` (and ``.svg`` of each)
     Latency down the raster lines of the middle frame (it grows down the frame for
     ``frame:K``, stays flat per scanline), and the swim and the registration error over
-    time, each in its own panel (:mod:`analysis.figures`).
+    time, each in its own panel (:mod:`analysis.sim_figures`).
 ``frames/`` (``--save-frames``), ``--video FILE``
     The rendered frames.
 
@@ -372,15 +372,16 @@ def _stage_summary(r: JITRenderer, stage: Stage | None, mid_log: LineLog | None,
 
 def _plots(out: Path, log: LineLog, met: dict[str, np.ndarray], latency_ms: float,
            policy: str, mode: str) -> dict[str, Path]:
-    """The two plots (:mod:`analysis.figures`: PNG at 300 dpi and SVG each)."""
+    """The two plots (:mod:`analysis.sim_figures`: PNG at 300 dpi and SVG each)."""
     from analysis import figures as figs
+    from analysis import sim_figures
 
     files = {}
-    files["latency_plot"] = figs.latency_across_frame_figure(
+    files["latency_plot"] = sim_figures.latency_across_frame_figure(
         np.asarray(log.line), log.latency_first_ns / 1e6, log.latency_last_ns / 1e6,
         out / "latency_across_frame.png",
         title=f"Latency across frame {log.frame} ({policy}, {latency_ms:g} ms injected, {mode})")
-    files["error_plot"] = figs.registration_figure(
+    files["error_plot"] = sim_figures.registration_figure(
         met["t_s"], met["swim_rms_px"], met["s_err_rms"], out / "registration_error.png",
         title=f"Registration error over time ({policy}, {latency_ms:g} ms)")
     files["latency_plot_svg"] = figs.svg_path(files["latency_plot"])
