@@ -137,3 +137,13 @@ LOAD_WARNING = "render budget exceeded"
 def error_lines(err: str) -> list[str]:
     """The lines of ``err``, less the render-budget warnings of a loaded machine."""
     return [ln for ln in err.strip().splitlines() if LOAD_WARNING not in ln]
+
+
+def short_study(*, start_ms: float = 20, practice_trials: int = 0, session: str = "") -> str:
+    """A study TOML for a live session that ends in seconds: one staircase of 3 trials
+    (steps 8 and 4 ms, 2 reversals) from ``start_ms``, 0.3 s intervals, 0.1 s apart, no cue,
+    ``practice_trials`` practice trials and any more ``[session]`` lines in ``session``."""
+    return (f"[staircase]\nstep_sizes_ms = [8, 4]\nn_reversals = 2\nn_trials = 3\n\n"
+            f"[[staircases]]\nstart_ms = {start_ms:g}\n\n"
+            f"[trial]\ninterval_s = 0.3\nisi_s = 0.1\ncue = false\n\n"
+            f"[session]\npractice_trials = {practice_trials}\n{session}")

@@ -13,6 +13,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from helpers import short_study
 
 from latency_lab.live import (
     ALIGN_SWAPS,
@@ -399,23 +400,7 @@ def test_a_display_that_is_not_the_modes_keeps_the_virtual_raster(period_scale, 
 
 
 # --------------------------------------------------------------------------- real sessions
-SHORT = """
-[staircase]
-step_sizes_ms = [8, 4]
-n_reversals = 2
-n_trials = 3
-
-[[staircases]]
-start_ms = 20
-
-[trial]
-interval_s = 0.3
-isi_s = 0.1
-cue = false
-
-[session]
-practice_trials = 0
-"""
+SHORT = short_study()
 
 
 def _session(tmp_path, *args, env=None):

@@ -19,7 +19,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from helpers import error_lines
+from helpers import error_lines, short_study
 
 from latency_lab.live import LivePresenter
 from latency_lab.lsl_out import (
@@ -53,23 +53,7 @@ URL = "synthetic://sway?amplitude_m=0.15&freq_hz=0.5&rate_hz=5000"
 #: The child's liblsl: errors only, and streams resolved on this machine only.
 LSL_CONFIG = "[log]\nlevel = -3\n[multicast]\nResolveScope = machine\n"
 
-SHORT = """
-[staircase]
-step_sizes_ms = [8, 4]
-n_reversals = 2
-n_trials = 3
-
-[[staircases]]
-start_ms = 20
-
-[trial]
-interval_s = 0.3
-isi_s = 0.1
-cue = false
-
-[session]
-practice_trials = 1
-"""
+SHORT = short_study(practice_trials=1)
 
 
 @pytest.fixture(scope="module")

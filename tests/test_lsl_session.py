@@ -12,29 +12,14 @@ import uuid
 from pathlib import Path
 
 import pytest
+from helpers import short_study
 
 from protocols import read_header, read_trial_log
 from tracker import read_trace
 
 ROOT = Path(__file__).resolve().parents[1]
 
-SHORT = """
-[staircase]
-step_sizes_ms = [8, 4]
-n_reversals = 2
-n_trials = 3
-
-[[staircases]]
-start_ms = 20
-
-[trial]
-interval_s = 0.3
-isi_s = 0.1
-cue = false
-
-[session]
-practice_trials = 0
-"""
+SHORT = short_study()
 
 
 @pytest.mark.subprocess

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from helpers import short_study
 
 from analysis import AnalysisOptions, analyze, load_data
 from latency_lab.live import baseline_spread
@@ -291,24 +292,7 @@ def test_flagged_trials_are_counted_per_session_and_in_the_summary(tmp_path):
 
 
 # --------------------------------------------------------------------------- a real session
-HEADLESS = """
-[staircase]
-step_sizes_ms = [8, 4]
-n_reversals = 2
-n_trials = 3
-
-[[staircases]]
-start_ms = 40
-
-[trial]
-interval_s = 0.3
-isi_s = 0.1
-cue = false
-
-[session]
-practice_trials = 0
-max_dropped_frames = 0
-"""
+HEADLESS = short_study(start_ms=40, session="max_dropped_frames = 0\n")
 
 
 @pytest.mark.subprocess
