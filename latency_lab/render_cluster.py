@@ -240,10 +240,12 @@ class RenderCluster:
         try:
             results = self.client.gather(futs)
         except Exception as e:
+            # A worker that died: its task is KilledWorker, or, where the scattered job it
+            # held went with it, the futures are cancelled (FuturesCancelledError).
             name = type(e).__name__
-            if name == "KilledWorker":
-                raise WorkerLost(f"render: a dask worker died while rendering "
-                                 f"{what} ({e})", "?") from None
+            if name in ("KilledWorker", "FuturesCancelledError", "CancelledError"):
+                raise WorkerLost(f"render: a dask worker left while rendering "
+                                 f"{what} ({name})", "?") from None
             raise
         t2 = time.perf_counter()
         images = np.concatenate([r.pop("images") for r in results])
