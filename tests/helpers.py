@@ -147,3 +147,20 @@ def short_study(*, start_ms: float = 20, practice_trials: int = 0, session: str 
             f"[[staircases]]\nstart_ms = {start_ms:g}\n\n"
             f"[trial]\ninterval_s = 0.3\nisi_s = 0.1\ncue = false\n\n"
             f"[session]\npractice_trials = {practice_trials}\n{session}")
+
+
+#: A 12 cm quad facing the viewers (+z), uv (0, 0) at its bottom-left corner, as OBJ writes
+#: it: the mixed-reality convention tests' surface.
+QUAD_OBJ = """\
+v -0.06 -0.06 0
+v 0.06 -0.06 0
+v 0.06 0.06 0
+v -0.06 0.06 0
+vt 0 0
+vt 1 0
+vt 1 1
+vt 0 1
+vn 0 0 1
+f 1/1/1 2/2/1 3/3/1
+f 1/1/1 3/3/1 4/4/1
+"""

@@ -14,6 +14,7 @@ import sys
 
 import numpy as np
 import pytest
+from helpers import QUAD_OBJ
 from PIL import Image
 
 from renderer_sim.images import encode_png
@@ -27,20 +28,6 @@ D = HPODisplay("conventions", 4, 160, 120, screen_w_m=0.2, screen_h_m=0.15, modu
                module_span_m=0.48, observer_d_m=1.0, diffusion_deg=7.0)
 MODULE = 1
 
-# A quad facing the viewers (+z), uv (0, 0) at its bottom-left corner, as OBJ writes it.
-QUAD_OBJ = """\
-v -0.06 -0.06 0
-v 0.06 -0.06 0
-v 0.06 0.06 0
-v -0.06 0.06 0
-vt 0 0
-vt 1 0
-vt 1 1
-vt 0 1
-vn 0 0 1
-f 1/1/1 2/2/1 3/3/1
-f 1/1/1 3/3/1 4/4/1
-"""
 
 S = float(np.sqrt(0.5))
 UP = (0.0, S, S)  # tangent space: tilted towards +v

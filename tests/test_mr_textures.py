@@ -7,7 +7,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from helpers import one_line_error
+from helpers import QUAD_OBJ, one_line_error
 
 from renderer_sim.images import encode_png
 from renderer_sim.mixed_reality import material_textures, units
@@ -21,19 +21,6 @@ from renderer_sim.mixed_reality.units import TextureUnitError
 D = HPODisplay("textures", 4, 160, 120, screen_w_m=0.2, screen_h_m=0.15, module_z_m=0.3,
                module_span_m=0.48, observer_d_m=1.0, diffusion_deg=7.0)
 
-QUAD_OBJ = """\
-v -0.06 -0.06 0
-v 0.06 -0.06 0
-v 0.06 0.06 0
-v -0.06 0.06 0
-vt 0 0
-vt 1 0
-vt 1 1
-vt 0 1
-vn 0 0 1
-f 1/1/1 2/2/1 3/3/1
-f 1/1/1 3/3/1 4/4/1
-"""
 
 
 def _points(n, shadows):
