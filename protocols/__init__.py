@@ -20,11 +20,12 @@ from protocols._errors import (
     SessionNotFoundError,
     TrialLogError,
 )
-from protocols.config import SessionConfig, StudyConfig, TrialConfig, load_study
+from protocols.config import ConditionConfig, SessionConfig, StudyConfig, TrialConfig, load_study
 from protocols.estimate import ReversalEstimate, reversal_threshold, staircase_threshold
 from protocols.fit import Bootstrap, PsychometricFit, fit_psychometric
 from protocols.interleave import Interleaved, NextTrial
 from protocols.observers import (
+    ConditionObserver,
     IntervalResult,
     KeyboardObserver,
     ModelObserver,
@@ -53,6 +54,8 @@ __all__ = [
     "P_TWO_DOWN_ONE_UP",
     "AbortSession",
     "Bootstrap",
+    "ConditionConfig",
+    "ConditionObserver",
     "ConfigError",
     "Interleaved",
     "IntervalInfo",

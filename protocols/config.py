@@ -39,6 +39,13 @@ A study file is TOML::
     pattern = "*.png"       # the image folder's files
     camera_spacing_m = 0.005  # an .npy or image folder's camera spacing (a pair has its own)
 
+    [[conditions]]          # optional: conditions compared within participants (below)
+    name = "scanline"
+    update = "scanline"
+    [[conditions]]
+    name = "frame1"
+    update = "frame:1"
+
     [geometry]
     mode = "vga60"          # the video mode: vga60 (25.175 MHz), vga60-25.000 (the paper's
                             # 25.000 MHz clock), 1080p60, 1080p144, 1080p240
@@ -48,6 +55,35 @@ A study file is TOML::
     host_phase_ns = 0       # host time of the host loop's update 0
 
 Every error names the file, the table and the field, and for a choice the allowed values.
+
+Conditions
+----------
+A study may compare conditions within each participant: the seed's own questions are such
+comparisons (per-scanline against per-frame updates, slow against fast head motion, one
+light field against another). Each ``[[conditions]]`` table has a ``name`` (ASCII letters,
+digits, ``-`` or ``_``; unique) and sets any of:
+
+``update``
+    the viewpoint update policy (``scanline``, ``frame:K``, ...; default: the session's
+    ``--update``);
+``tracker``
+    the tracker URL (default: the session's ``--tracker``);
+``motion``
+    a table of query parameters set on the tracker URL (the head-motion profile of a
+    synthetic tracker: ``motion = {freq_hz = 1.0, amplitude_m = 0.1}``);
+``stimulus``
+    a table like ``[stimulus]``: the light field shown (default: the study's);
+``start_ms``
+    the starts of the condition's staircases, one staircase each (default: the starts of
+    ``[[staircases]]``);
+``staircase``
+    a table of staircase settings for this condition's staircases, over ``[staircase]``.
+
+Each condition gets its own interleaved staircases, and the trial order interleaves across
+all of them (seeded and resumable as without conditions). :attr:`StudyConfig.staircases`
+is the flat list of every condition's staircases in order, and each trial row names its
+condition (``condition``). The renderer and the tracker are the application's: this
+library keeps the settings as given (``update`` is checked where the renderer is).
 
 The default geometry
 --------------------
@@ -96,6 +132,7 @@ __all__ = [
     "DEFAULT_CAPTURE_Z_M",
     "DEFAULT_STAIRCASE",
     "DEFAULT_VIEWING_DISTANCE_M",
+    "ConditionConfig",
     "ConfigError",
     "GeometryConfig",
     "SessionConfig",
@@ -241,6 +278,76 @@ class GeometryConfig:
         return dataclasses.asdict(self)
 
 
+#: The keys a ``[[conditions]]`` table may have.
+CONDITION_KEYS = frozenset({"name", "update", "tracker", "motion", "stimulus", "start_ms",
+                            "staircase", "method"})
+#: The adaptive methods a condition may use.
+METHODS = ("staircase",)
+
+
+def _name_ok(name: Any) -> bool:
+    return (isinstance(name, str) and 0 < len(name) <= 64
+            and all(ch.isascii() and (ch.isalnum() or ch in "-_") for ch in name))
+
+
+@dataclass(frozen=True)
+class ConditionConfig:
+    """One experimental condition (see "Conditions" in the module notes).
+
+    ``staircases`` are indices into :attr:`StudyConfig.staircases`; ``motion`` holds the
+    tracker URL's query parameters as ``(key, text)`` pairs, sorted by key; None settings
+    leave the session's own.
+    """
+
+    name: str
+    staircases: tuple[int, ...]
+    update: str | None = None
+    tracker: str | None = None
+    motion: tuple[tuple[str, str], ...] = ()
+    stimulus: StimulusConfig | None = None
+    method: str = "staircase"
+
+    def __post_init__(self) -> None:
+        if not _name_ok(self.name):
+            raise ConfigError(f"conditions: name {self.name!r} must be 1 to 64 ASCII letters, "
+                              "digits, - or _ (it names files and BIDS values)")
+        where = f"condition {self.name!r}"
+        if not (isinstance(self.staircases, tuple) and self.staircases and all(
+                isinstance(i, int) and not isinstance(i, bool) and i >= 0
+                for i in self.staircases)):
+            raise ConfigError(f"{where}: needs at least one staircase")
+        for key in ("update", "tracker"):
+            v = getattr(self, key)
+            if v is not None and not (isinstance(v, str) and v.strip()):
+                raise ConfigError(f"{where}: {key} must be text, got {v!r}")
+        if not isinstance(self.motion, tuple) or not all(
+                isinstance(kv, tuple) and len(kv) == 2 and all(isinstance(x, str) for x in kv)
+                and kv[0] for kv in self.motion):
+            raise ConfigError(f"{where}: motion must be a table of URL parameters")
+        object.__setattr__(self, "motion", tuple(sorted(self.motion)))
+        if self.stimulus is not None and not isinstance(self.stimulus, StimulusConfig):
+            raise ConfigError(f"{where}: stimulus must be a table like [stimulus]")
+        if self.method not in METHODS:
+            raise ConfigError(f"{where}: method must be one of {', '.join(METHODS)}; got "
+                              f"{self.method!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"name": self.name, "staircases": list(self.staircases),
+                "update": self.update, "tracker": self.tracker,
+                "motion": dict(self.motion),
+                "stimulus": None if self.stimulus is None else self.stimulus.to_dict(),
+                "method": self.method}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> ConditionConfig:
+        stim = d.get("stimulus")
+        return cls(name=d["name"], staircases=tuple(d["staircases"]), update=d.get("update"),
+                   tracker=d.get("tracker"),
+                   motion=tuple((str(k), str(v)) for k, v in (d.get("motion") or {}).items()),
+                   stimulus=None if stim is None else StimulusConfig(**stim),
+                   method=d.get("method", "staircase"))
+
+
 def _default_staircases() -> tuple[StaircaseConfig, ...]:
     return (DEFAULT_STAIRCASE, dataclasses.replace(DEFAULT_STAIRCASE, start_ms=0.0))
 
@@ -260,10 +367,27 @@ class StudyConfig:
     reference_ms: tuple[float, ...] | None = None
     stimulus: StimulusConfig = field(default_factory=StimulusConfig)
     geometry: GeometryConfig = field(default_factory=GeometryConfig)
+    #: The conditions (``[[conditions]]``; see the module notes); empty: none, every
+    #: staircase measures the one condition of the study.
+    conditions: tuple[ConditionConfig, ...] = ()
 
     def __post_init__(self) -> None:
         if not self.staircases:
             raise ConfigError("a study needs at least one staircase")
+        if not isinstance(self.conditions, tuple) or not all(
+                isinstance(c, ConditionConfig) for c in self.conditions):
+            raise ConfigError("conditions must be a tuple of ConditionConfig")
+        names = [c.name for c in self.conditions]
+        twice = sorted({n for n in names if names.count(n) > 1})
+        if twice:
+            raise ConfigError(f"[[conditions]]: two conditions are named {twice[0]!r}; "
+                              "give each its own name")
+        if self.conditions:
+            owned = sorted(i for c in self.conditions for i in c.staircases)
+            if owned != list(range(len(self.staircases))):
+                raise ConfigError("conditions: every staircase must belong to exactly one "
+                                  f"condition (staircases 0..{len(self.staircases) - 1}; the "
+                                  f"conditions hold {owned})")
         if self.order not in ("shuffled", "random"):
             raise ConfigError(f"interleave.order must be one of shuffled, random; got "
                               f"{self.order!r}")
@@ -303,6 +427,8 @@ class StudyConfig:
                if self.stimulus != StimulusConfig() else {}),
             **({"geometry": self.geometry.to_dict()}
                if self.geometry != GeometryConfig() else {}),
+            **({"conditions": [c.to_dict() for c in self.conditions]}
+               if self.conditions else {}),
         }
 
     @classmethod
@@ -313,7 +439,29 @@ class StudyConfig:
             session=SessionConfig(**d["session"]), reversals_used=d.get("reversals_used", 10),
             reference_ms=d.get("analysis", {}).get("reference_ms"),
             stimulus=StimulusConfig(**d.get("stimulus", {})),
-            geometry=GeometryConfig(**d.get("geometry", {})))
+            geometry=GeometryConfig(**d.get("geometry", {})),
+            conditions=tuple(ConditionConfig.from_dict(c) for c in d.get("conditions", [])))
+
+    @property
+    def condition_names(self) -> tuple[str, ...]:
+        """The conditions' names in order; () where the study has none."""
+        return tuple(c.name for c in self.conditions)
+
+    def condition_of(self, staircase: int) -> str:
+        """The name of the condition that staircase ``staircase`` measures; "" where the
+        study has no conditions (and for practice trials, ``staircase`` -1)."""
+        for c in self.conditions:
+            if staircase in c.staircases:
+                return c.name
+        return ""
+
+    def condition(self, name: str) -> ConditionConfig:
+        """The condition named ``name`` (a ConfigError naming the study's conditions if none)."""
+        for c in self.conditions:
+            if c.name == name:
+                return c
+        raise ConfigError(f"no condition {name!r} in this study; its conditions: "
+                          f"{', '.join(self.condition_names) or 'none'}")
 
     @property
     def stimulus_range_ms(self) -> tuple[float, float]:
@@ -362,7 +510,7 @@ def load_study(path: str | os.PathLike[str]) -> StudyConfig:
 def study_from_mapping(raw: dict[str, Any], *, source: str = "<config>") -> StudyConfig:
     """Build a StudyConfig from the TOML mapping (the tables of the module notes)."""
     tables = {"staircase", "staircases", "interleave", "trial", "session", "analysis",
-              "stimulus", "geometry"}
+              "stimulus", "geometry", "conditions"}
     _known(source, "top level", raw, tables)
     sc_fields = {f.name for f in dataclasses.fields(StaircaseConfig)}
     base = raw.get("staircase", {})
@@ -398,7 +546,12 @@ def study_from_mapping(raw: dict[str, Any], *, source: str = "<config>") -> Stud
     geo = raw.get("geometry", {})
     _known(source, "geometry", geo, {f.name for f in dataclasses.fields(GeometryConfig)})
     # Paths in the file are relative to the file (a mapping from elsewhere: to the cwd).
-    base = os.path.dirname(source) if os.path.isfile(source) else ""
+    base_dir = os.path.dirname(source) if os.path.isfile(source) else ""
+    conditions: tuple[ConditionConfig, ...] = ()
+    if "conditions" in raw:
+        scs, conditions = _conditions(source, raw["conditions"], items,
+                                      {**defaults, **base}, stim, base_dir)
+    base = base_dir
     try:
         return StudyConfig(staircases=tuple(scs), order=inter.get("order", "shuffled"),
                            seed=inter.get("seed"), trial=TrialConfig(**trial),
@@ -406,6 +559,97 @@ def study_from_mapping(raw: dict[str, Any], *, source: str = "<config>") -> Stud
                            reversals_used=ana.get("reversals_used", 10),
                            reference_ms=ana.get("reference_ms"),
                            stimulus=StimulusConfig(**stim, base_dir=base),
-                           geometry=GeometryConfig(**geo))
+                           geometry=GeometryConfig(**geo), conditions=conditions)
     except ConfigError as e:
         raise ConfigError(f"{source}: {e}") from None
+
+
+def _url_value(v: Any) -> str | None:
+    """A motion parameter as URL text (None: not a scalar)."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return v
+    if _number(v):
+        return repr(v) if isinstance(v, float) else str(v)
+    return None
+
+
+def _conditions(source: str, items: Any, staircases: list[dict[str, Any]],
+                base: dict[str, Any], stim: dict[str, Any], base_dir: str
+                ) -> tuple[list[StaircaseConfig], tuple[ConditionConfig, ...]]:
+    """The flat staircase list and the conditions of ``[[conditions]]`` (module notes)."""
+    if not isinstance(items, list) or not items:
+        raise ConfigError(f"{source}: [[conditions]] must list at least one condition "
+                          "(or leave it out)")
+    sc_fields = {f.name for f in dataclasses.fields(StaircaseConfig)}
+    scs: list[StaircaseConfig] = []
+    out: list[ConditionConfig] = []
+    seen: dict[str, int] = {}
+    for i, item in enumerate(items, start=1):
+        where = f"[[conditions]] #{i}"
+        if not isinstance(item, dict):
+            raise ConfigError(f"{source}: {where} must be a table")
+        _known(source, f"conditions #{i}", item, set(CONDITION_KEYS))
+        name = item.get("name")
+        if name is None:
+            raise ConfigError(f"{source}: {where} has no name; give it name = \"...\"")
+        if not _name_ok(name):
+            raise ConfigError(f"{source}: {where}: name {name!r} must be 1 to 64 ASCII "
+                              "letters, digits, - or _ (it names files and BIDS values)")
+        if name in seen:
+            raise ConfigError(f"{source}: [[conditions]] #{seen[name]} and #{i} are both "
+                              f"named {name!r}; give each its own name")
+        seen[name] = i
+        where = f"{where} ({name})"
+        own = item.get("staircase", {})
+        if not isinstance(own, dict):
+            raise ConfigError(f"{source}: {where}: staircase must be a table of staircase "
+                              "settings")
+        bad = sorted(set(own) - sc_fields)
+        if bad:
+            raise ConfigError(f"{source}: {where}: unknown key {bad[0]!r} in its staircase "
+                              f"table; allowed: {', '.join(sorted(sc_fields))}")
+        if "start_ms" in item:
+            starts = item["start_ms"]
+            starts = starts if isinstance(starts, list) else [starts]
+            if not starts or not all(_number(v) for v in starts):
+                raise ConfigError(f"{source}: {where}: start_ms must be a number or a list "
+                                  f"of numbers (ms), got {item['start_ms']!r}")
+            each = [{**base, **own, "start_ms": v} for v in starts]
+        else:
+            each = [{**base, **own, **sc} for sc in staircases]
+        first = len(scs)
+        for j, d in enumerate(each, start=1):
+            try:
+                scs.append(StaircaseConfig.from_dict(d))
+            except (TypeError, ValueError) as e:
+                raise ConfigError(f"{source}: {where}: staircase {j}: {e}") from None
+        motion = item.get("motion", {})
+        if not isinstance(motion, dict):
+            raise ConfigError(f"{source}: {where}: motion must be a table of tracker URL "
+                              "parameters, such as motion = {freq_hz = 1.0}")
+        pairs = []
+        for k, v in motion.items():
+            text = _url_value(v)
+            if text is None:
+                raise ConfigError(f"{source}: {where}: motion.{k} must be a number, text or "
+                                  f"true/false, got {v!r}")
+            pairs.append((str(k), text))
+        cstim = item.get("stimulus")
+        stimulus = None
+        if cstim is not None:
+            _known(source, f"conditions #{i} stimulus", cstim,
+                   {"lightfield", "pattern", "camera_spacing_m"})
+            try:
+                stimulus = StimulusConfig(**{**stim, **cstim}, base_dir=base_dir)
+            except ConfigError as e:
+                raise ConfigError(f"{source}: {where}: {e}") from None
+        try:
+            out.append(ConditionConfig(
+                name=name, staircases=tuple(range(first, len(scs))),
+                update=item.get("update"), tracker=item.get("tracker"), motion=tuple(pairs),
+                stimulus=stimulus, method=item.get("method", "staircase")))
+        except ConfigError as e:
+            raise ConfigError(f"{source}: {where}: {e}") from None
+    return scs, tuple(out)

@@ -31,6 +31,7 @@ from protocols.psychometric import P_TWO_DOWN_ONE_UP, Function, psychometric
 
 __all__ = [
     "AbortSession",
+    "ConditionObserver",
     "IntervalResult",
     "KeySource",
     "KeyboardObserver",
@@ -92,6 +93,7 @@ class TrialContext:
     intervals: tuple[IntervalResult, IntervalResult]
     trial: int
     prompt_t_ns: int
+    condition: str = ""  # the trial's condition ([[conditions]] name); "": none
 
 
 @dataclass(frozen=True)
@@ -226,6 +228,35 @@ class ModelObserver:
                                      "intervals")
         d = np.asarray(swims, dtype=float) + self.rng.normal(0.0, self.noise_px, 2)
         return Response(1 if d[0] >= d[1] else 2, self.clock(), None, None)
+
+
+class ConditionObserver:
+    """One observer per condition: each trial goes to the observer of its condition
+    (:attr:`TrialContext.condition`), so that a simulated participant can have a different
+    threshold in each condition.
+
+    Parameters
+    ----------
+    observers : mapping
+        Condition name -> observer. A trial of a condition not in it (a practice trial has
+        condition "") goes to ``default``.
+    default : Observer, optional
+        Without it such a trial is a :class:`ProtocolInputError` naming the condition.
+    """
+
+    def __init__(self, observers: dict[str, Observer], *, default: Observer | None = None):
+        if not observers and default is None:
+            raise ProtocolInputError("ConditionObserver needs at least one observer")
+        self.observers = dict(observers)
+        self.default = default
+
+    def respond(self, ctx: TrialContext) -> Response:
+        obs = self.observers.get(ctx.condition, self.default)
+        if obs is None:
+            raise ProtocolInputError(
+                f"no observer for condition {ctx.condition!r} (observers for: "
+                f"{', '.join(sorted(self.observers))}); give one, or a default")
+        return obs.respond(ctx)
 
 
 # --------------------------------------------------------------------------- keyboard

@@ -34,9 +34,10 @@ converted to the schema's unit and each conversion is listed in :attr:`TrialLog.
 so that nothing is mixed silently. The session runner never converts: it must not append
 rows in one unit to a log in another.
 
-Logs written before the per-interval frame-timing columns (:data:`ADDED_COLUMNS`:
-``frames_presented_interval1`` ... ``repeats``) existed are still version 1 and read
-whole: those columns read as empty, and ``--resume`` appends rows in the log's own columns.
+Logs written before the per-interval frame-timing columns and the condition
+(:data:`ADDED_COLUMNS`: ``frames_presented_interval1`` ... ``repeats``, ``condition``) existed
+are still version 1 and read whole: those columns read as empty, and ``--resume`` appends rows
+in the log's own columns.
 """
 
 from __future__ import annotations
@@ -119,11 +120,14 @@ TRIAL_COLUMNS: tuple[tuple[str, str, str], ...] = (
                      "empty: none"),
     ("repeats", "int?", "times the trial's intervals were presented again before the "
                         "response because frames dropped (repeat_dropped)"),
+    ("condition", "str", "the trial's condition (its [[conditions]] name); empty: the study "
+                         "has none, or a practice trial"),
     ("crc32", "crc", "CRC-32 of the other fields"),
 )
 COLUMN_NAMES = tuple(c[0] for c in TRIAL_COLUMNS)
 
-#: Columns added to version 1 after its first release (issue 13's frame timing). A log whose
+#: Columns added to version 1 after its first release (issue 13's frame timing, issue 15's
+#: condition). A log whose
 #: header lacks them is still version 1: they read as empty (None, or "" for text), and a
 #: resumed session appends rows in the log's own columns (:class:`TrialLogWriter`).
 ADDED_COLUMNS = frozenset(COLUMN_NAMES[COLUMN_NAMES.index("frames_presented_interval1"):-1])

@@ -128,6 +128,7 @@ class IntervalInfo:
     isi_s: float
     trace_path: str  # where to save its trace, relative to session_dir
     session_dir: Path
+    condition: str = ""  # the trial's condition (StudyConfig.condition(name)); "": none
 
 
 class Presenter(Protocol):
@@ -273,7 +274,7 @@ class SessionRunner:
         with the event's host time (``clock``) and a dict of its fields: ``session_start``
         (``resumed``, ``after_trial``), ``trial_start`` (``trial``, ``phase``, ``staircase``,
         ``staircase_trial``, ``level_index``, ``latency_ms``, ``latency_interval``,
-        ``repeat``; at ``t_trial_start_ns``), ``response`` (``trial``, ``response``,
+        ``repeat``, ``condition``; at ``t_trial_start_ns``), ``response`` (``trial``, ``response``,
         ``correct``, ``rt_ms``; at ``t_response_ns``), ``abort`` (``trial``: the last
         logged, ``reason``) and ``session_end`` (``status``: completed, aborted,
         interrupted or crashed; ``trials``). The application sends them as LSL markers
@@ -353,6 +354,7 @@ class SessionRunner:
                staircase: int, staircase_trial: int, level_index: int) -> dict[str, Any]:
         cfg = self.study.trial
         trial_no = self._trial_no + 1
+        condition = self.study.condition_of(staircase)
         repeats = 0
         while True:
             results: list[IntervalResult] = []
@@ -360,7 +362,8 @@ class SessionRunner:
             self._event("trial_start", t_start, trial=trial_no, phase=phase,
                         staircase=staircase, staircase_trial=staircase_trial,
                         level_index=level_index, latency_ms=latency_ms,
-                        latency_interval=latency_interval, repeat=repeats)
+                        latency_interval=latency_interval, repeat=repeats,
+                        condition=condition)
             traces = []
             for interval in (1, 2):
                 if cfg.cue:
@@ -368,7 +371,7 @@ class SessionRunner:
                 lat = latency_ms if interval == latency_interval else 0.0
                 trace = f"traces/trial-{trial_no:04d}_int-{interval}.trace.csv"
                 info = IntervalInfo(trial_no, phase, interval, lat, cfg.interval_s, cfg.isi_s,
-                                    trace, self.folder)
+                                    trace, self.folder, condition)
                 res = self.presenter.present_interval(info)
                 self._check_budget(trial_no, interval, res)
                 results.append(res)
@@ -383,7 +386,7 @@ class SessionRunner:
         prompt = self.clock()
         self.presenter.show("respond", "Which interval had the latency? 1 or 2")
         ctx = TrialContext(latency_ms, latency_interval, (results[0], results[1]), trial_no,
-                           prompt)
+                           prompt, condition)
         resp = self.observer.respond(ctx)
         self._event("response", resp.t_ns, trial=trial_no, response=resp.choice,
                     correct=resp.choice == latency_interval, rt_ms=resp.rt_ms)
@@ -403,7 +406,7 @@ class SessionRunner:
             **{f"{k}_interval{i}": getattr(r, k) for i, r in enumerate(results, start=1)
                for k in ("frames_presented", "frames_missed", "present_lag_median_ms",
                          "present_lag_p95_ms", "present_mode")},
-            "flags": ";".join(flags), "repeats": repeats,
+            "flags": ";".join(flags), "repeats": repeats, "condition": condition,
         }
 
     def _dropped(self, results: list[IntervalResult]) -> list[str]:
@@ -536,7 +539,8 @@ class SessionRunner:
         out = []
         for i, s in enumerate(self.inter.staircases):
             est = staircase_threshold(s.reversal_levels_ms, n_trials=s.n_trials, last=k)
-            out.append({"staircase": i, "trials": s.n_trials,
+            out.append({"staircase": i, "condition": self.study.condition_of(i),
+                        "trials": s.n_trials,
                         "reversals": s.n_counted_reversals, "finished": s.finished,
                         "finish_reason": s.finish_reason,
                         "threshold_ms": est.threshold_ms if est.defined else None,
@@ -596,6 +600,12 @@ class SessionRunner:
                         raise TrialLogError(path, f"{k} is {row[k]!r} but the study design "
                                             f"and the trials before it give {v!r}", line=line,
                                             field=k)
+                cond = self.study.condition_of(nt.staircase)
+                if row.get("condition", "") != cond:
+                    raise TrialLogError(path, f"condition is {row.get('condition')!r} but "
+                                        f"staircase {nt.staircase} measures "
+                                        f"{cond or 'no condition'!r} in session.json",
+                                        line=line, field="condition")
                 if row["correct"] != (row["response"] == row["latency_interval"]):
                     raise TrialLogError(path, "correct does not match the response", line=line,
                                         field="correct")

@@ -24,7 +24,7 @@ import numpy as np
 from labio import write_text_atomic
 from protocols._errors import ProtocolInputError
 from protocols.config import StudyConfig
-from protocols.observers import SimulatedObserver
+from protocols.observers import ConditionObserver, SimulatedObserver
 from protocols.session import NullPresenter, SessionResult, SessionRunner
 
 __all__ = ["SIMULATED_KEY", "SimulatedParticipant", "check_threshold", "draw_participants",
@@ -71,7 +71,9 @@ def simulate_study(data_dir: str | os.PathLike[str], study: StudyConfig | None =
                    sessions: int = 1, learning_ms_per_session: float = 0.0,
                    presenter_factory: Callable[[SimulatedParticipant, int], Any] | None = None,
                    seed: int = 0, progress: Callable[[int, int], Any] | None = None,
-                   software_version: str | None = None, **draw: Any) -> list[SessionResult]:
+                   software_version: str | None = None,
+                   condition_effects_ms: dict[str, float] | None = None,
+                   **draw: Any) -> list[SessionResult]:
     """Run a whole simulated study into ``data_dir``.
 
     Parameters
@@ -93,8 +95,21 @@ def simulate_study(data_dir: str | os.PathLike[str], study: StudyConfig | None =
         Called with ``(done, total)`` sessions.
     software_version : str, optional
         Recorded in each session header (default: the installed latency-lab's version).
+    condition_effects_ms : dict, optional
+        Condition name -> ms added to each participant's threshold in that condition (a
+        known difference between conditions; the threshold never goes below 1 ms). Each
+        condition's observer draws its own random responses. ``simulation.json``'s truth
+        then has a row per condition (``condition``).
     """
     study = study or StudyConfig()
+    effects = dict(condition_effects_ms or {})
+    unknown = sorted(set(effects) - set(study.condition_names))
+    if unknown:
+        raise ProtocolInputError(
+            f"condition_effects_ms names {unknown[0]!r}, which is not a condition of the study "
+            f"(its conditions: {', '.join(study.condition_names) or 'none'})")
+    if not all(isinstance(v, int | float) and np.isfinite(v) for v in effects.values()):
+        raise ProtocolInputError("condition_effects_ms values must be finite numbers of ms")
     people = participants or draw_participants(seed=seed, **draw)
     out = Path(data_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -104,15 +119,30 @@ def simulate_study(data_dir: str | os.PathLike[str], study: StudyConfig | None =
     for p in people:
         for s in range(1, sessions + 1):
             th = max(1.0, p.threshold_ms - learning_ms_per_session * (s - 1))
-            obs = SimulatedObserver(th, p.slope, lapse=p.lapse, seed=p.seed + 1000 * s)
+            obs: Any = SimulatedObserver(th, p.slope, lapse=p.lapse, seed=p.seed + 1000 * s)
+            # Each condition's own observer and draws; the study's first condition, where
+            # its effect is 0, answers with the participant's own observer.
+            by_cond: dict[str, tuple[float, Any]] = {}
+            for j, name in enumerate(study.condition_names, start=1):
+                th_c = max(1.0, th + float(effects.get(name, 0.0)))
+                by_cond[name] = (th_c, obs if j == 1 and th_c == th else SimulatedObserver(
+                    th_c, p.slope, lapse=p.lapse, seed=p.seed + 1000 * s + 100_003 * j))
+            if by_cond:
+                obs = ConditionObserver({n: o for n, (_, o) in by_cond.items()}, default=obs)
             pres = presenter_factory(p, s) if presenter_factory else NullPresenter()
             runner = _SimulatedSessionRunner(study, participant=p.participant, session=s,
                                              data_dir=out, observer=obs, presenter=pres,
                                              seed=p.seed * 7 + s,
                                              software_version=software_version)
             results.append(runner.run())
-            truth.append({"participant": p.participant, "session": s, "threshold_ms": th,
-                          "slope": p.slope, "lapse": p.lapse, "function": "weibull"})
+            if by_cond:
+                truth += [{"participant": p.participant, "session": s, "condition": name,
+                           "threshold_ms": th_c, "slope": p.slope, "lapse": p.lapse,
+                           "function": "weibull"} for name, (th_c, _) in by_cond.items()]
+            else:
+                truth.append({"participant": p.participant, "session": s,
+                              "threshold_ms": th, "slope": p.slope, "lapse": p.lapse,
+                              "function": "weibull"})
             if progress is not None:
                 progress(len(results), total)
     write_text_atomic(out / "simulation.json", json.dumps({
