@@ -88,6 +88,7 @@ from typing import Any
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
+from latency_lab.conditions import ConditionSetup
 from latency_lab.pipeline import default_lightfield, stage_info, write_interval_trace
 from latency_lab.pump import PosePump
 from latency_lab.stimulus import Stage
@@ -343,6 +344,13 @@ class LivePresenter:
         The study's light field and geometry (default: the built-in light field), recorded in
         ``display_info`` (``stimulus``, ``geometry``); its video mode and host loop go in
         ``renderer_config``.
+    conditions : dict, optional
+        Condition name -> :class:`latency_lab.conditions.ConditionSetup` (its update policy,
+        tracker URL and stage). Each interval is presented with its condition's
+        (:attr:`IntervalInfo.condition`; a trial of no condition, practice, with the
+        session's own): the renderer is switched between intervals (one per policy and light
+        field, made once, on the same raster), and the tracker is reopened where the URL
+        differs (a head-motion profile). ``display_info["conditions"]`` records them.
     """
 
     #: Called as ``on_event(name, t_ns, fields)`` at the presenter's events (the session's
@@ -356,9 +364,15 @@ class LivePresenter:
                  recover_s: float = 10.0, clock: Clock = time.monotonic_ns,
                  sleep: Sleep = time.sleep, echo: Callable[[str], Any] = print,
                  save_traces: bool = True, present: str = "vsync",
-                 baseline: dict[str, Any] | None = None, stage: Stage | None = None):
+                 baseline: dict[str, Any] | None = None, stage: Stage | None = None,
+                 conditions: dict[str, ConditionSetup] | None = None):
         self.url = url
         self.stage = stage
+        self.conditions = dict(conditions or {})
+        self._base = ConditionSetup("", str(RenderConfig(**dict(renderer_config or {})).policy),
+                                    url, stage)
+        self._renderers: dict[tuple[str, int], JITRenderer] = {}
+        self._condition = ""
         self.present_kind, self.slices = parse_present(present)
         self.baseline_file = baseline
         self.window = window
@@ -391,26 +405,31 @@ class LivePresenter:
         self._last_msc: int | None = None
 
     # -- set-up ---------------------------------------------------------------------------
-    def open(self, *, first_sample_timeout_s: float = 10.0) -> None:
-        """Open the tracker, start reading, build the renderer and measure the baseline."""
-        realtime = True if self.url.startswith(("synthetic:", "replay:")) else None
-        source = open_source(source_url(self.url, self.recover_s), realtime=realtime,
+    def _open_tracker(self, url: str, timeout_s: float) -> None:
+        """Open the tracker at ``url``, start reading, and wait for its first sample."""
+        realtime = True if url.startswith(("synthetic:", "replay:")) else None
+        source = open_source(source_url(url, self.recover_s), realtime=realtime,
                              clock=self.clock)
+        self.url = url
         self.rig = source.rig
         self.rate_hz = float(source.rate_hz)
         self.pump = PosePump(self.rig)
         self._reader = reader = TrackerReader(source, clock=self.clock, sleep=self.sleep)
         reader.start()
-        deadline = self.clock() + round(first_sample_timeout_s * 1e9)
+        deadline = self.clock() + round(timeout_s * 1e9)
         while self.pump.last_rx_ns == 0:
             # The source waits out a silent or lost link; only the deadline gives up.
             if self.clock() > deadline:
                 if reader.error is not None:
                     raise reader.error
-                raise TimeoutError(f"{self.url}: no tracker samples within "
-                                   f"{first_sample_timeout_s:g} s")
+                raise TimeoutError(f"{url}: no tracker samples within {timeout_s:g} s")
             self._pump()
             self.sleep(0.01)
+
+    def open(self, *, first_sample_timeout_s: float = 10.0) -> None:
+        """Open the tracker, start reading, build the renderer and measure the baseline."""
+        self._first_timeout_s = first_sample_timeout_s
+        self._open_tracker(self.url, first_sample_timeout_s)
         cfg = RenderConfig(**self.renderer_config)
         self.sink: Sink = self.window if self.window is not None else HeadlessSink(keep=1)
         mode, why = self._choose_present()
@@ -434,6 +453,12 @@ class LivePresenter:
                                      raster_outliers=clock.outliers)
         self.display_info.update(self.stage.info() if self.stage is not None
                                  else stage_info(self.renderer))
+        if self.conditions:
+            self.display_info["conditions"] = {
+                name: {"policy": c.policy, "tracker": c.url,
+                       "stimulus": (c.stage.info()["stimulus"] if c.stage is not None
+                                    else self.display_info.get("stimulus"))}
+                for name, c in self.conditions.items()}
         if self.window is not None:
             self.display_info.update(window_refresh_hz=self.window.refresh_hz,
                                      gl_renderer=self.window.gl_renderer,
@@ -466,6 +491,7 @@ class LivePresenter:
         gl_ctx = (getattr(self.window, "gl_context", None)
                   if self.window is not None and cfg.kernel == "gl" else None)
         self.renderer = JITRenderer(lf, cfg, t0_ns=t0, gl_ctx=gl_ctx)
+        self._renderers = {(str(cfg.policy), id(self.stage)): self.renderer}
         self.live = LiveRenderer(self.renderer, self.sink, clock=self.clock)
         self.raster = raster if raster is not None else RasterClock(m, clock=self.clock)
         self._virtual_fed = -1
@@ -475,10 +501,48 @@ class LivePresenter:
         if self.present_mode != "vsync":
             self.slices = min(self.slices, int(lines.size))
             self.present_mode = f"frameslices:{self.slices}"
+        self._bind_lines()
+
+    def _bind_lines(self) -> None:
+        """The drawn lines, the slice scheduler and the shown poses of ``self.renderer``."""
+        lines = self.renderer.lines
         self._lines0 = int(lines[0])
         self._span = (self._lines0, int(lines[-1]) + 1)  # the drawn lines are contiguous
         self.scheduler = self._new_scheduler()
         self._shown_pose_ns = None
+
+    def _use_condition(self, name: str, latency_ns: int = 0) -> None:
+        """Present the next interval with condition ``name``'s policy, light field and
+        tracker ("" or an unknown name: the session's own). A reopened tracker is read for
+        the interval's latency (and 50 ms) first, so that its first frames have a pose."""
+        if name == self._condition:
+            return
+        setup = self.conditions.get(name, self._base)
+        self._condition = name
+        if setup.url != self.url:  # another head-motion profile: reopen the tracker
+            on_poses = getattr(self.pump, "on_poses", None)
+            if self._reader is not None:
+                self._reader.close()
+            self._open_tracker(setup.url, getattr(self, "_first_timeout_s", 10.0))
+            if on_poses is not None:
+                self.pump.on_poses = on_poses
+            self.pump.begin()
+            self._wait_until(self.clock() + latency_ns + 50_000_000)
+        key = (setup.policy, id(setup.stage))
+        r = self._renderers.get(key)
+        if r is None:
+            cfg = RenderConfig(**{**self.renderer_config, "policy": setup.policy})
+            stage = setup.stage if setup.stage is not None else self.stage
+            lf = stage.lightfield if stage is not None else default_lightfield()
+            gl_ctx = (getattr(self.window, "gl_context", None)
+                      if self.window is not None and cfg.kernel == "gl" else None)
+            r = self._renderers[key] = JITRenderer(lf, cfg, t0_ns=self.renderer.t0_ns,
+                                                   gl_ctx=gl_ctx)
+        if r is not self.renderer:
+            r.reanchor(self.renderer.t0_ns)  # the same raster
+            self.renderer = r
+            self.live = LiveRenderer(r, self.sink, clock=self.clock)
+            self._bind_lines()
 
     def _new_scheduler(self) -> SliceScheduler:
         """A slice scheduler on the raster clock, with no draw measured yet."""
@@ -859,6 +923,7 @@ class LivePresenter:
             self._esc -= 1
             self._pause()
         lat_ns = round(info.latency_ms * 1e6)
+        self._use_condition(info.condition, lat_ns)
         while True:
             self._pump()
             start = self.clock()

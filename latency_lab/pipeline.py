@@ -193,7 +193,9 @@ def write_interval_trace(path: Path, samples: Samples, left_m: np.ndarray, right
     with TraceWriter(path, rig=rig, rate_hz=rate_hz, source=source, overwrite=True,
                      software_version=__version__,
                      extra_meta={"trial": info.trial, "interval": info.interval,
-                                 "latency_ms": info.latency_ms}) as w:
+                                 "latency_ms": info.latency_ms,
+                                 **({"condition": info.condition} if info.condition
+                                    else {})}) as w:
         w.write(samples, left_m, right_m)
 
 

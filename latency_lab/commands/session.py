@@ -24,6 +24,7 @@ from types import FrameType
 from typing import Any
 
 from latency_lab._version import __version__
+from latency_lab.conditions import ConditionSetup, condition_setups
 from latency_lab.errors import CLIError, user_path
 from latency_lab.live import (
     BaselineFileError,
@@ -318,6 +319,10 @@ def _session(args: argparse.Namespace) -> int:
         raise CLIError(f"{folder}: no session to resume")
     if args.resume and exists:
         stage = _stage_of_old_session(folder, study, stage, args)
+    # Each condition's policy, tracker and stage, checked before anything is written.
+    setups = condition_setups(study, source=args.config or "the built-in study design",
+                              policy=args.update, url=args.tracker, stage=stage,
+                              video_mode_name=args.video_mode)
     if args.force and exists:
         aside = folder.with_name(f"{folder.name}.replaced-{time.strftime('%Y%m%dT%H%M%S')}")
         with user_path(folder):
@@ -335,7 +340,7 @@ def _session(args: argparse.Namespace) -> int:
                              session=args.session, markers=args.lsl_markers,
                              poses=args.lsl_poses)
     try:
-        return _live(args, study, stage, lsl)
+        return _live(args, study, stage, lsl, setups)
     finally:
         if lsl is not None:
             lsl.close()
@@ -376,7 +381,7 @@ def _record_resumed_lsl(folder: Path, lsl: SessionOutlets, before: int) -> None:
 
 
 def _live(args: argparse.Namespace, study: StudyConfig, stage: Any,
-          lsl: SessionOutlets | None) -> int:
+          lsl: SessionOutlets | None, setups: dict[str, ConditionSetup] | None = None) -> int:
     folder = session_dir(args.data, args.participant, args.session)
     window = None
     keys = None
@@ -395,7 +400,7 @@ def _live(args: argparse.Namespace, study: StudyConfig, stage: Any,
                                                  else {}),
                                               **stage.renderer_config()},
                              stage=stage, present=args.present,
-                             baseline=args.baseline_result)
+                             baseline=args.baseline_result, conditions=setups)
         if keys is not None:
             keys.pump = pres.idle
         on_pause, on_resume = pres.paused_screen, pres.respond_screen
