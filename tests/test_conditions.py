@@ -249,3 +249,28 @@ def test_more_conditions_of_a_high_threshold_are_answered_less_often(tmp_path):
     mean = {c: np.mean([r["latency_ms"] for r in rows if r["condition"] == c])
             for c in ("scanline", "frame1")}
     assert mean["frame1"] > mean["scanline"] + 10
+
+
+def test_simulate_cli_writes_a_two_condition_study_with_its_known_difference(tmp_path):
+    p = _study(tmp_path)
+    out = tmp_path / "sim"
+    base = [sys.executable, "-m", "latency_lab", "simulate", "--config", str(p),
+            "--participants", "2", "--seed", "4"]
+    r = subprocess.run([*base, "--out", str(out), "--condition-effect", "frame1=5", "--json"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    rows = json.loads(r.stdout)["sessions"]
+    assert [(x["participant"], x["condition"]) for x in rows] == [
+        ("S01", "scanline"), ("S01", "frame1"), ("S02", "scanline"), ("S02", "frame1")]
+    assert rows[1]["true_threshold_ms"] == pytest.approx(rows[0]["true_threshold_ms"] + 5,
+                                                         abs=2e-3)
+    log = read_trial_log(out / "sub-S01" / "ses-1")
+    assert {x["condition"] for x in log.rows if x["phase"] == "main"} == {"scanline",
+                                                                          "frame1"}
+    for bad, match in (("fast=5", "'fast' is not a condition"), ("frame1", "use NAME=MS"),
+                       ("frame1=x", "use NAME=MS")):
+        r = subprocess.run([*base, "--out", str(tmp_path / "no"), "--condition-effect", bad],
+                           capture_output=True, text=True, timeout=120)
+        assert r.returncode == 2 and match in r.stderr
+        assert len(r.stderr.strip().splitlines()) == 1
+        assert not (tmp_path / "no").exists()

@@ -56,6 +56,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--learning-ms", type=float, default=0.0,
                    help="threshold drop per session (the paper saw thresholds fall)")
     p.add_argument("--config", metavar="study.toml", help="the study design (default: built in)")
+    p.add_argument("--condition-effect", action="append", default=[], metavar="NAME=MS",
+                   help="with a study of [[conditions]]: each participant's threshold in "
+                        "condition NAME is MS higher (repeatable; a known difference to "
+                        "compare the conditions against)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true", help="print the results as JSON")
     p.add_argument("--max-minutes", type=float, default=DEFAULT_MAX_MINUTES, metavar="MIN",
@@ -78,6 +82,7 @@ def _cmd(args: argparse.Namespace) -> int:
     if args.config:
         with user_path(args.config):
             study = load_study(args.config)
+    effects = _effects(args.condition_effect, study, args.config)
     n = args.participants * args.sessions
     if n * SESSION_S > args.max_minutes * 60:
         raise CLIError(f"simulate: {n} sessions would take about "
@@ -98,7 +103,7 @@ def _cmd(args: argparse.Namespace) -> int:
     with user_path(args.out), folder.writing() as tmp:  # every file is under --out
         res = simulate_study(tmp, study, participants=people, sessions=args.sessions,
                              learning_ms_per_session=args.learning_ms, seed=args.seed,
-                             software_version=__version__)
+                             software_version=__version__, condition_effects_ms=effects)
         folders = [str(folder.final(run.folder)) for run in res]
     rows: list[dict[str, Any]] = []
     k = 0
@@ -106,29 +111,62 @@ def _cmd(args: argparse.Namespace) -> int:
         for s in range(1, args.sessions + 1):
             run = res[k]
             k += 1
-            rows.append({"participant": p.participant, "session": s,
-                         "true_threshold_ms": round(max(1.0, p.threshold_ms
-                                                       - args.learning_ms * (s - 1)), 3),
-                         "estimate_ms": _mean_ms(run.thresholds_ms),
-                         "trials": run.n_trials, "folder": folders[k - 1]})
+            true = max(1.0, p.threshold_ms - args.learning_ms * (s - 1))
+            for cond in study.conditions or (None,):
+                ths = run.thresholds_ms
+                row: dict[str, Any] = {"participant": p.participant, "session": s}
+                if cond is not None:  # its own staircases, its own truth
+                    ths = [ths[i] for i in cond.staircases]
+                    row["condition"] = cond.name
+                    true = max(1.0, p.threshold_ms - args.learning_ms * (s - 1)
+                               + effects.get(cond.name, 0.0))
+                rows.append({**row, "true_threshold_ms": round(true, 3),
+                             "estimate_ms": _mean_ms(ths), "trials": run.n_trials,
+                             "folder": folders[k - 1]})
+    first = study.condition_names[0] if study.conditions else None
     est = np.array([r["estimate_ms"] for r in rows if r["session"] == 1
-                    and r["estimate_ms"] is not None], dtype=np.float64)
+                    and r["estimate_ms"] is not None and r.get("condition") == first],
+                   dtype=np.float64)
     group: dict[str, Any] = {"n": int(est.size), "mean_ms": float(est.mean()) if est.size else None,
              "sd_ms": float(est.std(ddof=1)) if est.size > 1 else None,
              "paper": {"n": 12, "mean_ms": 15.0, "sd_ms": 3.1}}
     if args.json:
         print(json.dumps({"sessions": rows, "group": group}, indent=2))
         return 0
-    print(f"{'participant':12s} {'session':>7s} {'true ms':>8s} {'estimate ms':>12s} "
-          f"{'trials':>6s}")
+    cw = max([len(r.get("condition", "")) for r in rows] + [9]) if study.conditions else 0
+    print(f"{'participant':12s} {'session':>7s} " + (f"{'condition':{cw}s} " if cw else "")
+          + f"{'true ms':>8s} {'estimate ms':>12s} {'trials':>6s}")
     for r in rows:
-        print(f"{r['participant']:12s} {r['session']:7d} {r['true_threshold_ms']:8.2f} "
-              f"{_fmt(r['estimate_ms'], '12.2f')} {r['trials']:6d}")
-    print(f"group (session 1): {_fmt(group['mean_ms'], '.1f')} ms, SD "
+        print(f"{r['participant']:12s} {r['session']:7d} "
+              + (f"{r['condition']:{cw}s} " if cw else "")
+              + f"{r['true_threshold_ms']:8.2f} {_fmt(r['estimate_ms'], '12.2f')} "
+              f"{r['trials']:6d}")
+    print(f"group (session 1{f', condition {first}' if first else ''}): "
+          f"{_fmt(group['mean_ms'], '.1f')} ms, SD "
           f"{_fmt(group['sd_ms'], '.1f')} ms across {group['n']} participant"
           f"{'' if group['n'] == 1 else 's'} (paper: 15.0 ms, SD 3.1 ms across 12)")
     print(f"data written to {args.out}")
     return 0
+
+
+def _effects(specs: list[str], study: StudyConfig, config: str | None) -> dict[str, float]:
+    """``--condition-effect NAME=MS`` as a dict, each name one of the study's conditions."""
+    out: dict[str, float] = {}
+    for spec in specs:
+        name, sep, value = spec.partition("=")
+        try:
+            ms = float(value)
+        except ValueError:
+            ms = math.nan
+        if not sep or not math.isfinite(ms):
+            raise CLIError(f"simulate --condition-effect {spec!r}: use NAME=MS, such as "
+                           "frame1=5")
+        if name not in study.condition_names:
+            raise CLIError(f"simulate --condition-effect {spec!r}: {name!r} is not a condition "
+                           f"of {config or 'the built-in study design'} (its conditions: "
+                           f"{', '.join(study.condition_names) or 'none'})")
+        out[name] = ms
+    return out
 
 
 def _mean_ms(values: Sequence[float | None]) -> float | None:
