@@ -8,12 +8,17 @@ fits each with psignifit exactly as a psignifit user would for 2IFC data::
 
     psignifit.psignifit(data, sigmoid=..., experiment_type="2AFC",
                         stimulus_range=(low, high))
-    result.threshold(0.707, return_ci=False)
+    result.threshold(0.707, return_ci=True)
 
-and records the pooled data, psignifit's threshold at 70.7 % correct and its wall time per
-fit. The tests (``tests/test_fit.py``) check that :func:`analysis.fit_psychometric` lands
-within 1 ms of psignifit on every dataset; ``latency-lab bench --only analysis.psignifit``
-reports the agreement and the speed ratio.
+and records the pooled data, psignifit's threshold at 70.7 % correct (its MAP estimate), its
+95 % credible interval (``ci95_0707_ms``, psignifit's own: the threshold at the ends of the
+marginal percentile intervals), the MAP parameters, the same with the overdispersion fixed at
+0 (``binomial``: psignifit's default fits a beta-binomial, its ``eta`` free) and its wall time
+per fit (kept from the file when the data are those recorded before, unless ``--retime``).
+``tests/test_bayes.py`` and the bench check :func:`protocols.bayes.fit_bayes` against the
+threshold and the interval ends. The tests (``tests/test_fit.py``) check that
+:func:`analysis.fit_psychometric` lands within 1 ms of psignifit on every dataset;
+``latency-lab bench --only analysis.psignifit`` reports the agreement and the speed ratio.
 
 psignifit fits every sigmoid in linear space; its ``"weibull"`` is the Gumbel distribution,
 to be given log stimuli (psignifit's documentation, "Parameter recovery in log-space"). So for
@@ -74,12 +79,31 @@ def simulate(seed: int, study: StudyConfig) -> dict:
             "n_trials": [int((x == v).sum()) for v in levels]}
 
 
+def _fit(psignifit, data, sig: str, rng: tuple[float, float], **kw):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return psignifit.psignifit(data, sigmoid=sig, experiment_type="2AFC",
+                                   stimulus_range=rng, verbose=False, **kw)
+
+
+def _threshold(res, sig: str) -> tuple[float, list[float]]:
+    """psignifit's threshold(0.707) and its 95 % credible interval, in ms."""
+    th, cis = res.threshold(0.707, return_ci=True)
+    th = float(np.asarray(th).ravel()[0])
+    ci = [float(np.asarray(v).ravel()[0]) for v in cis["0.95"]]
+    if sig == "weibull":
+        th, ci = float(np.exp(th)), [float(np.exp(v)) for v in ci]
+    return th, ci
+
+
 def main() -> None:
     import psignifit
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--datasets", type=int, default=40)
+    ap.add_argument("--retime", action="store_true",
+                    help="record new wall times even where the data are those of --out")
     args = ap.parse_args()
     study = StudyConfig()
     floor = study.staircases[0].floor_ms
@@ -88,8 +112,11 @@ def main() -> None:
     out = {"format": "latency-lab-psignifit-reference", "version": 1,
            "psignifit_version": getattr(psignifit, "__version__", "4"),
            "stimulus_range_ms": [floor, ceiling], "datasets": []}
+    before = (json.loads(args.out.read_text())["datasets"] if args.out.exists() and
+              not args.retime else [])
     for i in range(args.datasets):
         d = simulate(i, study)
+        old = before[i] if i < len(before) else None
         data = np.column_stack([d["levels_ms"], d["n_correct"], d["n_trials"]]).astype(float)
         fits = {}
         for sig in SIGMOIDS:
@@ -101,17 +128,27 @@ def main() -> None:
                 use = data
                 rng = (floor, ceiling)
             t0 = time.perf_counter()
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                res = psignifit.psignifit(use, sigmoid=sig, experiment_type="2AFC",
-                                          stimulus_range=rng, verbose=False)
-                th = float(np.asarray(res.threshold(0.707, return_ci=False)).ravel()[0])
-            if sig == "weibull":
-                th = float(np.exp(th))
+            res = _fit(psignifit, use, sig, rng)
+            secs = time.perf_counter() - t0
+            th, ci = _threshold(res, sig)
+            # The same fit with the overdispersion fixed at 0 (a binomial likelihood).
+            th_b, ci_b = _threshold(_fit(psignifit, use, sig, rng,
+                                         fixed_parameters={"eta": 0.0}), sig)
             fits[SIGMOIDS[sig]] = {"threshold_0707_ms": th,
-                                   "seconds": time.perf_counter() - t0,
+                                   "ci95_0707_ms": ci,
+                                   "map": {k: float(v) for k, v in
+                                           res.parameter_estimate_MAP.items()},
+                                   "binomial": {"threshold_0707_ms": th_b,
+                                                "ci95_0707_ms": ci_b},
+                                   "seconds": secs,
                                    "psignifit_stimulus_range": list(rng),
                                    "log_stimuli": sig == "weibull"}
+            if old is not None and old.get("levels_ms") == d["levels_ms"] \
+                    and old.get("n_correct") == d["n_correct"] \
+                    and old.get("n_trials") == d["n_trials"]:
+                # The same data as recorded before: keep the recorded wall time.
+                prev = old.get("psignifit", {}).get(SIGMOIDS[sig], {})
+                fits[SIGMOIDS[sig]]["seconds"] = prev.get("seconds", secs)
         d["psignifit"] = fits
         out["datasets"].append(d)
         print(f"{i + 1}/{args.datasets}: true {d['true_threshold_ms']:.2f} ms, psignifit "
