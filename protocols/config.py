@@ -78,6 +78,13 @@ digits, ``-`` or ``_``; unique) and sets any of:
     ``[[staircases]]``);
 ``staircase``
     a table of staircase settings for this condition's staircases, over ``[staircase]``.
+``method``
+    ``staircase`` (the default: the paper's 2-down-1-up) or ``psi``: the psi method
+    (:mod:`protocols.psi`), one procedure per start, on the staircases' grid of levels
+    (``base_step_ms``, ``floor_ms`` and ``ceiling_ms`` of ``[staircase]`` and the
+    condition's ``staircase`` table); ``psi`` is then a table of its settings
+    (:class:`protocols.psi.PsiConfig`: ``n_trials``, ``function``, ``thresholds_ms``,
+    ``slopes``, ``lapses``, ``marginal``).
 
 Each condition gets its own interleaved staircases, and the trial order interleaves across
 all of them (seeded and resumable as without conditions). :attr:`StudyConfig.staircases`
@@ -126,6 +133,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from protocols._errors import ConfigError
+from protocols.psi import ProcedureConfig, PsiConfig, config_from_dict
 from protocols.staircase import StaircaseConfig
 
 __all__ = [
@@ -280,9 +288,10 @@ class GeometryConfig:
 
 #: The keys a ``[[conditions]]`` table may have.
 CONDITION_KEYS = frozenset({"name", "update", "tracker", "motion", "stimulus", "start_ms",
-                            "staircase", "method"})
-#: The adaptive methods a condition may use.
-METHODS = ("staircase",)
+                            "staircase", "method", "psi"})
+#: The adaptive methods a condition may use: the paper's staircases, or the psi method
+#: (:mod:`protocols.psi`).
+METHODS = ("staircase", "psi")
 
 
 def _name_ok(name: Any) -> bool:
@@ -356,7 +365,9 @@ def _default_staircases() -> tuple[StaircaseConfig, ...]:
 class StudyConfig:
     """A whole study design (see the module notes for the default and its reasons)."""
 
-    staircases: tuple[StaircaseConfig, ...] = field(default_factory=_default_staircases)
+    #: Every staircase (or psi procedure, :mod:`protocols.psi`) of the study, of all its
+    #: conditions in order.
+    staircases: tuple[ProcedureConfig, ...] = field(default_factory=_default_staircases)
     order: Literal["shuffled", "random"] = "shuffled"
     seed: int | None = None
     trial: TrialConfig = field(default_factory=TrialConfig)
@@ -434,7 +445,7 @@ class StudyConfig:
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> StudyConfig:
         return cls(
-            staircases=tuple(StaircaseConfig.from_dict(s) for s in d["staircases"]),
+            staircases=tuple(config_from_dict(s) for s in d["staircases"]),
             order=d["order"], seed=d["seed"], trial=TrialConfig(**d["trial"]),
             session=SessionConfig(**d["session"]), reversals_used=d.get("reversals_used", 10),
             reference_ms=d.get("analysis", {}).get("reference_ms"),
@@ -523,7 +534,7 @@ def study_from_mapping(raw: dict[str, Any], *, source: str = "<config>") -> Stud
     if not isinstance(items, list) or not items:
         raise ConfigError(f"{source}: [[staircases]] must list at least one staircase")
     defaults = DEFAULT_STAIRCASE.to_dict()
-    scs = []
+    scs: list[ProcedureConfig] = []
     for i, item in enumerate(items, start=1):
         if not isinstance(item, dict):
             raise ConfigError(f"{source}: [[staircases]] #{i} must be a table")
@@ -564,6 +575,17 @@ def study_from_mapping(raw: dict[str, Any], *, source: str = "<config>") -> Stud
         raise ConfigError(f"{source}: {e}") from None
 
 
+def _psi_config(staircase: dict[str, Any], psi: dict[str, Any]) -> PsiConfig:
+    """A psi procedure on a staircase's grid (its start, base step, floor and ceiling)."""
+    grid = {k: staircase[k] for k in ("start_ms", "base_step_ms", "floor_ms", "ceiling_ms")
+            if staircase.get(k) is not None}
+    bad = sorted(set(psi) & {"kind", *grid})
+    if bad:
+        raise ConfigError(f"psi.{bad[0]} is not a psi setting here: the grid and the start "
+                          "come from the staircase settings and start_ms")
+    return PsiConfig.from_dict({**grid, **psi})
+
+
 def _url_value(v: Any) -> str | None:
     """A motion parameter as URL text (None: not a scalar)."""
     if isinstance(v, bool):
@@ -577,13 +599,13 @@ def _url_value(v: Any) -> str | None:
 
 def _conditions(source: str, items: Any, staircases: list[dict[str, Any]],
                 base: dict[str, Any], stim: dict[str, Any], base_dir: str
-                ) -> tuple[list[StaircaseConfig], tuple[ConditionConfig, ...]]:
+                ) -> tuple[list[ProcedureConfig], tuple[ConditionConfig, ...]]:
     """The flat staircase list and the conditions of ``[[conditions]]`` (module notes)."""
     if not isinstance(items, list) or not items:
         raise ConfigError(f"{source}: [[conditions]] must list at least one condition "
                           "(or leave it out)")
     sc_fields = {f.name for f in dataclasses.fields(StaircaseConfig)}
-    scs: list[StaircaseConfig] = []
+    scs: list[ProcedureConfig] = []
     out: list[ConditionConfig] = []
     seen: dict[str, int] = {}
     for i, item in enumerate(items, start=1):
@@ -610,6 +632,12 @@ def _conditions(source: str, items: Any, staircases: list[dict[str, Any]],
         if bad:
             raise ConfigError(f"{source}: {where}: unknown key {bad[0]!r} in its staircase "
                               f"table; allowed: {', '.join(sorted(sc_fields))}")
+        method = item.get("method", "staircase")
+        psi = item.get("psi")
+        if psi is not None and method != "psi":
+            raise ConfigError(f"{source}: {where}: a psi table needs method = \"psi\"")
+        if psi is not None and not isinstance(psi, dict):
+            raise ConfigError(f"{source}: {where}: psi must be a table of psi settings")
         if "start_ms" in item:
             starts = item["start_ms"]
             starts = starts if isinstance(starts, list) else [starts]
@@ -622,9 +650,13 @@ def _conditions(source: str, items: Any, staircases: list[dict[str, Any]],
         first = len(scs)
         for j, d in enumerate(each, start=1):
             try:
-                scs.append(StaircaseConfig.from_dict(d))
+                if method == "psi":
+                    scs.append(_psi_config(d, psi or {}))
+                else:
+                    scs.append(StaircaseConfig.from_dict(d))
             except (TypeError, ValueError) as e:
-                raise ConfigError(f"{source}: {where}: staircase {j}: {e}") from None
+                what = "psi procedure" if method == "psi" else "staircase"
+                raise ConfigError(f"{source}: {where}: {what} {j}: {e}") from None
         motion = item.get("motion", {})
         if not isinstance(motion, dict):
             raise ConfigError(f"{source}: {where}: motion must be a table of tracker URL "
@@ -649,7 +681,7 @@ def _conditions(source: str, items: Any, staircases: list[dict[str, Any]],
             out.append(ConditionConfig(
                 name=name, staircases=tuple(range(first, len(scs))),
                 update=item.get("update"), tracker=item.get("tracker"), motion=tuple(pairs),
-                stimulus=stimulus, method=item.get("method", "staircase")))
+                stimulus=stimulus, method=method))
         except ConfigError as e:
             raise ConfigError(f"{source}: {where}: {e}") from None
     return scs, tuple(out)

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import contextlib
 import datetime as _dt
+import math
 import os
 import platform
 import signal
@@ -52,6 +53,7 @@ from protocols.config import StudyConfig
 from protocols.estimate import staircase_threshold
 from protocols.interleave import Interleaved
 from protocols.observers import IntervalResult, Observer, TrialContext
+from protocols.psi import Psi
 from protocols.schema import (
     LOG_FORMAT,
     LOG_VERSION,
@@ -529,22 +531,31 @@ class SessionRunner:
             self._writer.close()
             self._writer = None
 
+    def _estimate(self, s: Any) -> tuple[float, str, str]:
+        """A procedure's threshold, its flag and how it was estimated: a staircase's
+        reversal average (``protocols.staircase_threshold``), a psi procedure's posterior
+        mean (NaN and "no trials" before its first trial)."""
+        if isinstance(s, Psi):
+            if s.n_trials == 0:
+                return math.nan, "no trials", "posterior"
+            return s.estimate().threshold_ms, "", "posterior"
+        est = staircase_threshold(s.reversal_levels_ms, n_trials=s.n_trials,
+                                  last=self.study.reversals_used)
+        return est.threshold_ms, est.flag, "reversals"
+
     def _thresholds(self) -> list[float]:
-        k = self.study.reversals_used
-        return [staircase_threshold(s.reversal_levels_ms, n_trials=s.n_trials,
-                                    last=k).threshold_ms for s in self.inter.staircases]
+        return [self._estimate(s)[0] for s in self.inter.staircases]
 
     def _summary(self) -> dict[str, Any]:
-        k = self.study.reversals_used
         out = []
         for i, s in enumerate(self.inter.staircases):
-            est = staircase_threshold(s.reversal_levels_ms, n_trials=s.n_trials, last=k)
+            th, flag, how = self._estimate(s)
             out.append({"staircase": i, "condition": self.study.condition_of(i),
                         "trials": s.n_trials,
                         "reversals": s.n_counted_reversals, "finished": s.finished,
                         "finish_reason": s.finish_reason,
-                        "threshold_ms": est.threshold_ms if est.defined else None,
-                        "flag": est.flag})
+                        "threshold_ms": th if math.isfinite(th) else None,
+                        "flag": flag, **({"estimate": how} if how != "reversals" else {})})
         return {"trials": self._trial_no, "staircases": out}
 
     # -- resume ----------------------------------------------------------------------------

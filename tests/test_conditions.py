@@ -274,3 +274,49 @@ def test_simulate_cli_writes_a_two_condition_study_with_its_known_difference(tmp
         assert r.returncode == 2 and match in r.stderr
         assert len(r.stderr.strip().splitlines()) == 1
         assert not (tmp_path / "no").exists()
+
+
+PSI = TWO.replace('update = "frame:1"\n', 'update = "frame:1"\nmethod = "psi"\n'
+                  'psi = { n_trials = 15, lapses = [0.0, 0.02] }\n')
+
+
+def test_a_condition_may_use_the_psi_method_beside_the_staircases(tmp_path):
+    study = load_study(_study(tmp_path, PSI))
+    from protocols.psi import PsiConfig
+    a, b = study.conditions
+    assert b.method == "psi" and a.method == "staircase"
+    psis = [study.staircases[i] for i in b.staircases]
+    assert all(isinstance(c, PsiConfig) for c in psis)
+    assert [c.start_ms for c in psis] == [30.0, 10.0]  # one per start, on the grid
+    assert all(c.n_trials == 15 and c.lapses == (0.0, 0.02) and c.ceiling_ms == 100.0
+               for c in psis)
+    assert StudyConfig.from_dict(json.loads(json.dumps(study.to_dict()))) == study
+    full = run_session(study, participant="Q", data_dir=tmp_path / "full",
+                       observer=SimulatedObserver(15.0, seed=2), presenter=NullPresenter())
+    rows = [r for r in read_trial_log(full.folder).rows if r["phase"] == "main"]
+    assert sum(r["condition"] == "frame1" for r in rows) == 30
+    summ = read_header(full.folder)["summary"]["staircases"]
+    assert [s.get("estimate", "reversals") for s in summ] == ["reversals", "reversals",
+                                                              "posterior", "posterior"]
+    assert all(0 < s["threshold_ms"] < 100 for s in summ[2:])
+    # resumable: the psi procedures replay from the log to the same next levels
+    cut = run_session(study, participant="Q", data_dir=tmp_path / "cut",
+                      observer=ScriptedObserver([r["correct"] for r in read_trial_log(
+                          full.folder).rows], abort_after=25), presenter=NullPresenter())
+    assert cut.status == "aborted"
+    res = resume_session(study, participant="Q", data_dir=tmp_path / "cut",
+                         observer=ScriptedObserver([r["correct"] for r in read_trial_log(
+                             full.folder).rows][25:]), presenter=NullPresenter())
+    assert res.status == "completed" and _levels(res.folder) == _levels(full.folder)
+
+
+@pytest.mark.parametrize(("extra", "match"), [
+    ("psi = { n_trials = 10 }\n", r"a psi table needs method = \"psi\""),
+    ('method = "psi"\npsi = { n_trails = 10 }\n', r"psi procedure 1: unknown psi setting "
+                                                 r"'n_trails'"),
+    ('method = "psi"\npsi = { floor_ms = 5 }\n', r"psi.floor_ms is not a psi setting here"),
+])
+def test_bad_psi_settings_name_the_condition_and_the_key(tmp_path, extra, match):
+    p = _study(tmp_path, TWO + '[[conditions]]\nname = "x"\n' + extra)
+    with pytest.raises(ConfigError, match=match):
+        load_study(p)
