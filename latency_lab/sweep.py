@@ -52,7 +52,13 @@ from analysis import AnalysisOptions, load_data, session_thresholds
 from latency_lab._version import __version__
 from latency_lab.errors import CLIError
 from latency_lab.pipeline import EyeTrack, SimulatedDisplay, default_renderer
-from protocols import SessionRunner, SimulatedObserver, StudyConfig, draw_participants
+from protocols import (
+    SessionRunner,
+    SimulatedObserver,
+    StaircaseConfig,
+    StudyConfig,
+    draw_participants,
+)
 from protocols.simulate import SimulatedParticipant
 from renderer_sim import JITRenderer
 
@@ -88,7 +94,7 @@ class Design:
     def study(self) -> StudyConfig:
         base = StudyConfig()
         cfgs = tuple(dataclasses.replace(c, step_sizes_ms=self.steps, n_reversals=self.reversals)
-                     for c in base.staircases)
+                     for c in base.staircases if isinstance(c, StaircaseConfig))
         return dataclasses.replace(base, staircases=cfgs, reversals_used=self.used)
 
 

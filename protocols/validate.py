@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from protocols._errors import ProtocolInputError
 from protocols.config import StudyConfig
 from protocols.estimate import reversal_threshold
 from protocols.psychometric import Function, psychometric
@@ -73,8 +74,12 @@ def staircase_bias(study: StudyConfig | None = None, *, threshold_ms: float = 15
     """
     study = study or StudyConfig()
     used = reversals_used or study.reversals_used
-    cfgs = [dataclasses.replace(c, n_reversals=n_reversals) if n_reversals else c
-            for c in study.staircases]
+    cfgs = []
+    for c in study.staircases:
+        if not isinstance(c, StaircaseConfig):
+            raise ProtocolInputError("staircase_bias measures staircases; this study has a "
+                                     "psi procedure (bench protocols.efficiency compares them)")
+        cfgs.append(dataclasses.replace(c, n_reversals=n_reversals) if n_reversals else c)
     rng = np.random.default_rng(seed)
     p_correct = grid_observer(threshold_ms, slope, lapse=lapse, function=function)
     t0 = time.perf_counter()
