@@ -200,3 +200,14 @@ def test_bad_input():
         f.ci(method="hdi")  # type: ignore[arg-type]
     with pytest.raises(ProtocolInputError, match="estimate"):
         f.threshold(estimate="mode")  # type: ignore[arg-type]
+
+
+def test_the_bayes_fit_bench_rows():
+    from latency_lab.bench.analysis import bench_bayes_fit
+
+    rows = bench_bayes_fit(quick=True)
+    assert [r["function"] for r in rows] == ["weibull", "normal"]
+    for r in rows:
+        assert 0 < r["seconds_fit_and_ci"] < 5 and r["goal_met"] is None
+        assert r["ci_low_ms"] <= r["threshold_ms"] <= r["ci_high_ms"]
+        assert 8 < r["median_ms"] < 25  # the simulated observer's threshold is 15 ms

@@ -15,7 +15,16 @@
 ``analysis.psignifit``
     Agreement with psignifit 4's ``threshold(0.707)`` on the recorded reference datasets
     (``tests/data/psignifit_fits.json``): the largest and median differences per function;
-    the goal is within 1 ms.
+    the goal is within 1 ms. Rows ``method=ml`` are the ML fit; ``method=bayes`` (psignifit's
+    default beta-binomial) and ``bayes_binomial`` (eta fixed at 0) are
+    :func:`protocols.bayes.fit_bayes` against psignifit's threshold and the ends of its 95 %
+    credible interval (``ci_max_abs_diff_ms``; ends psignifit puts past the stimulus range
+    are compared at the range's end, ``ci_ends_beyond_range`` counts them).
+``analysis.bayes_fit``
+    One participant's Bayesian fit (:func:`protocols.bayes.fit_bayes`, its MAP threshold,
+    posterior median and credible interval) on the session of ``analysis.fit``, against
+    psignifit 4's one fit of the same data (live where installed, else as recorded); the goal
+    is at most 0.2 s and at least 10x faster than psignifit.
 ``analysis.coverage``
     Over 500 simulated datasets (60 with ``--quick``), how often each 95 % interval covers
     the true threshold; the goal for the default interval is 92-98 %.
@@ -48,8 +57,10 @@ from analysis.validate import bootstrap_cost, ci_coverage, simulate_staircases
 from latency_lab._version import __version__
 from latency_lab.sweep import parse_grid, run_sweep
 from protocols import StudyConfig, fit_psychometric, simulate_study
+from protocols.bayes import fit_bayes
 
-__all__ = ["bench_bootstrap_cost", "bench_coverage", "bench_fit", "bench_psignifit",
+__all__ = ["bench_bayes_fit", "bench_bootstrap_cost", "bench_coverage", "bench_fit",
+           "bench_psignifit",
            "bench_report", "bench_sweep_scaling"]
 
 _REF = Path(__file__).resolve().parents[2] / "tests" / "data" / "psignifit_fits.json"
@@ -184,14 +195,87 @@ def bench_psignifit(*, quick: bool = False, repeat: int = 1) -> list[dict[str, A
             f = fit_psychometric(d["levels_ms"], d["n_correct"], n_trials=d["n_trials"],
                                  function=fn, stimulus_range=(lo, hi))
             by_fn.setdefault(fn, []).append(f.threshold(0.707) - r["threshold_0707_ms"])
-    rows = []
+    rows: list[dict[str, Any]] = []
     for fn, diffs in by_fn.items():
         a = np.abs(np.array(diffs))
-        rows.append({"function": fn, "datasets": len(diffs),
+        rows.append({"function": fn, "method": "ml", "datasets": len(diffs),
                      "max_abs_diff_ms": float(a.max()), "median_abs_diff_ms": float(
                          np.median(a)), "mean_diff_ms": float(np.mean(diffs)),
                      "goal_ms": 1.0, "goal_met": bool(a.max() < 1.0),
                      "psignifit_version": ref.get("psignifit_version")})
+    return rows + _bayes_rows(ref, quick)
+
+
+def _bayes_rows(ref: dict[str, Any], quick: bool) -> list[dict[str, Any]]:
+    """The Bayesian rows of ``analysis.psignifit``: protocols.bayes.fit_bayes against
+    psignifit's threshold(0.707) and its 95 % credible interval (both with psignifit's
+    default beta-binomial, and with eta fixed at 0), where the reference file has them."""
+    lo, hi = ref["stimulus_range_ms"]
+    rows: list[dict[str, Any]] = []
+    for od in (True, False):
+        th: dict[str, list[float]] = {}
+        ends: dict[str, list[float]] = {}
+        clipped: dict[str, int] = {}
+        for d in ref["datasets"][: 10 if quick else None]:
+            for fn, r in d["psignifit"].items():
+                r = r if od else r.get("binomial", {})
+                if "ci95_0707_ms" not in r:
+                    continue
+                f = fit_bayes(d["levels_ms"], d["n_correct"], n_trials=d["n_trials"],
+                              function=fn, overdispersion=od,
+                              stimulus_range=(max(lo, hi / 200.0) if fn == "weibull" else lo,
+                                              hi))
+                th.setdefault(fn, []).append(f.threshold(0.707) - r["threshold_0707_ms"])
+                # psignifit extrapolates interval ends past the stimulus range (to 975 ms
+                # on a 100 ms range); fit_bayes reports them at the range's end.
+                ref_ci = np.clip(r["ci95_0707_ms"], *f.stimulus_range)
+                clipped[fn] = clipped.get(fn, 0) + int(np.sum(ref_ci != r["ci95_0707_ms"]))
+                ends.setdefault(fn, []).extend(np.subtract(f.ci(0.707), ref_ci).tolist())
+        for fn in th:
+            a, e = np.abs(th[fn]), np.abs(ends[fn])
+            rows.append({"function": fn, "method": "bayes" if od else "bayes_binomial",
+                         "datasets": len(a), "max_abs_diff_ms": float(a.max()),
+                         "median_abs_diff_ms": float(np.median(a)),
+                         "mean_diff_ms": float(np.mean(th[fn])),
+                         "ci_max_abs_diff_ms": float(e.max()),
+                         "ci_median_abs_diff_ms": float(np.median(e)),
+                         "ci_ends_beyond_range": clipped[fn],
+                         "goal_ms": 1.0, "goal_met": bool(a.max() < 1.0 and e.max() < 1.0),
+                         "psignifit_version": ref.get("psignifit_version")})
+    return rows
+
+
+def bench_bayes_fit(*, quick: bool = False, repeat: int = 5) -> list[dict[str, Any]]:
+    """``analysis.bayes_fit``: one participant's Bayesian fit (module notes)."""
+    study = StudyConfig()
+    x, y = simulate_staircases(study, 15.0, 3.5, 0.02, np.random.default_rng(5))
+    lv = np.unique(x)
+    data = {"levels_ms": lv, "n_correct": [int(y[x == v].sum()) for v in lv],
+            "n_trials": [int((x == v).sum()) for v in lv]}
+    rows = []
+    for fn in ("weibull", "normal"):
+        rng = (0.5, 100.0) if fn == "weibull" else (0.0, 100.0)
+        fit_bayes(x, y, function=fn, stimulus_range=rng).ci()  # compile, warm
+        ts = []
+        for _ in range(max(1, 2 if quick else repeat)):
+            t0 = time.perf_counter()
+            f = fit_bayes(x, y, function=fn, stimulus_range=rng)
+            lo, hi = f.ci()
+            f.threshold(estimate="median")
+            ts.append(time.perf_counter() - t0)
+        med = statistics.median(ts)
+        psig, how = ((None, "skipped (--quick)") if quick
+                     else _psignifit_seconds(fn, data, repeat))
+        rows.append({
+            "function": fn, "trials": int(x.size), "threshold_ms": round(f.threshold(), 3),
+            "median_ms": round(f.threshold(estimate="median"), 3),
+            "ci_low_ms": round(lo, 3), "ci_high_ms": round(hi, 3),
+            "eta": round(f.params["eta"], 4), "seconds_fit_and_ci": med,
+            "goal_seconds": FIT_GOAL_S, "psignifit_seconds_one_fit": psig,
+            "psignifit_timing": how, "speedup_vs_psignifit": (psig / med) if psig else None,
+            "goal": "at most 0.2 s and at least 10x faster than psignifit",
+            "goal_met": (med <= FIT_GOAL_S and psig / med >= 10) if psig else None,
+        })
     return rows
 
 

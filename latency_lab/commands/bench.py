@@ -23,7 +23,10 @@ Benchmarks (:data:`BENCHMARKS`; each module documents its rows)
     the speed of a fit with its interval (goal <= 0.2 s, against psignifit 4), agreement
     with psignifit (goal within 1 ms), interval coverage over simulated datasets (goal
     92-98 %), run time against CI error per bootstrap count, a whole report, and a sweep on
-    1, 2, ... dask workers (:mod:`latency_lab.bench.analysis`).
+    1, 2, ... dask workers (:mod:`latency_lab.bench.analysis`). ``.psignifit`` has Bayesian
+    rows too (``method=bayes``: threshold and credible-interval ends within 1 ms of
+    psignifit's), and ``analysis.bayes_fit`` times one Bayesian fit (goal <= 0.2 s and >= 10x
+    faster than psignifit).
 ``tracker.stream_parse``, ``tracker.hci_parse``, ``tracker.pty_stream``, ``tracker.pty_idle``
     The two parsers on a damaged buffer of 10^6 frames, and the emulator streaming at 5 kHz
     over a real pseudo-terminal to the serial source (:mod:`latency_lab.bench.tracker`).
@@ -253,6 +256,7 @@ BENCHMARKS: dict[str, Benchmark] = {
     "analysis.fit": bench_analysis.bench_fit,
     "analysis.fit_scaling": bench_analysis.bench_fit_scaling,
     "analysis.psignifit": bench_analysis.bench_psignifit,
+    "analysis.bayes_fit": bench_analysis.bench_bayes_fit,
     "analysis.coverage": bench_analysis.bench_coverage,
     "analysis.bootstrap_cost": bench_analysis.bench_bootstrap_cost,
     "analysis.report": bench_analysis.bench_report,
