@@ -320,3 +320,11 @@ def test_bad_psi_settings_name_the_condition_and_the_key(tmp_path, extra, match)
     p = _study(tmp_path, TWO + '[[conditions]]\nname = "x"\n' + extra)
     with pytest.raises(ConfigError, match=match):
         load_study(p)
+
+
+def test_the_example_conditions_study_loads():
+    from pathlib import Path
+    s = load_study(Path(__file__).resolve().parents[1] / "examples" / "conditions-study.toml")
+    assert s.condition_names == ("scanline", "frame1")
+    assert [c.update for c in s.conditions] == ["scanline", "frame:1"]
+    assert len(s.staircases) == 4 and all(c.n_trials == 16 for c in s.staircases)
