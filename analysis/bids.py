@@ -87,6 +87,30 @@ def _cell(v: Any) -> str:
     return str(v)
 
 
+def _condition_column(header: dict[str, Any]) -> dict[str, Any]:
+    """The sidecar of ``condition``: its levels, each condition with what it sets, from the
+    session's study config (``[[conditions]]``)."""
+    cfg = header.get("config")
+    conds = cfg.get("conditions") if isinstance(cfg, dict) else None
+    d: dict[str, Any] = {
+        "LongName": "Experimental condition",
+        "Description": "the trial's condition, a [[conditions]] name of the study config; "
+                       "n/a: a practice trial, or a study without conditions"}
+    levels = {}
+    for c in conds if isinstance(conds, list) else []:
+        if not isinstance(c, dict) or "name" not in c:
+            continue
+        sets = [f"{k} {json.dumps(v, sort_keys=True)}" for k, v in sorted(c.items())
+                if k not in ("name", "staircases") and v not in (None, [], {}, "")]
+        levels[str(c["name"])] = (f"condition {c['name']}"
+                                  + (f": {'; '.join(sets)}" if sets else "")
+                                  + (f" (staircases {', '.join(map(str, c['staircases']))})"
+                                     if isinstance(c.get("staircases"), list) else ""))
+    if levels:
+        d["Levels"] = levels
+    return d
+
+
 def _sidecar(header: dict[str, Any], names: list[str]) -> dict[str, Any]:
     cols: dict[str, Any] = {
         "onset": {"LongName": "Trial onset", "Description": "Time of the trial's first "
@@ -102,6 +126,8 @@ def _sidecar(header: dict[str, Any], names: list[str]) -> dict[str, Any]:
         if name.startswith("trace_"):
             d["Description"] = (f"{d['Description'].split(',')[0]}: a file under sourcedata/, "
                                 f"relative to the dataset's root")
+        if name == "condition":
+            d = _condition_column(header)
         if name in names:
             cols[name] = d
     return {

@@ -59,8 +59,8 @@ from protocols._fitcore import CODES, fit_one, nll, score
 from protocols.fit import DEFAULT_LAPSE
 from protocols.psychometric import P_TWO_DOWN_ONE_UP, from_u, psychometric, to_u
 
-__all__ = ["TESTS", "Comparison", "Counts", "LRTest", "compare_conditions", "counts",
-           "paired_difference"]
+__all__ = ["COMPARISON_COLUMNS", "TESTS", "Comparison", "Counts", "LRTest",
+           "compare_conditions", "comparisons_table", "counts", "paired_difference"]
 
 #: The lesser models, by name: whether the slope is shared too.
 TESTS = {"threshold": False, "threshold+slope": True}
@@ -169,7 +169,7 @@ class Comparison:
             key = name.replace("+", "_")
             out[f"lr_{key}"] = t.lr
             out[f"df_{key}"] = t.df
-            out[f"p_{key}"] = t.p_bootstrap
+            out[f"p_boot_{key}"] = t.p_bootstrap
             out[f"p_chi2_{key}"] = t.p_chi2
         out["n_boot"] = next(iter(self.tests.values())).n_boot if self.tests else None
         out["flags"] = "; ".join(self.flags)
@@ -566,3 +566,84 @@ def paired_difference(diffs: Sequence[float] | np.ndarray, level: float = 0.95
     out.update(t=t, p_t=float(2 * stats.t.sf(abs(t), n - 1)), d_z=dz, d_z_ci_low=lo,
                d_z_ci_high=hi)
     return out
+
+
+# --------------------------------------------------------------------------- comparisons.csv
+#: The columns of ``comparisons.csv``, in order.
+COMPARISON_COLUMNS = (
+    "participant", "session", "method", "condition_a", "condition_b", "n_a", "n_b",
+    "threshold_a_ms", "threshold_b_ms", "difference_ms", "ci_low_ms", "ci_high_ms",
+    "lr_threshold", "df_threshold", "p_boot_threshold", "p_chi2_threshold",
+    "lr_threshold_slope", "df_threshold_slope", "p_boot_threshold_slope",
+    "p_chi2_threshold_slope", "n_boot", "n", "sd_ms", "t", "df", "p_t", "d_z", "d_z_ci_low",
+    "d_z_ci_high", "flags", "excluded",
+)
+
+
+def comparisons_table(study: Any, thresholds: Any, fits: dict[tuple[str, int, str], Any],
+                      opts: Any, *, n_boot: int = 200) -> Any:
+    """``comparisons.csv``: per participant, session and pair of conditions (A before B in
+    the study's order) the ML fits compared (:func:`compare_conditions`), and per pair a
+    ``group`` row: the paired differences over participants (:func:`paired_difference`; each
+    participant's mean over sessions) of the estimates the group statistics use (both
+    conditions' rows ``all`` not excluded). Empty (the columns only) without conditions.
+    """
+    import pandas as pd
+
+    from analysis.estimates import _seed, fit_key
+
+    rows: list[dict[str, Any]] = []
+    method = opts.method
+    comb = thresholds[(thresholds["staircase"].astype(str) == "all")
+                      & (thresholds["method"] == method)]
+    names: list[str] = []
+    for sd in study.sessions:
+        for c in getattr(sd.study, "condition_names", ()) or ():
+            if c not in names:
+                names.append(c)
+    pairs = [(a, b) for i, a in enumerate(names) for b in names[i + 1:]]
+    for a, b in pairs:
+        diffs: dict[str, list[float]] = {}
+        left: list[str] = []
+        for sd in study.sessions:
+            fa = fits.get((sd.participant, sd.session, fit_key(a)))
+            fb = fits.get((sd.participant, sd.session, fit_key(b)))
+            if fa is None or fb is None:
+                continue
+            who = f"sub-{sd.participant}/ses-{sd.session}"
+            base = {"participant": sd.participant, "session": str(sd.session),
+                    "method": method, "condition_a": a, "condition_b": b}
+            if fa.n == 0 or fb.n == 0:
+                rows.append({**base, "n_a": fa.n, "n_b": fb.n,
+                             "flags": "no trials in a condition: no comparison",
+                             "excluded": "no trials"})
+                left.append(f"{who} (no trials)")
+                continue
+            cmp_ = compare_conditions(
+                Counts(fa.levels, fa.n_trials, fa.n_correct),
+                Counts(fb.levels, fb.n_trials, fb.n_correct), n_boot=n_boot,
+                seed=_seed(opts, sd.participant, sd.session, f"{a}|{b}"),
+                ci_level=opts.ci_level, ci_boot=fa.n_boot, expanded=opts.expanded,
+                fits=(fa, fb))
+            why = []
+            for cond in (a, b):
+                sel = comb[(comb["participant"].astype(str) == sd.participant)
+                           & (comb["session"].astype(int) == sd.session)
+                           & (comb["condition"].astype(str) == cond)]
+                ex = str(sel["excluded"].iloc[0]) if len(sel) and "excluded" in sel \
+                    and pd.notna(sel["excluded"].iloc[0]) else ""
+                if ex:
+                    why.append(f"{cond}: {ex}")
+            rows.append({**base, **cmp_.row(), "excluded": "; ".join(why)})
+            if why:
+                left.append(f"{who} ({'; '.join(why)})")
+            else:
+                diffs.setdefault(sd.participant, []).append(cmp_.difference_ms)
+        per = [float(np.mean(v)) for v in diffs.values()]
+        g = paired_difference(per, opts.ci_level)
+        flags = [g.pop("flags")] + ([f"{len(left)} left out: " + "; ".join(left)]
+                                    if left else [])
+        rows.append({"participant": "group", "session": "all", "method": method,
+                     "condition_a": a, "condition_b": b, "difference_ms": g.pop("mean_ms"),
+                     **g, "flags": "; ".join(f for f in flags if f), "excluded": ""})
+    return pd.DataFrame(rows, columns=list(COMPARISON_COLUMNS))

@@ -22,6 +22,14 @@ The threshold's proportion correct defaults to the staircases' own target: for a
 n-down-1-up rule, :math:`p = 2^{-1/n}` (70.7 % for 2-down-1-up).
 
 Every row's ``flags`` say why its estimate may mislead, one code each (:mod:`analysis.flags`).
+
+Conditions
+----------
+A study with ``[[conditions]]`` gets its rows ``all`` per condition: the reversal row
+``all`` is the mean of the condition's staircases, and the ML row ``all`` fits the trials of
+the condition's staircases together; every row names its ``condition`` (the staircase's).
+Without conditions ``condition`` is "" (empty in ``thresholds.csv``, ``n/a`` in the BIDS
+export) and the rows are as before.
 """
 
 from __future__ import annotations
@@ -40,15 +48,15 @@ from protocols import PsychometricFit, StudyConfig, fit_psychometric, staircase_
 from protocols.fit import DEFAULT_LAPSE
 from protocols.psychometric import FUNCTIONS
 
-__all__ = ["THRESHOLD_COLUMNS", "TOTAL_COLUMNS", "AnalysisOptions", "session_thresholds",
-           "target_p"]
+__all__ = ["THRESHOLD_COLUMNS", "TOTAL_COLUMNS", "AnalysisOptions", "condition_of", "fit_key",
+           "session_thresholds", "target_p"]
 
 #: The columns of ``thresholds.csv``, in order (the first eight are the stable interface).
 THRESHOLD_COLUMNS = (
     "participant", "session", "staircase", "method", "threshold_ms", "ci_low_ms",
     "ci_high_ms", "flags", "sd_ms", "n_trials", "n_reversals", "p_threshold", "slope",
     "lapse", "deviance", "deviance_p", "true_threshold_ms", "baseline_ms", "flagged_trials",
-    "excluded",
+    "excluded", "condition",
 )
 #: The columns ``--total-latency`` adds to ``thresholds.csv``: the threshold and its interval
 #: as total latency (the session's baseline plus the injected latency); empty where the
@@ -90,6 +98,9 @@ class AnalysisOptions:
         A published group result to show beside the group's (``--reference-ms 15.0,3.1``;
         the paper's is :data:`analysis.PAPER`). None: no reference is shown, unless the
         study config of the sessions names one (``analysis.reference_ms``).
+    compare_boot : int
+        Bootstrap data sets of each likelihood-ratio test between conditions
+        (:mod:`analysis.compare`; ``--compare-bootstrap``, default 200).
     """
 
     reversals: int | None = None
@@ -105,6 +116,7 @@ class AnalysisOptions:
     seed: int = 0
     total_latency: bool = False
     reference: tuple[float, ...] | None = None
+    compare_boot: int = 200
 
     def __post_init__(self) -> None:
         def bad(name: str, why: str) -> AnalysisInputError:
@@ -125,6 +137,8 @@ class AnalysisOptions:
             raise bad("p_threshold", "must lie between 0.5 and 1 - lapse")
         if not isinstance(self.n_boot, int) or self.n_boot < 10:
             raise bad("n_boot", "must be an integer >= 10")
+        if not isinstance(self.compare_boot, int) or self.compare_boot < 1:
+            raise bad("compare_boot", "must be an integer >= 1")
         if not 0 < self.ci_level < 1:
             raise bad("ci_level", "must be in (0, 1)")
         if self.ci_kind not in ("parametric", "nonparametric"):
@@ -220,10 +234,23 @@ def _reversal_flag(flag: str, who: str = "") -> list[str]:
     return [f"{'no_trials' if flag == 'no trials' else 'few_reversals'} ({who}{flag})"]
 
 
+def condition_of(study: StudyConfig, index: int) -> str:
+    """The condition of staircase ``index`` ("" where the study has none)."""
+    of = getattr(study, "condition_of", None)
+    return str(of(index)) if callable(of) else ""
+
+
+def fit_key(condition: str, staircase: str = "all") -> str:
+    """The key of a fit in :func:`session_thresholds`' dict: the staircase (``"all"``,
+    ``"0"``, ...), and for the pooled fit of a condition ``"<condition>:all"``."""
+    return f"{condition}:{staircase}" if condition and staircase == "all" else staircase
+
+
 def session_thresholds(sd: SessionData, opts: AnalysisOptions | None = None, *,
                        true_threshold_ms: float | None = None
                        ) -> tuple[list[dict[str, Any]], dict[str, PsychometricFit]]:
-    """Rows of ``thresholds.csv`` for one session, and the fits by staircase (``"all"``, ...).
+    """Rows of ``thresholds.csv`` for one session, and the fits by staircase (``"all"``, ...;
+    a condition's pooled fit under ``"<condition>:all"``, :func:`fit_key`).
 
     Every threshold is finite or None (a staircase without reversals has no reversal
     threshold: :func:`protocols.staircase_threshold`, the rule ``latency-lab session`` uses
@@ -236,12 +263,35 @@ def session_thresholds(sd: SessionData, opts: AnalysisOptions | None = None, *,
             "true_threshold_ms": true_threshold_ms, "baseline_ms": sd.baseline_ms,
             "flagged_trials": sd.flagged_trials}
     rows: list[dict[str, Any]] = []
+    fits: dict[str, PsychometricFit] = {}
+    by_cond: dict[str, list[Any]] = {}
+    for tr in sd.tracks:
+        by_cond.setdefault(condition_of(sd.study, tr.index), []).append(tr)
+    for cond, tracks in (by_cond or {"": []}).items():
+        got, f = _condition_rows(sd, opts, dict(base, condition=cond), tracks, k, p_t,
+                                 several=len(tracks) > 1)
+        rows += got
+        fits.update(f)
+    for r in rows:
+        for key in ("threshold_ms", "ci_low_ms", "ci_high_ms"):
+            v = r.get(key)
+            if v is not None and not math.isfinite(v):  # pragma: no cover - a bug guard
+                raise AssertionError(f"non-finite {key} for {r}")
+    return rows, fits
+
+
+def _condition_rows(sd: SessionData, opts: AnalysisOptions, base: dict[str, Any],
+                    tracks: list[Any], k: int, p_t: float, *, several: bool
+                    ) -> tuple[list[dict[str, Any]], dict[str, PsychometricFit]]:
+    """The rows and fits of one condition's staircases (all of them, without conditions)."""
+    cond = str(base["condition"])
+    rows: list[dict[str, Any]] = []
     estimates = []
     used_levels = []
     all_flags: list[str] = []  # the staircases' flags, named, for the rows of "all"
     track_flags: dict[str, list[str]] = {}
     rev_named: list[str] = []
-    for tr in sd.tracks:
+    for tr in tracks:
         cfg = sd.study.staircases[tr.index]
         est = staircase_threshold(tr.reversal_levels_ms, n_trials=int(tr.levels_ms.size),
                                   last=k, skip=opts.skip)
@@ -273,22 +323,18 @@ def session_thresholds(sd: SessionData, opts: AnalysisOptions | None = None, *,
                          n_reversals=int(allused.size), p_threshold=p_t, slope=None,
                          lapse=None, deviance=None, deviance_p=None))
     fits: dict[str, PsychometricFit] = {}
-    groups = [("all", np.concatenate([t.levels_ms for t in sd.tracks]) if sd.tracks else
-               np.array([]), np.concatenate([t.correct for t in sd.tracks]) if sd.tracks else
+    groups = [("all", np.concatenate([t.levels_ms for t in tracks]) if tracks else
+               np.array([]), np.concatenate([t.correct for t in tracks]) if tracks else
                np.array([]))]
-    if opts.per_staircase_fits and len(sd.tracks) > 1:
-        groups += [(str(t.index), t.levels_ms, t.correct) for t in sd.tracks]
+    if opts.per_staircase_fits and several:
+        groups += [(str(t.index), t.levels_ms, t.correct) for t in tracks]
     for name, x, y in groups:
+        key = fit_key(cond, name)
         fit = fit_psychometric(x, y.astype(np.float64), function=opts.function,  # type: ignore
                                lapse=opts.lapse, p_threshold=p_t,
                                stimulus_range=sd.stimulus_range_ms, n_boot=opts.n_boot,
-                               seed=_seed(opts, sd.participant, sd.session, name))
-        fits[name] = fit
+                               seed=_seed(opts, sd.participant, sd.session, key))
+        fits[key] = fit
         rows.append(_fit_row(base, fit, opts, name,
                              all_flags if name == "all" else track_flags.get(name, [])))
-    for r in rows:
-        for key in ("threshold_ms", "ci_low_ms", "ci_high_ms"):
-            v = r.get(key)
-            if v is not None and not math.isfinite(v):  # pragma: no cover - a bug guard
-                raise AssertionError(f"non-finite {key} for {r}")
     return rows, fits

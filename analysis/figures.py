@@ -18,7 +18,10 @@ not clipped (a point at 0 ms is drawn whole).
   and SD of the estimates the group statistics use, and a reference result where one is
   asked for;
 * ``paired``: thresholds between sessions, one line per participant (only where a
-  participant has several sessions; conditions later);
+  participant has several sessions); ``paired_conditions``: the same between conditions
+  (a study with conditions), one line per participant and session;
+* a study with conditions draws its staircase panels per condition and one psychometric
+  figure per participant and condition (``psychometric_sub-<id>_<condition>``);
 * ``learning``: thresholds across sessions with the within-participant slope (only where a
   participant has several sessions).
 
@@ -289,10 +292,12 @@ def staircase_figure(sessions: list[SessionData], rows: pd.DataFrame, method: st
 # --------------------------------------------------------------------------- psychometric
 def psychometric_figure(sessions: list[SessionData], fits: dict[tuple[int, str],
                         PsychometricFit], path: Path, *, ci: dict[int, tuple[float, float]],
-                        flags: dict[int, str] | None = None) -> Path:
+                        flags: dict[int, str] | None = None, title: str | None = None
+                        ) -> Path:
     """psignifit-style plots, one panel per session: proportion correct per level (marker
     area proportional to the trials), the fit, the threshold and its interval, the guess and
-    1 - lambda lines. ``flags`` (per session) is printed under a panel's title."""
+    1 - lambda lines. ``flags`` (per session) is printed under a panel's title; ``title``
+    (e.g. a condition's name) above the panels."""
     from matplotlib.lines import Line2D
 
     n = len(sessions)
@@ -328,6 +333,8 @@ def psychometric_figure(sessions: list[SessionData], fits: dict[tuple[int, str],
         fig.legend(handles=handles, loc="outside lower center", ncol=4 if cols == 1 else 7,
                    handletextpad=0.4, columnspacing=1.0, borderaxespad=0.2)
         fig.supylabel("proportion correct")
+        if title:
+            fig.suptitle(f"condition {title}")
         return _save(fig, path)
 
 
@@ -423,7 +430,22 @@ def threshold_figure(thresholds: pd.DataFrame, method: str, path: Path, *,
     comb = _combined(thresholds)
     methods = [m for m in ("reversals", method) if (comb["method"] == m).any()] or [method]
     people = sorted(comb["participant"].astype(str).unique())
-    sessions = sorted(comb["session"].unique())
+    # one row offset and colour per session (and condition, in a study with conditions)
+    conds = (comb["condition"].fillna("").astype(str) if "condition" in comb
+             else pd.Series([""] * len(comb), index=comb.index))
+    keys: list[Any] = list(zip(comb["session"], conds, strict=True))
+    comb = comb.assign(key=keys)
+    sessions = list(dict.fromkeys(sorted(comb["key"], key=lambda k: (k[0], ""))))
+    if len({k[1] for k in sessions}) > 1:
+        order = list(dict.fromkeys(conds))
+        sessions = sorted(sessions, key=lambda k: (k[0], order.index(k[1])))
+    several_ses = len({k[0] for k in sessions}) > 1
+
+    def label(k: tuple[Any, str]) -> str:
+        if not k[1]:
+            return f"ses-{k[0]}"
+        return f"{k[1]}, ses-{k[0]}" if several_ses else k[1]
+
     width = SINGLE_IN if len(methods) == 1 else DOUBLE_IN
     notes = _flag_lines(comb[comb["method"].isin(methods)], 105 if width > 5 else 52)
     height = 1.2 + 0.17 * max(len(people), 3) + 0.11 * len(notes)
@@ -442,11 +464,15 @@ def threshold_figure(thresholds: pd.DataFrame, method: str, path: Path, *,
         for ax, m in zip(axes, methods, strict=True):
             g = comb[comb["method"] == m]
             for r in g.to_dict("records"):
-                y = people.index(str(r["participant"])) + off[r["session"]]
-                col = _COLORS[sessions.index(r["session"]) % len(_COLORS)]
+                y = people.index(str(r["participant"])) + off[r["key"]]
+                col = _COLORS[sessions.index(r["key"]) % len(_COLORS)]
                 _errorbar(ax, float(r["threshold_ms"]), y, float(r["ci_low_ms"]),
                           float(r["ci_high_ms"]), col, bool(r["flagged"]))
             per = g[g["used"]].groupby("participant")["threshold_ms"].mean().to_numpy(float)
+            if len({k[1] for k in sessions}) > 1:  # the group line of the first condition
+                first = sessions[0][1]
+                gg = g[g["used"] & (g["key"].map(lambda k: k[1]) == first)]
+                per = gg.groupby("participant")["threshold_ms"].mean().to_numpy(float)
             if per.size:
                 mu = float(per.mean())
                 ax.axvline(mu, color="k", lw=0.8, zorder=1)
@@ -456,7 +482,9 @@ def threshold_figure(thresholds: pd.DataFrame, method: str, path: Path, *,
                     what = f"{mu:.1f} ± {sd:.1f} ms"
                 else:
                     what = f"{mu:.1f} ms (SD n/a)"
-                ax.set_title(f"{m}: group {what}, n = {per.size}")
+                which = (f" ({sessions[0][1]})" if len({k[1] for k in sessions}) > 1
+                         else "")
+                ax.set_title(f"{m}: group{which} {what}, n = {per.size}")
             else:
                 ax.set_title(f"{m}: no estimate left for the group")
             if reference is not None:
@@ -470,7 +498,7 @@ def threshold_figure(thresholds: pd.DataFrame, method: str, path: Path, *,
         axes[0].set_yticks(range(len(people)), [f"sub-{p}" for p in people])
         axes[0].set_ylim(len(people) - 0.5, -0.5)
         handles: list[Any] = [Line2D([], [], ls="-", marker="o", color=_COLORS[i % 8], ms=3.5,
-                                     label=f"ses-{s}") for i, s in enumerate(sessions)]
+                                     label=label(s)) for i, s in enumerate(sessions)]
         handles += [Line2D([], [], ls="none", marker="o", mfc="white", mec="0.3", ms=3.5,
                            label="flagged"),
                     Patch(facecolor="0.85", edgecolor="k", lw=0.6,
@@ -494,15 +522,20 @@ def threshold_figure(thresholds: pd.DataFrame, method: str, path: Path, *,
 
 
 def paired_figure(thresholds: pd.DataFrame, method: str, path: Path, *,
-                  by: str = "session") -> Path:
-    """Thresholds between the levels of ``by`` (sessions; conditions later), one line per
-    participant joining its estimates, with intervals; flagged estimates hollow; the mean of
-    the estimates the group statistics use per level (black)."""
+                  by: str = "session", order: list[Any] | None = None) -> Path:
+    """Thresholds between the levels of ``by`` (``"session"`` or ``"condition"``, in
+    ``order``, default sorted), one line per participant joining its estimates (per
+    participant and session when ``by`` is the condition), with intervals; flagged estimates
+    hollow; the mean of the estimates the group statistics use per level (black)."""
     from matplotlib.lines import Line2D
 
     comb = _combined(thresholds)
     methods = [m for m in ("reversals", method) if (comb["method"] == m).any()] or [method]
-    levels = sorted(comb[by].unique()) if by in comb else []
+    if by in comb and by == "condition":
+        comb = comb.assign(condition=comb["condition"].fillna("").astype(str))
+    levels = (list(order) if order is not None else sorted(comb[by].unique())) \
+        if by in comb else []
+    comb = comb[comb[by].isin(levels)] if by in comb else comb
     people = sorted(comb["participant"].astype(str).unique())
     width = SINGLE_IN if len(methods) == 1 else DOUBLE_IN
     with _style():
@@ -517,19 +550,26 @@ def paired_figure(thresholds: pd.DataFrame, method: str, path: Path, *,
         for ax, m in zip(axes, methods, strict=True):
             g = comb[comb["method"] == m]
             for i, p in enumerate(people):
-                gp = g[g["participant"].astype(str) == p].sort_values(by)
+                gp_all = g[g["participant"].astype(str) == p]
+                lines = ([gp_all] if by == "session" else
+                         [x for _, x in gp_all.groupby("session")])
                 col = _COLORS[i % len(_COLORS)]
-                x = [levels.index(v) + jit[p] for v in gp[by]]
-                ax.plot(x, gp["threshold_ms"], "-", color=col, lw=0.7, alpha=0.7, zorder=2)
-                for xx, r in zip(x, gp.to_dict("records"), strict=True):
-                    _errorbar(ax, xx, float(r["threshold_ms"]), float(r["ci_low_ms"]),
-                              float(r["ci_high_ms"]), col, bool(r["flagged"]),
-                              horizontal=False)
+                for gp in lines:
+                    gp = gp.sort_values(by, key=lambda c: c.map(levels.index))
+                    x = [levels.index(v) + jit[p] for v in gp[by]]
+                    ax.plot(x, gp["threshold_ms"], "-", color=col, lw=0.7, alpha=0.7,
+                            zorder=2)
+                    for xx, r in zip(x, gp.to_dict("records"), strict=True):
+                        _errorbar(ax, xx, float(r["threshold_ms"]), float(r["ci_low_ms"]),
+                                  float(r["ci_high_ms"]), col, bool(r["flagged"]),
+                                  horizontal=False)
             mean = g[g["used"]].groupby(by)["threshold_ms"].mean()
+            mean = mean.reindex([v for v in levels if v in mean.index])
             if len(mean):  # (an empty unclipped line upsets the layout)
                 ax.plot([levels.index(v) for v in mean.index], mean.to_numpy(float), "D-",
                         color="k", ms=4, lw=1.4, zorder=4, clip_on=False)
-            ax.set_xticks(range(len(levels)), [f"{by[:3]}-{v}" for v in levels])
+            ax.set_xticks(range(len(levels)), [f"{by[:3]}-{v}" if by == "session" else str(v)
+                                               for v in levels])
             ax.set_xlim(-0.4, len(levels) - 0.6)
             ax.set_ylim(*ylim)
             ax.set_title(f"{m}: paired by {by}")

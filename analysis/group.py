@@ -2,7 +2,8 @@ r"""Group and learning statistics over participants' thresholds.
 
 Group
 -----
-For each method, the participants' thresholds (staircase ``all``) in each session, and their
+For each method (and condition: ``condition``, "" in a study without conditions), the
+participants' thresholds (staircase ``all``) in each session, and their
 means over sessions (session ``all``): n, mean, SD (``ddof=1``), SEM, median, range and a
 Student-t interval for the mean,
 
@@ -45,9 +46,17 @@ PAPER = {"mean_ms": 15.0, "sd_ms": 3.1, "n": 12}
 SUMMARY_COLUMNS = ("method", "session", "n", "mean_ms", "sd_ms", "sem_ms", "ci_low_ms",
                    "ci_high_ms", "median_ms", "min_ms", "max_ms", "flags",
                    "baseline_median_ms", "baseline_n", "flagged_trials", "n_excluded",
-                   "excluded")
+                   "excluded", "condition")
 LEARNING_COLUMNS = ("method", "n_participants", "n_thresholds", "slope_ms_per_session",
-                    "ci_low", "ci_high", "p_value", "flags")
+                    "ci_low", "ci_high", "p_value", "flags", "condition")
+
+
+def _with_condition(df: pd.DataFrame) -> pd.DataFrame:
+    """``df`` with a ``condition`` column ("" where it had none: a study without
+    conditions), as text."""
+    if "condition" not in df:
+        return df.assign(condition="")
+    return df.assign(condition=df["condition"].fillna("").astype(str))
 
 
 def _describe(values: np.ndarray, level: float) -> dict[str, Any]:
@@ -123,10 +132,11 @@ def group_summary(thresholds: pd.DataFrame, *, level: float = 0.95,
     mean of none) are None (``n/a``), never 0.
     """
     rows = []
+    thresholds = _with_condition(thresholds)
     comb = thresholds[thresholds["staircase"].astype(str) == "all"]
     use = used_rows(thresholds, include_flagged=include_flagged)
-    for method, g in comb.groupby("method", sort=False):
-        u = use[use["method"] == method]
+    for (method, cond), g in comb.groupby(["method", "condition"], sort=False):
+        u = use[(use["method"] == method) & (use["condition"] == cond)]
         for ses in sorted(g["session"].unique(), key=int):
             gs = g[g["session"] == ses]
             us = u[u["session"] == ses]
@@ -135,14 +145,14 @@ def group_summary(thresholds: pd.DataFrame, *, level: float = 0.95,
                          **_describe(pd.to_numeric(us["threshold_ms"]).to_numpy(float),
                                      level),
                          **_baselines(gs), "n_excluded": len(left),
-                         "excluded": "; ".join(left)})
+                         "excluded": "; ".join(left), "condition": cond})
         if g["session"].nunique() > 1:
             per = (u.assign(threshold_ms=pd.to_numeric(u["threshold_ms"]))
                    .groupby("participant")["threshold_ms"].mean().to_numpy(float))
             left = _left_out(g, u)
             rows.append({"method": method, "session": "all", **_describe(per, level),
                          **_baselines(g), "n_excluded": len(left),
-                         "excluded": "; ".join(left)})
+                         "excluded": "; ".join(left), "condition": cond})
     return pd.DataFrame(rows, columns=list(SUMMARY_COLUMNS))
 
 
@@ -172,10 +182,12 @@ def learning(thresholds: pd.DataFrame, *, level: float = 0.95,
     why. It uses the estimates the group statistics use (:func:`used_rows`).
     """
     rows = []
+    thresholds = _with_condition(thresholds)
     comb = used_rows(thresholds, include_flagged=include_flagged)
-    methods = thresholds.loc[thresholds["staircase"].astype(str) == "all", "method"].unique()
-    for method in methods:
-        g = comb[comb["method"] == method]
+    keys = (thresholds.loc[thresholds["staircase"].astype(str) == "all",
+                           ["method", "condition"]].drop_duplicates())
+    for method, cond in keys.itertuples(index=False):
+        g = comb[(comb["method"] == method) & (comb["condition"] == cond)]
         s = g["session"].to_numpy(float)
         t = pd.to_numeric(g["threshold_ms"]).to_numpy(float)
         pid = g["participant"].astype(str).to_numpy()
@@ -188,7 +200,8 @@ def learning(thresholds: pd.DataFrame, *, level: float = 0.95,
         sxx = float((sc**2).sum())
         n_p = int(np.unique(pid).size)
         df = int(t.size - n_p - 1)
-        row = {"method": method, "n_participants": n_p, "n_thresholds": int(t.size)}
+        row = {"method": method, "n_participants": n_p, "n_thresholds": int(t.size),
+               "condition": cond}
         if sxx == 0:
             rows.append({**row, "slope_ms_per_session": None, "ci_low": None,
                          "ci_high": None, "p_value": None,

@@ -255,6 +255,29 @@ def _replay(cfgs: list[StaircaseConfig], main: pd.DataFrame, path: Path
     return tracks
 
 
+def _check_conditions(study: StudyConfig, rows: list[dict[str, Any]], log_path: Any,
+                      header_path: Path) -> None:
+    """Every main-phase row names the condition that ``session.json``'s ``[[conditions]]``
+    give its staircase ("" without conditions; practice rows are not checked)."""
+    names = tuple(getattr(study, "condition_names", ()) or ())
+    of = getattr(study, "condition_of", None)
+    n = len(study.staircases)
+    for i, r in enumerate(rows, start=2):
+        got = str(r.get("condition") or "")
+        if r.get("phase") != "main":
+            continue
+        st = int(r["staircase"])
+        want = str(of(st)) if callable(of) and 0 <= st < n else ""
+        if got != want:
+            known = (f"its [[conditions]] are {', '.join(names)}" if names
+                     else "it has no [[conditions]]")
+            raise TrialLogError(
+                log_path, f"the row's condition {got!r} does not match {header_path} "
+                f"(config.conditions gives staircase {st} the condition {want!r}; {known}): "
+                "the log and its session.json disagree; analyse the session with the "
+                "session.json it was recorded with", line=i, field="condition")
+
+
 def _load_session(folder: Path, participant: str, session: int) -> SessionData:
     header = read_header(folder)
     if str(header["participant"]) != participant or int(header["session"]) != session:
@@ -286,6 +309,7 @@ def _load_session(folder: Path, participant: str, session: int) -> SessionData:
             raise TrialLogError(log.path, f"the row is for participant {r['participant']!r} "
                                 f"session {r['session']}, not the session's", line=i,
                                 field="participant")
+    _check_conditions(study, log.rows, log.path, folder / HEADER_FILE)
     df["participant"] = df["participant"].astype(str)
     tracks = _replay(list(study.staircases), df[df["phase"] == "main"], folder)
     return SessionData(participant, session, folder, header, study, df, tracks, status, notes,

@@ -16,6 +16,13 @@
     flagged estimate is left out), with ``n_excluded`` and ``excluded`` saying which.
 ``learning.csv``
     The within-participant slope of threshold over sessions, per method.
+``comparisons.csv``
+    Only for a study with conditions: per participant, session and pair of conditions the
+    likelihood-ratio tests of a shared threshold (and slope) with their bootstrap p-values,
+    and the threshold difference with its interval; a ``group`` row per pair (the mean
+    paired difference, its interval, a paired t test, Cohen's d_z): :mod:`analysis.compare`.
+    ``thresholds.csv``, ``summary.csv`` and ``learning.csv`` name each row's ``condition``
+    (empty without conditions).
 ``summary.json``
     All of the above plus the options, the reference asked for (``paper`` and
     ``reference``: null unless ``--reference-ms`` or the study config gives one), the
@@ -53,10 +60,13 @@ import pandas as pd
 from analysis import figures as figs
 from analysis._errors import AnalysisFileNotFoundError, DataError
 from analysis.bids import check_bids_dir, export_bids
+from analysis.compare import COMPARISON_COLUMNS, comparisons_table
 from analysis.estimates import (
     THRESHOLD_COLUMNS,
     TOTAL_COLUMNS,
     AnalysisOptions,
+    condition_of,
+    fit_key,
     session_thresholds,
 )
 from analysis.exclusions import Exclusions, mark_excluded
@@ -101,6 +111,16 @@ class AnalysisResult:
     seconds: float = 0.0
     exclusions: Exclusions = field(default_factory=Exclusions)
     reference: dict[str, Any] | None = None
+    comparisons: pd.DataFrame = field(
+        default_factory=lambda: pd.DataFrame(columns=list(COMPARISON_COLUMNS)))
+
+    @property
+    def conditions(self) -> list[str]:
+        """The study's condition names in order ([] where it has none)."""
+        out: list[str] = []
+        for sd in self.study.sessions:
+            out += [c for c in getattr(sd.study, "condition_names", ()) or () if c not in out]
+        return out
 
     def exclusion_lines(self) -> list[str]:
         """What the group statistics left out and why, one line each (the reports' and the
@@ -164,13 +184,16 @@ def _records(df: pd.DataFrame) -> list[dict[str, Any]]:
                        for k, v in r.items()}) for r in df.to_dict("records")]
 
 
-def _truth(study: StudyData) -> dict[tuple[str, int], float]:
+def _truth(study: StudyData) -> dict[tuple[str, int, str], float]:
+    """The true thresholds of a simulated study by participant, session and condition
+    ("" where the truth names none)."""
     if not study.truth:
         return {}
     out = {}
     for t in study.truth.get("truth", []):
         try:
-            out[(str(t["participant"]), int(t["session"]))] = float(t["threshold_ms"])
+            out[(str(t["participant"]), int(t["session"]), str(t.get("condition") or ""))] = \
+                float(t["threshold_ms"])
         except (KeyError, TypeError, ValueError):
             raise DataError(f"{study.root / 'simulation.json'}: a truth entry lacks "
                             f"participant, session or threshold_ms") from None
@@ -300,6 +323,53 @@ def _baseline_notes(res: AnalysisResult) -> list[str]:
     return out
 
 
+def _cond(res: AnalysisResult, cols: list[str], after: str) -> list[str]:
+    """``cols`` with ``condition`` after ``after`` where the study has conditions."""
+    if not res.conditions:
+        return cols
+    i = cols.index(after) + 1
+    return [*cols[:i], "condition", *cols[i:]]
+
+
+_COMPARE_COLS = ["participant", "session", "condition_a", "condition_b", "threshold_a_ms",
+                 "threshold_b_ms", "difference_ms", "ci_low_ms", "ci_high_ms", "lr_threshold",
+                 "p_boot_threshold", "lr_threshold_slope", "p_boot_threshold_slope", "d_z",
+                 "d_z_ci_low", "d_z_ci_high", "p_t", "flags"]
+
+
+def _conditions_text(res: AnalysisResult) -> list[str]:
+    """What the Conditions section says above its table."""
+    o = res.options
+    return [
+        f"Conditions: {', '.join(res.conditions)}. Each condition's thresholds are fitted "
+        f"from its own staircases (rows 'all' per condition in thresholds.csv; group "
+        f"statistics per condition in summary.csv).",
+        f"Within each participant, condition B is compared with A ({o.method}): a "
+        f"likelihood-ratio test of one shared threshold (slopes and lapse rates apart, df 1) "
+        f"and of a shared threshold and slope (df 2) against separate fits, its p-value "
+        f"(p_boot) from a parametric bootstrap of the shared model, {o.compare_boot} data "
+        f"sets (Palamedes' model comparison); difference_ms is B - A with its "
+        f"{o.ci_level:.0%} bootstrap interval. Rows 'group': the mean paired difference of "
+        f"the estimates the group statistics use, its t interval, a paired t test (p_t) and "
+        f"Cohen's d_z with its interval. All columns: comparisons.csv.",
+    ]
+
+
+def _conditions_md(res: AnalysisResult) -> list[str]:
+    if not res.conditions:
+        return []
+    return ["## Conditions", "", *[f"* {t}" for t in _conditions_text(res)], "",
+            _md_table(res.comparisons, _COMPARE_COLS)]
+
+
+def _conditions_html(res: AnalysisResult) -> list[str]:
+    if not res.conditions:
+        return []
+    return ["<h2>Conditions</h2><ul>" + "".join(f"<li>{html.escape(t)}</li>"
+                                               for t in _conditions_text(res)) + "</ul>",
+            _html_table(res.comparisons, _COMPARE_COLS)]
+
+
 def _report_md(res: AnalysisResult, fig_files: dict[str, Path]) -> str:
     o = res.options
     comb = res.thresholds[res.thresholds["staircase"] == "all"]
@@ -311,8 +381,10 @@ def _report_md(res: AnalysisResult, fig_files: dict[str, Path]) -> str:
         "## Methods", "",
         *[f"* {m}" for m in _methods(o, res.study)], "",
         "## Group", "",
-        _md_table(res.summary, ["method", "session", "n", "mean_ms", "sd_ms", "ci_low_ms",
-                                "ci_high_ms", "median_ms", "n_excluded", "flags"]),
+        _md_table(res.summary, _cond(res, ["method", "session", "n", "mean_ms", "sd_ms",
+                                           "ci_low_ms", "ci_high_ms", "median_ms",
+                                           "n_excluded", "flags"], "method")),
+        *_conditions_md(res),
         "## Exclusions", "",
         *[f"* {n}" for n in res.exclusion_lines()], "",
         "## Baseline per session", "",
@@ -325,8 +397,9 @@ def _report_md(res: AnalysisResult, fig_files: dict[str, Path]) -> str:
                                  "slope_ms_per_session", "ci_low", "ci_high", "p_value",
                                  "flags"]),
         "## Thresholds", "",
-        _md_table(comb, ["participant", "session", "method", "threshold_ms", "ci_low_ms",
-                         "ci_high_ms", "flags", "excluded"]),
+        _md_table(comb, _cond(res, ["participant", "session", "method", "threshold_ms",
+                                    "ci_low_ms", "ci_high_ms", "flags", "excluded"],
+                              "session")),
         "All rows, per staircase too: `thresholds.csv`. Flags: " + _FLAG_NOTE, "",
         "## Figures", "",
     ]
@@ -379,9 +452,11 @@ def _report_html(res: AnalysisResult, fig_files: dict[str, Path]) -> str:
                  f"<li>{html.escape(m)}</li>" for m in _methods(res.options, res.study))
              + "</ul>",
              "<h2>Group</h2>",
-             _html_table(res.summary, ["method", "session", "n", "mean_ms", "sd_ms",
-                                       "ci_low_ms", "ci_high_ms", "median_ms", "n_excluded",
-                                       "flags"]),
+             _html_table(res.summary, _cond(res, ["method", "session", "n", "mean_ms",
+                                                  "sd_ms", "ci_low_ms", "ci_high_ms",
+                                                  "median_ms", "n_excluded", "flags"],
+                                            "method")),
+             *_conditions_html(res),
              "<h2>Exclusions</h2><ul>" + "".join(
                  f"<li>{html.escape(n)}</li>" for n in res.exclusion_lines()) + "</ul>",
              "<h2>Baseline per session</h2><ul>" + "".join(
@@ -394,8 +469,9 @@ def _report_html(res: AnalysisResult, fig_files: dict[str, Path]) -> str:
                                         "slope_ms_per_session", "ci_low", "ci_high",
                                         "p_value", "flags"]),
              "<h2>Thresholds</h2>",
-             _html_table(comb, ["participant", "session", "method", "threshold_ms",
-                                "ci_low_ms", "ci_high_ms", "flags", "excluded"]),
+             _html_table(comb, _cond(res, ["participant", "session", "method",
+                                           "threshold_ms", "ci_low_ms", "ci_high_ms",
+                                           "flags", "excluded"], "session")),
              f"<p>Flags: {html.escape(_FLAG_NOTE)}</p>",
              "<h2>Figures</h2>"]
     parts.append(f"<p>{html.escape(_FIG_NOTE)}</p>")
@@ -548,7 +624,11 @@ def analyze(data_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str],
         progress(0, n, "fitting")
     for i, sd in enumerate(study.sessions):
         r, f = session_thresholds(sd, opts, true_threshold_ms=truth.get((sd.participant,
-                                                                          sd.session)))
+                                                                          sd.session, "")))
+        for row in r:  # a condition's own truth
+            row["true_threshold_ms"] = truth.get((sd.participant, sd.session,
+                                                  str(row.get("condition") or "")),
+                                                 row["true_threshold_ms"])
         rows += r
         for k, v in f.items():
             fits[(sd.participant, sd.session, k)] = v
@@ -570,6 +650,9 @@ def analyze(data_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str],
     res.files["thresholds"] = _csv(thr, out / "thresholds.csv")
     res.files["summary"] = _csv(summ, out / "summary.csv")
     res.files["learning"] = _csv(learn, out / "learning.csv")
+    if res.conditions:
+        res.comparisons = comparisons_table(study, thr, fits, opts, n_boot=opts.compare_boot)
+        res.files["comparisons"] = _csv(res.comparisons, out / "comparisons.csv")
 
     fig_files: dict[str, Path] = {}
     if figures:
@@ -580,25 +663,38 @@ def analyze(data_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str],
         for i, p in enumerate(study.participants):
             ses = [s for s in study.sessions if s.participant == p]
             prow = thr[thr["participant"] == p]
+            group = None
+            if res.conditions:
+                def group(tr: Any, sd: Any = ses[0]) -> str:
+                    return condition_of(sd.study, tr.index)
             fig_files[f"staircases sub-{p}"] = figs.staircase_figure(
-                ses, prow, opts.method, fd / f"staircases_sub-{p}.png")
-            pf = {(s.session, "all"): fits[(p, s.session, "all")] for s in ses}
-            cis = {}
-            flg: dict[int, str] = {}
-            for s in ses:
-                sel = ml[(ml["participant"] == p) & (ml["session"] == s.session)
-                         & (ml["staircase"] == "all")]
-                if len(sel):
-                    cis[s.session] = (float(sel["ci_low_ms"].iloc[0]),
-                                      float(sel["ci_high_ms"].iloc[0]))
-                    f = sel["flags"].iloc[0]
-                    flg[s.session] = f if isinstance(f, str) else ""
-            fig_files[f"psychometric sub-{p}"] = figs.psychometric_figure(
-                ses, pf, fd / f"psychometric_sub-{p}.png", ci=cis, flags=flg)
+                ses, prow, opts.method, fd / f"staircases_sub-{p}.png", group=group)
+            for cond in res.conditions or [""]:
+                pf = {(s.session, "all"): fits[(p, s.session, fit_key(cond))] for s in ses
+                      if (p, s.session, fit_key(cond)) in fits}
+                cis = {}
+                flg: dict[int, str] = {}
+                for s in ses:
+                    sel = ml[(ml["participant"] == p) & (ml["session"] == s.session)
+                             & (ml["staircase"] == "all") & (ml["condition"] == cond)]
+                    if len(sel):
+                        cis[s.session] = (float(sel["ci_low_ms"].iloc[0]),
+                                          float(sel["ci_high_ms"].iloc[0]))
+                        f = sel["flags"].iloc[0]
+                        flg[s.session] = f if isinstance(f, str) else ""
+                tag = f"_{cond}" if cond else ""
+                fig_files[f"psychometric sub-{p}" + (f" {cond}" if cond else "")] = \
+                    figs.psychometric_figure(ses, pf, fd / f"psychometric_sub-{p}{tag}.png",
+                                             ci=cis, flags=flg,
+                                             **({"title": cond} if cond else {}))
             if progress is not None:
                 progress(i + 1, len(study.participants), "figures")
         fig_files["threshold distribution"] = figs.threshold_figure(
             thr, opts.method, fd / "thresholds.png", reference=ref)
+        if len(res.conditions) > 1:
+            fig_files["thresholds between conditions"] = figs.paired_figure(
+                thr, opts.method, fd / "paired_conditions.png", by="condition",
+                order=res.conditions)
         if _several_sessions(study):
             fig_files["thresholds between sessions"] = figs.paired_figure(
                 thr, opts.method, fd / "paired.png")
@@ -634,6 +730,8 @@ def analyze(data_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str],
                                  else sorted(ex.excluding_codes() or ())),
                        "lines": res.exclusion_lines()},
         "group": _records(summ), "learning": _records(learn), "notes": study.notes,
+        **({"conditions": res.conditions, "comparisons": _records(res.comparisons)}
+           if res.conditions else {}),
         "warnings": study.warnings,
         "seconds": res.seconds,
     }

@@ -50,7 +50,7 @@ def test_very_different_thresholds_give_the_smallest_p():
     assert 30 < c.difference_ms < 60
     assert 0 < c.ci_ms[0] < c.difference_ms < c.ci_ms[1]
     row = c.row()
-    assert row["p_threshold"] == pytest.approx(1 / (1 + b))
+    assert row["p_boot_threshold"] == pytest.approx(1 / (1 + b))
     assert row["df_threshold_slope"] == 2 and row["n_boot"] == b
 
 

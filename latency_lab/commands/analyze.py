@@ -101,6 +101,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "target, 0.707 for 2-down-1-up)")
     p.add_argument("--bootstrap", type=int, default=1000, metavar="N",
                    help="bootstrap samples per set (default 1000)")
+    p.add_argument("--compare-bootstrap", type=int, default=200, metavar="N",
+                   help="bootstrap data sets of each likelihood-ratio test between conditions "
+                        "(comparisons.csv, a study with [[conditions]]; default 200)")
     p.add_argument("--ci", choices=("expanded", "parametric", "nonparametric"),
                    default="expanded",
                    help="interval: the parametric bootstrap expanded over the slope (the "
@@ -170,7 +173,9 @@ def print_group(res: AnalysisResult) -> None:
         ci = ("n/a" if r["ci_low_ms"] is None or (isinstance(r["ci_low_ms"], float)
                                                   and math.isnan(r["ci_low_ms"]))
               else f"[{r['ci_low_ms']:.1f}, {r['ci_high_ms']:.1f}]")
-        print(f"{r['method']:<12} {r['session']:>7} {r['n']:>3} {_num(r['mean_ms'], 8)} "
+        cond = r.get("condition")
+        label = r["method"] + (f" {cond}" if isinstance(cond, str) and cond else "")
+        print(f"{label:<12} {r['session']:>7} {r['n']:>3} {_num(r['mean_ms'], 8)} "
               f"{_num(r['sd_ms'], 6)} {ci:>16}")
     ref = res.reference
     if ref is not None:
@@ -188,6 +193,7 @@ def _cmd(args: argparse.Namespace) -> int:
         ci_kind="nonparametric" if args.ci == "nonparametric" else "parametric",
         expanded=args.ci == "expanded", per_staircase_fits=not args.no_per_staircase,
         seed=args.seed, total_latency=args.total_latency,
+        compare_boot=args.compare_bootstrap,
         reference=None if args.reference_ms is None else parse_reference(args.reference_ms))
     excl = exclusions_from_args(args)
     folder = OutputFolder(args.out, "analyze", force=args.force,
