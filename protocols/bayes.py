@@ -331,7 +331,7 @@ class _Model:
                 + pw[None, None, None, :])
         return out
 
-    def point(self, theta: Sequence[float]) -> float:
+    def point(self, theta: Sequence[float] | np.ndarray) -> float:
         """The log posterior at one point (eta, lambda, m, w)."""
         eta, lam, m, w = (float(v) for v in theta)
         return float(_log_post_point(self.code, self.u, self.n, self.k, self.guess, eta, lam,
