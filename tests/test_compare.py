@@ -124,3 +124,15 @@ def test_paired_difference_and_cohens_dz():
     assert one["mean_ms"] == 2.0 and one["sd_ms"] is None and one["d_z"] is None
     assert "one participant" in one["flags"]
     assert paired_difference([])["mean_ms"] is None
+
+
+def test_the_bench_row_is_registered_and_measures_rates():
+    from latency_lab.bench.conditions import simulate_comparisons
+    from latency_lab.commands.bench import BENCHMARKS
+
+    assert "analysis.conditions" in BENCHMARKS
+    r = simulate_comparisons(12, 30.0, n_boot=20, seed=1)
+    assert r["rate_threshold"] > 0.5  # 30 ms apart: nearly every participant rejects
+    assert 20 < r["mean_difference_ms"] < 40
+    for k in ("rate_threshold_slope", "rate_chi2_threshold", "se", "seconds"):
+        assert math.isfinite(r[k]), k

@@ -27,6 +27,10 @@ Benchmarks (:data:`BENCHMARKS`; each module documents its rows)
     rows too (``method=bayes``: threshold and credible-interval ends within 1 ms of
     psignifit's), and ``analysis.bayes_fit`` times one Bayesian fit (goal <= 0.2 s and >= 10x
     faster than psignifit).
+``analysis.conditions``
+    Simulated two-condition studies: the likelihood-ratio test's false-positive rate at no
+    difference (goal 5 % +/- 2 %) and its power at a 5 ms difference
+    (:mod:`latency_lab.bench.conditions`).
 ``tracker.stream_parse``, ``tracker.hci_parse``, ``tracker.pty_stream``, ``tracker.pty_idle``
     The two parsers on a damaged buffer of 10^6 frames, and the emulator streaming at 5 kHz
     over a real pseudo-terminal to the serial source (:mod:`latency_lab.bench.tracker`).
@@ -76,6 +80,7 @@ from matplotlib.figure import Figure
 
 from latency_lab._version import __version__
 from latency_lab.bench import analysis as bench_analysis
+from latency_lab.bench import conditions as bench_conditions
 from latency_lab.bench import fuzz as bench_fuzz
 from latency_lab.bench import live_cpu as bench_live_cpu
 from latency_lab.bench import live_gl as bench_live_gl
@@ -260,6 +265,7 @@ BENCHMARKS: dict[str, Benchmark] = {
     "analysis.coverage": bench_analysis.bench_coverage,
     "analysis.bootstrap_cost": bench_analysis.bench_bootstrap_cost,
     "analysis.report": bench_analysis.bench_report,
+    "analysis.conditions": bench_conditions.bench_conditions,
     "simulate.scaling": bench_analysis.bench_sweep_scaling,
     "protocols.staircase_bias": bench_protocols.bench_staircase_bias,
     "tracker.stream_parse": bench_tracker.bench_stream_parse,
