@@ -18,6 +18,7 @@ includes its state, and the state after replaying the same responses is identica
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
 
@@ -62,9 +63,9 @@ class Interleaved:
         One label per procedure (e.g. its condition's name); default all "".
     """
 
-    def __init__(self, configs: list[ProcedureConfig] | tuple[ProcedureConfig, ...], *,
+    def __init__(self, configs: Sequence[ProcedureConfig], *,
                  seed: int, order: Literal["shuffled", "random", "sequential"] = "shuffled",
-                 labels: list[str] | tuple[str, ...] | None = None):
+                 labels: Sequence[str] | None = None):
         if not configs:
             raise ProtocolInputError("Interleaved needs at least one staircase")
         if order not in ("shuffled", "random", "sequential"):
