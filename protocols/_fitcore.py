@@ -23,13 +23,17 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["CODES", "TINY", "fit_many", "fit_one", "grid_starts", "link_inverse", "link_values",
-           "ndtri", "nll", "score", "solve"]
+__all__ = ["CODES", "STALL_GAIN", "STALL_STEPS", "TINY", "fit_many", "fit_one", "grid_starts",
+           "link_inverse", "link_values", "ndtri", "nll", "score", "solve"]
 
 #: The integer code of each function in the compiled core.
 CODES = {"logistic": 0, "normal": 1, "weibull": 2}
 #: Probabilities are kept at least this large before their logarithm is taken.
 TINY = 1e-300
+#: fit_one stops after STALL_STEPS accepted steps in a row that each gain less than
+#: STALL_GAIN in the NLL.
+STALL_GAIN = 1e-6
+STALL_STEPS = 3
 
 
 @njit(cache=True, inline="always")
@@ -217,6 +221,7 @@ def fit_one(code, u, n, k, guess, pt, lo, hi, theta, max_iter):
     trial = np.empty(3)
     free = np.empty(3, np.bool_)
     mu = 1e-3
+    stalled = 0
     for it in range(max_iter):
         score(code, u, n, k, theta[0], theta[1], theta[2], guess, pt, grad, info)
         any_free = False
@@ -255,6 +260,13 @@ def fit_one(code, u, n, k, guess, pt, lo, hi, theta, max_iter):
         # moves: on a flat ridge (a slope the data do not pin down) the parameters may
         # still drift while the likelihood no longer changes.
         done = f - f_new < 1e-9 * (1.0 + abs(f)) and (mu <= 1e-2 or moved < 1e-7)
+        # A crawl: a step-like function (the slope at its bound) makes Fisher scoring creep
+        # along a curved valley, gaining a little each step for hundreds of steps. Stop after
+        # STALL_STEPS steps in a row that each gain less than STALL_GAIN in the NLL: the
+        # estimate is then within a statistically negligible distance of the optimum (a
+        # change of 1e-6 in the NLL is about 0.0014 standard errors).
+        stalled = stalled + 1 if f - f_new < STALL_GAIN else 0
+        done = done or stalled >= STALL_STEPS
         f = f_new
         mu = max(mu * 0.2, 1e-10)
         if done:
