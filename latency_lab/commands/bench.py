@@ -18,6 +18,10 @@ Benchmarks (:data:`BENCHMARKS`; each module documents its rows)
 ``protocols.staircase_bias``
     The default staircase design against simulated observers of known threshold
     (:mod:`latency_lab.bench.protocols`).
+``protocols.efficiency``
+    Trials each method needs for a 95 % CI half-width of 3 ms at the default observer: the
+    2-down-1-up staircases (reversal average, psychometric fit) against the psi method
+    (:mod:`latency_lab.bench.protocols`).
 ``analysis.*``, ``simulate.scaling``
     ``analysis.fit``, ``.psignifit``, ``.coverage``, ``.bootstrap_cost`` and ``.report``:
     the speed of a fit with its interval (goal <= 0.2 s, against psignifit 4), agreement
@@ -169,6 +173,7 @@ PLOTS: dict[str, tuple[str, str, tuple[str, ...]]] = {
     "analysis.bootstrap_cost": ("seconds_median", "ci_error_ms", ("n_boot",)),
     "simulate.scaling": ("seconds", "speedup_vs_1_worker", ("workers",)),
     "protocols.staircase_bias": ("trials_per_session", "bias_ms", ("n_reversals",)),
+    "protocols.efficiency": ("trials", "halfwidth95_ms", ("method",)),
     "mixed_reality.tessellation": ("seconds", "psnr_db", ("scene", "tessellation")),
 }
 
@@ -268,6 +273,7 @@ BENCHMARKS: dict[str, Benchmark] = {
     "analysis.conditions": bench_conditions.bench_conditions,
     "simulate.scaling": bench_analysis.bench_sweep_scaling,
     "protocols.staircase_bias": bench_protocols.bench_staircase_bias,
+    "protocols.efficiency": bench_protocols.bench_efficiency,
     "tracker.stream_parse": bench_tracker.bench_stream_parse,
     "tracker.hci_parse": bench_tracker.bench_hci_parse,
     "tracker.pty_stream": bench_tracker.bench_pty_stream,
