@@ -46,6 +46,7 @@ from analysis.flags import fit_flags, join_flags, staircase_flags
 from analysis.load import SessionData
 from protocols import PsychometricFit, StudyConfig, fit_psychometric, staircase_threshold
 from protocols.fit import DEFAULT_LAPSE
+from protocols.psi import PsiConfig
 from protocols.psychometric import FUNCTIONS
 
 __all__ = ["THRESHOLD_COLUMNS", "TOTAL_COLUMNS", "AnalysisOptions", "condition_of", "fit_key",
@@ -185,6 +186,9 @@ def target_p(study: StudyConfig) -> float:
     """
     ps = []
     for c in study.staircases:
+        if isinstance(c, PsiConfig):  # a psi procedure's threshold is its own p_threshold
+            ps.append(c.p_threshold)
+            continue
         nd, nu = c.n_down, c.n_up
         if nu == 1:
             ps.append(0.5 ** (1.0 / nd))
@@ -225,6 +229,26 @@ def _fit_row(base: dict[str, Any], fit: PsychometricFit, opts: AnalysisOptions,
         row["deviance_p"] = None
     row["flags"] = join_flags(fit_flags(fit, ci, row["deviance_p"]) + extra_flags)
     return row
+
+
+def _posterior_row(base: dict[str, Any], tr: Any, cfg: PsiConfig, p_t: float
+                   ) -> dict[str, Any]:
+    """A psi procedure's row: its posterior mean threshold and 95 % credible interval."""
+    est = tr.posterior
+    flags = staircase_flags(tr, cfg)  # type: ignore[arg-type]
+    if est is not None and (est.ci_low_ms <= cfg.floor_ms + 1e-9
+                            or est.ci_high_ms >= cfg.ceiling_ms - 1e-9):
+        flags.append(f"ci_at_stimulus_bound (the credible interval {est.ci_low_ms:.1f} to "
+                     f"{est.ci_high_ms:.1f} ms reaches the grid's bounds)")
+    return dict(base, staircase=str(tr.index), method="posterior",
+                threshold_ms=None if est is None else est.threshold_ms,
+                ci_low_ms=None if est is None else est.ci_low_ms,
+                ci_high_ms=None if est is None else est.ci_high_ms,
+                flags=join_flags(flags if est is not None else ["no_trials (no trials)"]),
+                sd_ms=None if est is None else est.sd_ms,
+                n_trials=int(tr.levels_ms.size), n_reversals=None, p_threshold=p_t,
+                slope=None if est is None else est.slope,
+                lapse=None if est is None else est.lapse, deviance=None, deviance_p=None)
 
 
 def _reversal_flag(flag: str, who: str = "") -> list[str]:
@@ -291,8 +315,12 @@ def _condition_rows(sd: SessionData, opts: AnalysisOptions, base: dict[str, Any]
     all_flags: list[str] = []  # the staircases' flags, named, for the rows of "all"
     track_flags: dict[str, list[str]] = {}
     rev_named: list[str] = []
+    psi_rows: list[dict[str, Any]] = []
     for tr in tracks:
         cfg = sd.study.staircases[tr.index]
+        if isinstance(cfg, PsiConfig):  # no reversals: its posterior threshold
+            psi_rows.append(_posterior_row(base, tr, cfg, p_t))
+            continue
         est = staircase_threshold(tr.reversal_levels_ms, n_trials=int(tr.levels_ms.size),
                                   last=k, skip=opts.skip)
         own = staircase_flags(tr, cfg)
@@ -312,7 +340,21 @@ def _condition_rows(sd: SessionData, opts: AnalysisOptions, base: dict[str, Any]
                          p_threshold=p_t, slope=None, lapse=None, deviance=None,
                          deviance_p=None))
         rev_named += _reversal_flag(est.flag, f"staircase {tr.index}: ")
-    if rows:
+    if psi_rows:
+        rows += psi_rows
+        ths = [r["threshold_ms"] for r in psi_rows if r["threshold_ms"] is not None]
+        one = psi_rows[0] if len(psi_rows) == 1 else None
+        rows.append(dict(base, staircase="all", method="posterior",
+                         threshold_ms=float(np.mean(ths)) if ths else None,
+                         ci_low_ms=one["ci_low_ms"] if one else None,
+                         ci_high_ms=one["ci_high_ms"] if one else None,
+                         flags=join_flags([f for r in psi_rows for f in
+                                           ([r["flags"]] if r["flags"] else [])]),
+                         sd_ms=float(np.std(ths, ddof=1)) if len(ths) > 1 else None,
+                         n_trials=int(sum(r["n_trials"] for r in psi_rows)),
+                         n_reversals=None, p_threshold=p_t, slope=None, lapse=None,
+                         deviance=None, deviance_p=None))
+    if len(rows) > len(psi_rows) + (1 if psi_rows else 0):
         allused = np.concatenate(used_levels) if used_levels else np.array([])
         rows.append(dict(base, staircase="all", method="reversals",
                          threshold_ms=float(np.mean(estimates)) if estimates else None,

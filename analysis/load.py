@@ -31,9 +31,9 @@ import numpy as np
 import pandas as pd
 
 from analysis._errors import DataError
-from protocols import Staircase, StudyConfig, TrialLogError, read_header, read_trial_log
+from protocols import StudyConfig, TrialLogError, read_header, read_trial_log
+from protocols.psi import ProcedureConfig, Psi, procedure_from_config
 from protocols.schema import HEADER_FILE, LOG_VERSION, TRIAL_COLUMNS
-from protocols.staircase import StaircaseConfig
 
 __all__ = ["DataError", "SessionData", "StaircaseTrack", "StudyData", "load_data"]
 
@@ -57,6 +57,8 @@ class StaircaseTrack:
     finished : bool
         Whether the staircase reached its stopping rule.
     finish_reason : str
+    posterior : protocols.psi.PsiEstimate or None
+        A psi procedure's posterior threshold (it has no reversals); None for a staircase.
     """
 
     index: int
@@ -66,6 +68,8 @@ class StaircaseTrack:
     reversal_levels_ms: np.ndarray
     finished: bool
     finish_reason: str
+    #: A psi procedure's posterior (protocols.psi.PsiEstimate); None for a staircase.
+    posterior: Any = None
 
 
 @dataclass
@@ -223,7 +227,7 @@ class StudyData:
                 f"apart")
 
 
-def _replay(cfgs: list[StaircaseConfig], main: pd.DataFrame, path: Path
+def _replay(cfgs: list[ProcedureConfig], main: pd.DataFrame, path: Path
             ) -> list[StaircaseTrack]:
     tracks = []
     for i, cfg in enumerate(cfgs):
@@ -232,7 +236,7 @@ def _replay(cfgs: list[StaircaseConfig], main: pd.DataFrame, path: Path
                                                  np.arange(len(rows))):
             raise DataError(f"{path}: staircase {i}'s trials are not numbered 0, 1, 2, ... "
                             f"(a trial is missing or duplicated)")
-        s = Staircase(cfg)
+        s = procedure_from_config(cfg)
         levels = rows["latency_ms"].to_numpy(np.float64)
         correct = rows["correct"].to_numpy(bool)
         idx = rows["level_index"].to_numpy(np.int64)
@@ -251,7 +255,8 @@ def _replay(cfgs: list[StaircaseConfig], main: pd.DataFrame, path: Path
         tracks.append(StaircaseTrack(
             i, levels, correct, np.array([r.trial for r in rev], np.int64),
             np.array([r.level_ms for r in rev], np.float64), s.finished,
-            s.finish_reason or ""))
+            s.finish_reason or "",
+            s.estimate() if isinstance(s, Psi) and s.n_trials else None))
     return tracks
 
 

@@ -18,7 +18,9 @@ import numpy as np
 
 from analysis._errors import AnalysisInputError
 from protocols import StudyConfig, fit_psychometric
+from protocols.psi import procedure_from_config
 from protocols.psychometric import Function
+from protocols.staircase import StaircaseConfig
 from protocols.validate import grid_observer, run_staircase
 
 __all__ = ["INTERVAL_KINDS", "bootstrap_cost", "ci_coverage", "simulate_staircases"]
@@ -34,7 +36,15 @@ def simulate_staircases(study: StudyConfig, threshold_ms: float, slope: float, l
                         ) -> tuple[np.ndarray, np.ndarray]:
     """Levels and responses of one simulated session's staircases (run one after another)."""
     p_correct = grid_observer(threshold_ms, slope, lapse=lapse, function=function)
-    trials = [r for cfg in study.staircases for r in run_staircase(cfg, p_correct, rng).history]
+    trials = []
+    for cfg in study.staircases:
+        if isinstance(cfg, StaircaseConfig):
+            trials += run_staircase(cfg, p_correct, rng).history
+            continue
+        s = procedure_from_config(cfg)  # a psi procedure: one draw per trial, as run_staircase
+        while not s.finished:
+            s.update(bool(rng.random() < p_correct(s.level)))
+        trials += s.history
     return np.array([r.level_ms for r in trials]), np.array([r.correct for r in trials])
 
 
