@@ -45,6 +45,7 @@ from analysis._errors import AnalysisInputError
 from analysis.flags import fit_flags, join_flags, staircase_flags
 from analysis.load import SessionData
 from protocols import PsychometricFit, StudyConfig, fit_psychometric, staircase_threshold
+from protocols.bayes import fit_bayes
 from protocols.fit import DEFAULT_LAPSE
 from protocols.psi import PsiConfig
 from protocols.psychometric import FUNCTIONS
@@ -57,7 +58,7 @@ THRESHOLD_COLUMNS = (
     "participant", "session", "staircase", "method", "threshold_ms", "ci_low_ms",
     "ci_high_ms", "flags", "sd_ms", "n_trials", "n_reversals", "p_threshold", "slope",
     "lapse", "deviance", "deviance_p", "true_threshold_ms", "baseline_ms", "flagged_trials",
-    "excluded", "condition",
+    "excluded", "condition", "posterior_median_ms",
 )
 #: The columns ``--total-latency`` adds to ``thresholds.csv``: the threshold and its interval
 #: as total latency (the session's baseline plus the injected latency); empty where the
@@ -99,6 +100,10 @@ class AnalysisOptions:
         A published group result to show beside the group's (``--reference-ms 15.0,3.1``;
         the paper's is :data:`analysis.PAPER`). None: no reference is shown, unless the
         study config of the sessions names one (``analysis.reference_ms``).
+    bayes : bool
+        Beside each pooled ML fit, a Bayesian fit with psignifit 4's priors
+        (:func:`protocols.bayes.fit_bayes`): rows of method ``bayes_<function>`` with the
+        MAP threshold (psignifit's), its credible interval and ``posterior_median_ms``.
     compare_boot : int
         Bootstrap data sets of each likelihood-ratio test between conditions
         (:mod:`analysis.compare`; ``--compare-bootstrap``, default 200).
@@ -118,6 +123,8 @@ class AnalysisOptions:
     total_latency: bool = False
     reference: tuple[float, ...] | None = None
     compare_boot: int = 200
+    #: Add a Bayesian fit of each pooled fit's trials (``--bayes``; rows ``bayes_<function>``).
+    bayes: bool = False
 
     def __post_init__(self) -> None:
         def bad(name: str, why: str) -> AnalysisInputError:
@@ -379,4 +386,28 @@ def _condition_rows(sd: SessionData, opts: AnalysisOptions, base: dict[str, Any]
         fits[key] = fit
         rows.append(_fit_row(base, fit, opts, name,
                              all_flags if name == "all" else track_flags.get(name, [])))
+        if opts.bayes and name == "all" and x.size:
+            rows.append(_bayes_row(base, x, y, opts, p_t, sd.stimulus_range_ms, all_flags))
     return rows, fits
+
+
+def _bayes_row(base: dict[str, Any], x: np.ndarray, y: np.ndarray, opts: AnalysisOptions,
+               p_t: float, stimulus_range: tuple[float, float], extra: list[str]
+               ) -> dict[str, Any]:
+    """The Bayesian fit's row (``bayes_<function>``; :func:`protocols.bayes.fit_bayes`,
+    psignifit 4's priors and beta-binomial overdispersion): the MAP threshold, as
+    psignifit's ``threshold``, the posterior median and the credible interval."""
+    f = fit_bayes(x, y.astype(np.float64), function=opts.function,  # type: ignore[arg-type]
+                  p_threshold=p_t, stimulus_range=stimulus_range)
+    lo, hi = f.ci(p_t, opts.ci_level)
+    codes = (("too few trials", "few_trials"), ("single level", "single_level"),
+             ("all correct", "all_correct"), ("all wrong", "all_wrong"),
+             ("credible interval", "ci_at_bound"))
+    flags = [f"{next((c for k, c in codes if k in why), 'not_converged')} ({why})"
+             for why in f.flags]
+    return dict(base, staircase="all", method=f"bayes_{opts.function}",
+                threshold_ms=f.threshold(p_t), ci_low_ms=lo, ci_high_ms=hi,
+                flags=join_flags(flags + extra), sd_ms=None, n_trials=int(x.size),
+                n_reversals=None, p_threshold=p_t, slope=f.params["slope"],
+                lapse=f.params["lapse"], deviance=None, deviance_p=None,
+                posterior_median_ms=f.threshold(p_t, estimate="median"))

@@ -20,6 +20,7 @@ from protocols._errors import (
     SessionNotFoundError,
     TrialLogError,
 )
+from protocols.bayes import BayesFit, fit_bayes
 from protocols.config import ConditionConfig, SessionConfig, StudyConfig, TrialConfig, load_study
 from protocols.estimate import ReversalEstimate, reversal_threshold, staircase_threshold
 from protocols.fit import Bootstrap, PsychometricFit, fit_psychometric
@@ -53,6 +54,7 @@ from protocols.staircase import Reversal, Staircase, StaircaseConfig, TrialRecor
 __all__ = [
     "P_TWO_DOWN_ONE_UP",
     "AbortSession",
+    "BayesFit",
     "Bootstrap",
     "ConditionConfig",
     "ConditionObserver",
@@ -89,6 +91,7 @@ __all__ = [
     "TrialRecord",
     "as_presenter",
     "draw_participants",
+    "fit_bayes",
     "fit_psychometric",
     "load_study",
     "psychometric",

@@ -104,6 +104,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--compare-bootstrap", type=int, default=200, metavar="N",
                    help="bootstrap data sets of each likelihood-ratio test between conditions "
                         "(comparisons.csv, a study with [[conditions]]; default 200)")
+    p.add_argument("--bayes", action="store_true",
+                   help="beside each pooled ML fit, a Bayesian fit with psignifit 4's priors "
+                        "and overdispersion (rows bayes_<function>: the MAP threshold, its "
+                        "95%% credible interval, posterior_median_ms)")
     p.add_argument("--ci", choices=("expanded", "parametric", "nonparametric"),
                    default="expanded",
                    help="interval: the parametric bootstrap expanded over the slope (the "
@@ -193,7 +197,7 @@ def _cmd(args: argparse.Namespace) -> int:
         ci_kind="nonparametric" if args.ci == "nonparametric" else "parametric",
         expanded=args.ci == "expanded", per_staircase_fits=not args.no_per_staircase,
         seed=args.seed, total_latency=args.total_latency,
-        compare_boot=args.compare_bootstrap,
+        compare_boot=args.compare_bootstrap, bayes=args.bayes,
         reference=None if args.reference_ms is None else parse_reference(args.reference_ms))
     excl = exclusions_from_args(args)
     folder = OutputFolder(args.out, "analyze", force=args.force,
