@@ -25,6 +25,7 @@ from protocols.config import ConditionConfig, SessionConfig, StudyConfig, TrialC
 from protocols.estimate import ReversalEstimate, reversal_threshold, staircase_threshold
 from protocols.fit import Bootstrap, PsychometricFit, fit_psychometric
 from protocols.interleave import Interleaved, NextTrial
+from protocols.multistair import MultiStair
 from protocols.observers import (
     ConditionObserver,
     IntervalResult,
@@ -37,6 +38,7 @@ from protocols.observers import (
     TerminalKeySource,
     TrialContext,
 )
+from protocols.psi import Psi, PsiConfig
 from protocols.psychometric import P_TWO_DOWN_ONE_UP, PsychometricFunction, psychometric
 from protocols.schema import read_header, read_trial_log, session_dir
 from protocols.session import (
@@ -64,10 +66,13 @@ __all__ = [
     "IntervalResult",
     "KeyboardObserver",
     "ModelObserver",
+    "MultiStair",
     "NextTrial",
     "NullPresenter",
     "ProtocolError",
     "ProtocolInputError",
+    "Psi",
+    "PsiConfig",
     "PsychometricFit",
     "PsychometricFunction",
     "QueueKeySource",

@@ -131,7 +131,10 @@ def test_a_study_without_conditions_keeps_its_rows(tmp_path):
     assert not (tmp_path / "r" / "comparisons.csv").exists()
     assert "## Conditions" not in (tmp_path / "r" / "report.md").read_text()
     thr = (tmp_path / "r" / "thresholds.csv").read_text().splitlines()
-    assert thr[0].split(",")[-1] == "condition" and thr[1].endswith(",")  # empty, as flags
+    head = thr[0].split(",")
+    k = head.index("condition")
+    assert head[-2:] == ["condition", "posterior_median_ms"]  # new columns go at the end
+    assert thr[1].split(",")[k] == ""  # empty, as flags
 
 
 @pytest.mark.subprocess
