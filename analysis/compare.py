@@ -55,7 +55,7 @@ from scipy import optimize, stats
 
 from analysis._errors import AnalysisInputError
 from protocols import PsychometricFit, fit_psychometric
-from protocols._fitcore import CODES, fit_one, nll, score
+from protocols._fitcore import CODES, fit_one, nll, score, solve
 from protocols.fit import DEFAULT_LAPSE
 from protocols.psychometric import P_TWO_DOWN_ONE_UP, from_u, psychometric, to_u
 
@@ -178,48 +178,6 @@ class Comparison:
 
 # --------------------------------------------------------------------------- compiled core
 @njit(cache=True)
-def _solve_n(mat, rhs, free, out):
-    """out = mat⁻¹ rhs on the free coordinates (Gaussian elimination, partial pivoting)."""
-    d = rhs.shape[0]
-    idx = np.empty(d, np.int64)
-    nf = 0
-    for i in range(d):
-        out[i] = 0.0
-        if free[i]:
-            idx[nf] = i
-            nf += 1
-    if nf == 0:
-        return False
-    a = np.empty((nf, nf + 1))
-    for r in range(nf):
-        for c in range(nf):
-            a[r, c] = mat[idx[r], idx[c]]
-        a[r, nf] = rhs[idx[r]]
-    for col in range(nf):
-        piv = col
-        for r in range(col + 1, nf):
-            if abs(a[r, col]) > abs(a[piv, col]):
-                piv = r
-        if abs(a[piv, col]) < 1e-300:
-            return False
-        if piv != col:
-            for c in range(nf + 1):
-                tmp = a[col, c]
-                a[col, c] = a[piv, c]
-                a[piv, c] = tmp
-        for r in range(col + 1, nf):
-            f = a[r, col] / a[col, col]
-            for c in range(col, nf + 1):
-                a[r, c] -= f * a[col, c]
-    for r in range(nf - 1, -1, -1):
-        acc = a[r, nf]
-        for c in range(r + 1, nf):
-            acc -= a[r, c] * out[idx[c]]
-        out[idx[r]] = acc / a[r, r]
-    return True
-
-
-@njit(cache=True)
 def _joint_nll(code, ua, na, ka, ub, nb, kb, guess, pt, mp, th):
     return (nll(code, ua, na, ka, th[mp[0]], th[mp[1]], th[mp[2]], guess, pt)
             + nll(code, ub, nb, kb, th[mp[3]], th[mp[4]], th[mp[5]], guess, pt))
@@ -285,7 +243,7 @@ def _joint_fit(code, ua, na, ka, ub, nb, kb, guess, pt, lo3, hi3, mp, th, max_it
                 for j in range(d):
                     mat[i, j] = info[i, j]
                 mat[i, i] += mu * info[i, i] + 1e-12
-            if not _solve_n(mat, neg, free, step):
+            if not solve(mat, neg, free, step):
                 mu *= 10.0
                 continue
             for i in range(d):

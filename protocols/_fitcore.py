@@ -164,10 +164,12 @@ def score(code, u, n, k, m, s, lam, guess, pt, grad, info):
 
 @njit(cache=True)
 def solve(mat, rhs, free, out):
-    """out = mat⁻¹ rhs on the free coordinates (Gaussian elimination, partial pivoting)."""
-    idx = np.empty(3, np.int64)
+    """out = mat⁻¹ rhs on the free coordinates (Gaussian elimination, partial pivoting); any
+    dimension (the fits' 3, the joint fits of :mod:`analysis.compare`)."""
+    d = rhs.shape[0]
+    idx = np.empty(d, np.int64)
     nf = 0
-    for i in range(3):
+    for i in range(d):
         out[i] = 0.0
         if free[i]:
             idx[nf] = i
