@@ -87,7 +87,7 @@ from scipy import optimize
 from protocols._errors import ProtocolInputError
 from protocols._fitcore import CODES, link_values
 from protocols._fitcore import link_inverse as _nb_link_inverse
-from protocols.fit import MIN_TRIALS, _pool
+from protocols.fit import MIN_TRIALS, _pool, fit_data
 from protocols.psychometric import (
     P_TWO_DOWN_ONE_UP,
     Function,
@@ -588,24 +588,7 @@ def fit_bayes(
         For inputs that are not data (as :func:`~protocols.fit.fit_psychometric`).
     """
     check_function(function)
-    x = np.asarray(levels_ms, dtype=np.float64).ravel()
-    y = np.asarray(correct, dtype=np.float64).ravel()
-    if x.shape != y.shape:
-        raise ProtocolInputError(f"levels_ms and correct differ in length ({x.size} and "
-                                 f"{y.size})")
-    if not np.isfinite(x).all():
-        raise ProtocolInputError("levels_ms must be finite")
-    nt = None
-    if n_trials is not None:
-        nt = np.asarray(n_trials, dtype=np.float64).ravel()
-        if nt.shape != x.shape:
-            raise ProtocolInputError("n_trials must have one entry per level")
-        if (nt < 0).any() or (nt != np.rint(nt)).any() or (y < 0).any() or (y > nt).any() \
-                or (y != np.rint(y)).any():
-            raise ProtocolInputError("counts must be whole numbers with 0 <= correct <= "
-                                     "n_trials")
-    elif not np.isin(y, (0.0, 1.0)).all():
-        raise ProtocolInputError("correct must hold 0/1 (or True/False) per trial")
+    x, y, nt = fit_data(levels_ms, correct, n_trials)
     if not 0 <= guess < 1:
         raise ProtocolInputError(f"guess must be in [0, 1), got {guess!r}")
     if not guess < p_threshold < 1:

@@ -66,7 +66,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from scipy import special
@@ -392,6 +392,33 @@ def _pool(levels: np.ndarray, correct: np.ndarray, n_trials: np.ndarray | None):
     return lv, np.rint(nn).astype(np.int64), np.rint(kk).astype(np.int64)
 
 
+
+def fit_data(levels_ms: Any, correct: Any, n_trials: Any = None
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """The levels, the responses (0/1 per trial, or counts correct with ``n_trials``) and the
+    trial counts of a fit, as float arrays, checked (:class:`ProtocolInputError` naming what
+    is wrong); the fits' one definition of their data."""
+    x = np.asarray(levels_ms, dtype=np.float64).ravel()
+    y = np.asarray(correct, dtype=np.float64).ravel()
+    if x.shape != y.shape:
+        raise ProtocolInputError(f"levels_ms and correct differ in length ({x.size} and "
+                                 f"{y.size})")
+    if not np.isfinite(x).all():
+        raise ProtocolInputError("levels_ms must be finite")
+    nt = None
+    if n_trials is not None:
+        nt = np.asarray(n_trials, dtype=np.float64).ravel()
+        if nt.shape != x.shape:
+            raise ProtocolInputError("n_trials must have one entry per level")
+        if (nt < 0).any() or (nt != np.rint(nt)).any() or (y < 0).any() or (y > nt).any() \
+                or (y != np.rint(y)).any():
+            raise ProtocolInputError("counts must be whole numbers with 0 <= correct <= "
+                                     "n_trials")
+    elif not np.isin(y, (0.0, 1.0)).all():
+        raise ProtocolInputError("correct must hold 0/1 (or True/False) per trial")
+    return x, y, nt
+
+
 def fit_psychometric(
     levels_ms: Sequence[float] | np.ndarray,
     correct: Sequence[float] | np.ndarray,
@@ -460,24 +487,7 @@ def fit_psychometric(
     True
     """
     check_function(function)
-    x = np.asarray(levels_ms, dtype=np.float64).ravel()
-    y = np.asarray(correct, dtype=np.float64).ravel()
-    if x.shape != y.shape:
-        raise ProtocolInputError(f"levels_ms and correct differ in length ({x.size} and "
-                                 f"{y.size})")
-    if not np.isfinite(x).all():
-        raise ProtocolInputError("levels_ms must be finite")
-    nt = None
-    if n_trials is not None:
-        nt = np.asarray(n_trials, dtype=np.float64).ravel()
-        if nt.shape != x.shape:
-            raise ProtocolInputError("n_trials must have one entry per level")
-        if (nt < 0).any() or (nt != np.rint(nt)).any() or (y < 0).any() or (y > nt).any() \
-                or (y != np.rint(y)).any():
-            raise ProtocolInputError("counts must be whole numbers with 0 <= correct <= "
-                                     "n_trials")
-    elif not np.isin(y, (0.0, 1.0)).all():
-        raise ProtocolInputError("correct must hold 0/1 (or True/False) per trial")
+    x, y, nt = fit_data(levels_ms, correct, n_trials)
     if not 0 <= guess < 1:
         raise ProtocolInputError(f"guess must be in [0, 1), got {guess!r}")
     if isinstance(lapse, tuple | list):
