@@ -42,7 +42,6 @@ import functools
 import json
 import math
 from dataclasses import dataclass
-from fractions import Fraction
 from typing import Any, Literal
 
 import numpy as np
@@ -50,7 +49,14 @@ from scipy import special
 
 from protocols._errors import ConfigError, ProtocolInputError
 from protocols.psychometric import P_TWO_DOWN_ONE_UP, link, link_inverse, to_u
-from protocols.staircase import Reversal, Staircase, StaircaseConfig, TrialRecord, _on_grid
+from protocols.staircase import (
+    LevelGrid,
+    Reversal,
+    Staircase,
+    StaircaseConfig,
+    TrialRecord,
+    _on_grid,
+)
 
 __all__ = ["Procedure", "ProcedureConfig", "Psi", "PsiConfig", "PsiEstimate",
            "config_from_dict", "procedure_from_config"]
@@ -278,18 +284,13 @@ class Psi:
         c = self.config
         self._t = _tables(_table_key(c))
         self._base = float(c.base_step_ms)
-        base_q = Fraction(repr(self._base)).limit_denominator(10**9)
-        self._base_num, self._base_den = base_q.numerator, base_q.denominator
+        self._ms = LevelGrid(self._base)  # the staircases' exact levels
         self._idx = _on_grid(c.start_ms, self._base, "start_ms")
         self._log_post = np.zeros(self._t.p.shape[1])
         self._post = np.full(self._t.p.shape[1], 1.0 / self._t.p.shape[1])
         self._history: list[TrialRecord] = []
         self.finished = False
         self.finish_reason: str | None = None
-
-    def _ms(self, index: int) -> float:
-        # As Staircase's: the correctly rounded double of the exact rational grid point.
-        return (index * self._base_num) / self._base_den
 
     # -- state -----------------------------------------------------------------------------
     @property

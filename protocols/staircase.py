@@ -58,6 +58,23 @@ def _on_grid(value: float, base: float, field: str) -> int:
     return int(r)
 
 
+class LevelGrid:
+    """``index -> ms`` on the grid ``index × base_step_ms``: the correctly rounded double of
+    the exact rational grid point (a 0.1 ms grid gives 0.3, not 3 * 0.1 =
+    0.30000000000000004), in integer arithmetic (Python's int division rounds correctly, as
+    float(Fraction) does, and ten times faster). The staircases' and psi's levels; a plain
+    object, so that a procedure pickles."""
+
+    __slots__ = ("den", "num")
+
+    def __init__(self, base_step_ms: float):
+        q = Fraction(repr(float(base_step_ms))).limit_denominator(10**9)
+        self.num, self.den = q.numerator, q.denominator
+
+    def __call__(self, index: int) -> float:
+        return (index * self.num) / self.den
+
+
 @dataclass(frozen=True)
 class StaircaseConfig:
     """Parameters of one staircase (see the module notes for the rules).
@@ -258,10 +275,7 @@ class Staircase:
         self._down = c.down_steps()
         self._up = c.up_steps()
         self._base = float(c.base_step_ms)
-        # Levels are the correctly rounded doubles of exact rational grid points, so that a
-        # 0.1 ms grid gives 0.3, not 3 * 0.1 = 0.30000000000000004.
-        base_q = Fraction(repr(self._base)).limit_denominator(10**9)
-        self._base_num, self._base_den = base_q.numerator, base_q.denominator
+        self._ms = LevelGrid(self._base)
         self._lo = None if c.floor_ms is None else _on_grid(c.floor_ms, self._base, "floor_ms")
         self._hi = (None if c.ceiling_ms is None
                     else _on_grid(c.ceiling_ms, self._base, "ceiling_ms"))
@@ -275,11 +289,6 @@ class Staircase:
         self.finish_reason: str | None = None
 
     # -- state -----------------------------------------------------------------------------
-    def _ms(self, index: int) -> float:
-        # index * num / den in integers: Python's int division rounds correctly, as
-        # float(Fraction) does, and is ten times faster.
-        return (index * self._base_num) / self._base_den
-
     @property
     def level(self) -> float:
         """The next level to present, in ms."""
