@@ -106,12 +106,17 @@ def _psignifit_seconds(fn: str, data: dict[str, Any], repeat: int) -> tuple[floa
     return float(statistics.median(times)), f"live, this run (median of {len(times)})"
 
 
-def bench_fit(*, quick: bool = False, repeat: int = 5) -> list[dict[str, Any]]:
-    study = StudyConfig()
-    x, y = simulate_staircases(study, 15.0, 3.5, 0.02, np.random.default_rng(5))
+def _one_participant() -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+    """One simulated session of the default design at the default observer (15 ms, Weibull
+    3.5, lapse 0.02): its levels and responses, and its counts per level."""
+    x, y = simulate_staircases(StudyConfig(), 15.0, 3.5, 0.02, np.random.default_rng(5))
     lv = np.unique(x)
-    data = {"levels_ms": lv, "n_correct": [int(y[x == v].sum()) for v in lv],
-            "n_trials": [int((x == v).sum()) for v in lv]}
+    return x, y, {"levels_ms": lv, "n_correct": [int(y[x == v].sum()) for v in lv],
+                  "n_trials": [int((x == v).sum()) for v in lv]}
+
+
+def bench_fit(*, quick: bool = False, repeat: int = 5) -> list[dict[str, Any]]:
+    x, y, data = _one_participant()
     rows = []
     for fn in ("weibull", "logistic", "normal"):
         fit_psychometric(x, y, function=fn, stimulus_range=(0, 100)).ci()  # compile, warm
@@ -247,11 +252,7 @@ def _bayes_rows(ref: dict[str, Any], quick: bool) -> list[dict[str, Any]]:
 
 def bench_bayes_fit(*, quick: bool = False, repeat: int = 5) -> list[dict[str, Any]]:
     """``analysis.bayes_fit``: one participant's Bayesian fit (module notes)."""
-    study = StudyConfig()
-    x, y = simulate_staircases(study, 15.0, 3.5, 0.02, np.random.default_rng(5))
-    lv = np.unique(x)
-    data = {"levels_ms": lv, "n_correct": [int(y[x == v].sum()) for v in lv],
-            "n_trials": [int((x == v).sum()) for v in lv]}
+    x, y, data = _one_participant()
     rows = []
     for fn in ("weibull", "normal"):
         rng = (0.5, 100.0) if fn == "weibull" else (0.0, 100.0)
