@@ -18,9 +18,22 @@ constrain it (as ``PAL_PFLR_ModelComparison`` of Palamedes does):
 The statistic is the likelihood ratio :math:`\mathrm{LR} = 2(\ell_1 - \ell_0) \ge 0` of the
 fuller (:math:`\ell_1`) and lesser (:math:`\ell_0`) maximum log-likelihoods. Its p-value is
 found by a parametric bootstrap from the fitted lesser model: ``B`` data sets are simulated
-from it at the same levels and trial counts, both models are refitted to each, and
+from it (below: "Resampling"), both models are refitted to each, and
 
 .. math:: p = \frac{1 + \#\{\mathrm{LR}^* \ge \mathrm{LR}\}}{1 + B}.
+
+Resampling
+----------
+The levels of staircase data are not fixed: the staircase chose them from the responses, so
+they cluster near each condition's threshold, and refits at the same logged levels give an
+LR distribution too narrow for such data (a simulated 2-down-1-up study at no difference
+gave 8.8 % ± 1.2 % false positives at alpha 0.05). Given the conditions' procedures
+(``procedures=``, as ``latency-lab analyze`` gives them), each bootstrap data set therefore
+runs the procedures again, answered by the fitted lesser model, and is refitted at the
+levels that run presented (``resampling`` ``procedure``; 4.3 % ± 1.2 % in the same
+simulation, ``latency-lab bench --only analysis.conditions``). Without them, and for psi
+procedures (whose rerun would cost seconds per data set), the data sets are drawn at the
+logged levels and trial counts (``resampling`` ``levels``: right for constant stimuli).
 
 The bounded lapse rate and slope make the chi-square distribution of LR (given for
 reference, ``p_chi2``) only approximate; the bootstrap p-value does not rely on it. Every fit
@@ -57,6 +70,7 @@ from analysis._errors import AnalysisInputError
 from protocols import PsychometricFit, fit_psychometric
 from protocols._fitcore import CODES, fit_one, nll, score, solve
 from protocols.fit import DEFAULT_LAPSE
+from protocols.psi import PsiConfig, procedure_from_config
 from protocols.psychometric import P_TWO_DOWN_ONE_UP, from_u, psychometric, to_u
 
 __all__ = ["COMPARISON_COLUMNS", "TESTS", "Comparison", "Counts", "LRTest",
@@ -150,6 +164,9 @@ class Comparison:
     ci_ms: tuple[float, float]
     ci_level: float
     flags: tuple[str, ...] = ()
+    #: How the bootstrap data sets were made: ``procedure`` (the procedures run again) or
+    #: ``levels`` (at the logged levels and trial counts).
+    resampling: str = "levels"
 
     @property
     def threshold_a_ms(self) -> float:
@@ -172,6 +189,7 @@ class Comparison:
             out[f"p_boot_{key}"] = t.p_bootstrap
             out[f"p_chi2_{key}"] = t.p_chi2
         out["n_boot"] = next(iter(self.tests.values())).n_boot if self.tests else None
+        out["resampling"] = self.resampling
         out["flags"] = "; ".join(self.flags)
         return out
 
@@ -322,18 +340,57 @@ def _fit_pair(code, ua, na, ka, ub, nb, kb, guess, pt, lo3, hi3, full0, null0, m
 
 
 @njit(cache=True)
-def _refit_many(code, ua, na, ka_rows, ub, nb, kb_rows, guess, pt, lo3, hi3, full0, null0,
-                mp, tie, max_iter, lr_out):
-    """LR of each bootstrap row (``ka_rows``/``kb_rows``: B x levels), both models refitted."""
+def _refit_many(code, ua, na_rows, ka_rows, ub, nb_rows, kb_rows, guess, pt, lo3, hi3, full0,
+                null0, mp, tie, max_iter, lr_out):
+    """LR of each bootstrap row (``n*_rows``/``k*_rows``: B x levels; a level a row did not
+    present has n = 0), both models refitted."""
     full = np.empty(6)
     null = np.empty(null0.shape[0])
     for r in range(ka_rows.shape[0]):
-        f1, f0 = _fit_pair(code, ua, na, ka_rows[r], ub, nb, kb_rows[r], guess, pt, lo3, hi3,
-                           full0, null0, mp, tie, max_iter, full, null)
+        f1, f0 = _fit_pair(code, ua, na_rows[r], ka_rows[r], ub, nb_rows[r], kb_rows[r], guess,
+                           pt, lo3, hi3, full0, null0, mp, tie, max_iter, full, null)
         lr_out[r] = max(0.0, 2.0 * (f0 - f1))
 
 
 # --------------------------------------------------------------------------- Python API
+def _rerun(cfgs: Sequence[Any], threshold_ms: float, slope: float, lapse: float,
+           function: str, guess: float, pt: float, n_boot: int, rng: np.random.Generator
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``n_boot`` runs of the procedures ``cfgs`` answered by the model: the u values of
+    every level any run presented, and per run its trials and correct responses there."""
+    cache: dict[float, float] = {}
+
+    def p_correct(level: float) -> float:
+        p = cache.get(level)
+        if p is None:
+            p = cache[level] = float(psychometric(max(level, 0.0), threshold_ms, slope,
+                                                  function=function,  # type: ignore[arg-type]
+                                                  guess=guess, lapse=lapse, p_threshold=pt))
+        return p
+
+    runs: list[tuple[np.ndarray, np.ndarray]] = []
+    for _ in range(n_boot):
+        lv: list[float] = []
+        ok: list[bool] = []
+        for cfg in cfgs:
+            proc = procedure_from_config(cfg)
+            while not proc.finished:
+                level = proc.level
+                correct = bool(rng.random() < p_correct(level))
+                lv.append(level)
+                ok.append(correct)
+                proc.update(correct)
+        runs.append((np.asarray(lv), np.asarray(ok)))
+    levels = np.unique(np.concatenate([r[0] for r in runs]))
+    n_rows = np.zeros((n_boot, levels.size), np.int64)
+    k_rows = np.zeros((n_boot, levels.size), np.int64)
+    for i, (lv_i, ok_i) in enumerate(runs):
+        j = np.searchsorted(levels, lv_i)
+        n_rows[i] = np.bincount(j, minlength=levels.size)
+        k_rows[i] = np.bincount(j, weights=ok_i, minlength=levels.size).astype(np.int64)
+    return to_u(function, levels), n_rows.astype(np.float64), k_rows.astype(np.float64)
+
+
 def _theta(fit: PsychometricFit) -> np.ndarray:
     p = fit.params
     return np.array([float(to_u(fit.function, p["threshold"])), math.log(p["slope"]),
@@ -356,7 +413,8 @@ def compare_conditions(a: Counts, b: Counts, *, function: str = "weibull",
                        n_boot: int = 200, seed: int = 0,
                        tests: Sequence[str] = tuple(TESTS), ci_level: float = 0.95,
                        ci_boot: int | None = None, expanded: bool = True,
-                       fits: tuple[PsychometricFit, PsychometricFit] | None = None
+                       fits: tuple[PsychometricFit, PsychometricFit] | None = None,
+                       procedures: tuple[Sequence[Any], Sequence[Any]] | None = None
                        ) -> Comparison:
     """Compare condition B with condition A of one participant (see the module notes).
 
@@ -379,6 +437,12 @@ def compare_conditions(a: Counts, b: Counts, *, function: str = "weibull",
         Expand those bootstraps over the slope (as the study's threshold intervals).
     fits : (PsychometricFit, PsychometricFit), optional
         The two conditions' fits, where they exist already (same model and range).
+    procedures : (configs A, configs B), optional
+        Each condition's adaptive procedures (``StaircaseConfig``/``PsiConfig``): each
+        bootstrap data set runs them again, answered by the fitted lesser model, so that the
+        levels are chosen as the experiment chose them (see "Resampling" in the module
+        notes). None: the logged levels with their logged trial counts (data of constant
+        stimuli).
 
     Raises
     ------
@@ -446,15 +510,22 @@ def compare_conditions(a: Counts, b: Counts, *, function: str = "weibull",
         sl_a, sl_b = math.exp(null[1]), math.exp(null[1] if tie else null[3])
         la, lb = (null[2], null[3]) if tie else (null[2], null[4])
         rng = np.random.default_rng([seed, 7, ti, n_boot])
-        pa = psychometric(fa.levels, th, sl_a, function=fa.function, guess=guess, lapse=la,
-                          p_threshold=pt)
-        pb = psychometric(fb.levels, th, sl_b, function=fa.function, guess=guess, lapse=lb,
-                          p_threshold=pt)
-        ka_rows = rng.binomial(na, pa, size=(n_boot, na.size)).astype(np.int64)
-        kb_rows = rng.binomial(nb, pb, size=(n_boot, nb.size)).astype(np.int64)
+        if procedures is None:  # the logged levels, each with its logged number of trials
+            pa = psychometric(fa.levels, th, sl_a, function=fa.function, guess=guess,
+                              lapse=la, p_threshold=pt)
+            pb = psychometric(fb.levels, th, sl_b, function=fa.function, guess=guess,
+                              lapse=lb, p_threshold=pt)
+            ka_rows = rng.binomial(na, pa, size=(n_boot, na.size)).astype(np.int64)
+            kb_rows = rng.binomial(nb, pb, size=(n_boot, nb.size)).astype(np.int64)
+            uab, na_rows, nb_rows = (ua, ub), np.tile(na, (n_boot, 1)), np.tile(nb, (n_boot, 1))
+        else:  # the procedures run again, answered by the fitted lesser model
+            la_, lb_ = (_rerun(procedures[i], th, sl, lam, fa.function, guess, pt, n_boot, rng)
+                        for i, (sl, lam) in enumerate(((sl_a, la), (sl_b, lb))))
+            (ua_b, na_rows, ka_rows), (ub_b, nb_rows, kb_rows) = la_, lb_
+            uab = (ua_b, ub_b)
         lr_boot = np.empty(n_boot)
-        _refit_many(code, ua, na, ka_rows, ub, nb, kb_rows, guess, pt, lo3, hi3, full0, null,
-                    mp, tie, 200, lr_boot)
+        _refit_many(code, uab[0], na_rows, ka_rows, uab[1], nb_rows, kb_rows, guess, pt, lo3,
+                    hi3, full0, null, mp, tie, 200, lr_boot)
         df = _DF[name]
         # LR* >= LR, with a tolerance for the optimiser's (identical data: LR ~ 1e-9)
         p_boot = (1 + int(np.count_nonzero(lr_boot >= lr - 1e-6))) / (1 + n_boot)
@@ -470,7 +541,8 @@ def compare_conditions(a: Counts, b: Counts, *, function: str = "weibull",
     ends = [_pct(sb.thresholds - sa.thresholds, ci_level)
             for sa, sb in zip(sets_a, sets_b, strict=True)]
     ci = (min(e[0] for e in ends), max(e[1] for e in ends))
-    return Comparison(fa, fb, out, float(diff), ci, float(ci_level), tuple(flags))
+    return Comparison(fa, fb, out, float(diff), ci, float(ci_level), tuple(flags),
+                      "levels" if procedures is None else "procedure")
 
 
 def _dz_ci(d: float, n: int, level: float) -> tuple[float | None, float | None]:
@@ -534,7 +606,7 @@ COMPARISON_COLUMNS = (
     "lr_threshold", "df_threshold", "p_boot_threshold", "p_chi2_threshold",
     "lr_threshold_slope", "df_threshold_slope", "p_boot_threshold_slope",
     "p_chi2_threshold_slope", "n_boot", "n", "sd_ms", "t", "df", "p_t", "d_z", "d_z_ci_low",
-    "d_z_ci_high", "flags", "excluded",
+    "d_z_ci_high", "flags", "excluded", "resampling",
 )
 
 
@@ -577,12 +649,16 @@ def comparisons_table(study: Any, thresholds: Any, fits: dict[tuple[str, int, st
                              "excluded": "no trials"})
                 left.append(f"{who} (no trials)")
                 continue
+            pa, pb = ([sd.study.staircases[i] for i in sd.study.condition(c).staircases]
+                      for c in (a, b))
+            procs = (pa, pb)
             cmp_ = compare_conditions(
                 Counts(fa.levels, fa.n_trials, fa.n_correct),
                 Counts(fb.levels, fb.n_trials, fb.n_correct), n_boot=n_boot,
                 seed=_seed(opts, sd.participant, sd.session, f"{a}|{b}"),
                 ci_level=opts.ci_level, ci_boot=fa.n_boot, expanded=opts.expanded,
-                fits=(fa, fb))
+                fits=(fa, fb), procedures=None if any(
+                    isinstance(c, PsiConfig) for p in procs for c in p) else procs)
             why = []
             for cond in (a, b):
                 sel = comb[(comb["participant"].astype(str) == sd.participant)

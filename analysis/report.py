@@ -32,8 +32,8 @@
     The figures (:mod:`analysis.figures`), each as a PNG at 300 dpi and an SVG; the paired
     and learning plots only where a participant has several sessions.
 ``report.md`` and ``report.html``
-    The human report (written by :mod:`analysis.report_text`); the HTML embeds its figures' PNGs (it needs no other file) and links
-    their SVGs; the Markdown links both.
+    The human report (written by :mod:`analysis.report_text`); the HTML embeds its
+    figures' PNGs (it needs no other file) and links their SVGs; the Markdown links both.
 ``bids/``
     The BIDS export, a dataset of its own (:mod:`analysis.bids`).
 

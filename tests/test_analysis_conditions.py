@@ -72,6 +72,7 @@ def test_a_two_condition_study_end_to_end(two, tmp_path):
         assert float(r["lr_threshold"]) >= 0 and int(r["df_threshold"]) == 1
         assert 1 / 51 - 1e-6 <= float(r["p_boot_threshold"]) <= 1
         assert int(r["df_threshold_slope"]) == 2 and int(r["n_boot"]) == 50
+        assert r["resampling"] == "procedure"  # staircase data: the staircases run again
         assert float(r["ci_low_ms"]) <= float(r["difference_ms"]) <= float(r["ci_high_ms"])
         assert float(r["difference_ms"]) == pytest.approx(
             float(r["threshold_b_ms"]) - float(r["threshold_a_ms"]), abs=1e-3)

@@ -136,3 +136,25 @@ def test_the_bench_row_is_registered_and_measures_rates():
     assert 20 < r["mean_difference_ms"] < 40
     for k in ("rate_threshold_slope", "rate_chi2_threshold", "se", "seconds"):
         assert math.isfinite(r[k]), k
+
+
+def test_procedure_resampling_runs_the_staircases_again_under_the_lesser_model():
+    from analysis.compare import _rerun
+    from protocols import StaircaseConfig
+
+    cfgs = [StaircaseConfig(start_ms=40.0, n_reversals=None, n_trials=25),
+            StaircaseConfig(start_ms=0.0, n_reversals=None, n_trials=15)]
+    u, n_rows, k_rows = _rerun(cfgs, 15.0, 3.5, 0.02, "weibull", 0.5, 2 ** -0.5, 40,
+                               np.random.default_rng(3))
+    assert (n_rows.sum(axis=1) == 40).all()  # every run: both staircases to their end
+    assert ((k_rows >= 0) & (k_rows <= n_rows)).all()
+    levels = np.exp(u[np.isfinite(u)])
+    assert np.allclose(levels * 2, np.round(levels * 2))  # on the 0.5 ms grid
+    assert len({tuple(r) for r in n_rows}) > 10  # the levels differ from run to run
+    # staircase data compared with itself: no evidence of a difference either way
+    rng = np.random.default_rng(4)
+    from latency_lab.bench.conditions import _condition
+    a = counts(*_condition(cfgs, 15.0, 3.5, 0.02, rng))
+    c = compare_conditions(a, a, stimulus_range=RANGE, n_boot=30, procedures=(cfgs, cfgs))
+    assert c.resampling == "procedure" and c.tests["threshold"].p_bootstrap > 0.5
+    assert compare_conditions(a, a, stimulus_range=RANGE, n_boot=30).resampling == "levels"

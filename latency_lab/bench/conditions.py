@@ -13,6 +13,10 @@
     participants that the standard error is under 1 %); at 5 ms it is the test's power for
     one participant. Staircases in one session are independent given the observer, so each
     is run alone (:func:`protocols.validate.run_staircase`): the same data as interleaved.
+    The bootstrap runs the staircases again (``procedures=``, as ``analyze`` does);
+    ``rate_threshold_levels_resampled`` is the rate of the same test with the data sets
+    drawn at the logged levels instead, which is too high for staircase data
+    (:mod:`analysis.compare`, "Resampling").
 """
 
 from __future__ import annotations
@@ -49,14 +53,19 @@ def simulate_comparisons(n: int, effect_ms: float, *, n_boot: int, seed: int = 0
     cfgs = list(study.staircases)
     rng = np.random.default_rng([seed, 5, int(effect_ms * 1000)])
     people = draw_participants(n, seed=seed + 1)
-    p_thr, p_both, p_chi = [], [], []
+    p_thr, p_both, p_chi, p_lev = [], [], [], []
     diffs = []
     t0 = time.perf_counter()
     for i, who in enumerate(people):
         a = counts(*_condition(cfgs, who.threshold_ms, who.slope, who.lapse, rng))
         b = counts(*_condition(cfgs, who.threshold_ms + effect_ms, who.slope, who.lapse, rng))
         c = compare_conditions(a, b, stimulus_range=study.stimulus_range_ms, n_boot=n_boot,
-                               seed=seed * 100_003 + i, ci_boot=20, expanded=False)
+                               seed=seed * 100_003 + i, ci_boot=20, expanded=False,
+                               procedures=(cfgs, cfgs))
+        lev = compare_conditions(a, b, stimulus_range=study.stimulus_range_ms, n_boot=n_boot,
+                                 seed=seed * 100_003 + i, ci_boot=20, expanded=False,
+                                 fits=(c.fit_a, c.fit_b))
+        p_lev.append(lev.tests["threshold"].p_bootstrap)
         p_thr.append(c.tests["threshold"].p_bootstrap)
         p_both.append(c.tests["threshold+slope"].p_bootstrap)
         p_chi.append(c.tests["threshold"].p_chi2)
@@ -69,6 +78,7 @@ def simulate_comparisons(n: int, effect_ms: float, *, n_boot: int, seed: int = 0
     r = rate(p_thr)
     return {"rate_threshold": r, "se": math.sqrt(max(r * (1 - r), 0.05 * 0.95) / n),
             "rate_threshold_slope": rate(p_both), "rate_chi2_threshold": rate(p_chi),
+            "rate_threshold_levels_resampled": rate(p_lev),
             "mean_difference_ms": float(np.mean(diffs)),
             "sd_difference_ms": float(np.std(diffs, ddof=1)) if n > 1 else None,
             "seconds": secs, "seconds_per_comparison": secs / max(n, 1)}
@@ -76,7 +86,7 @@ def simulate_comparisons(n: int, effect_ms: float, *, n_boot: int, seed: int = 0
 
 def bench_conditions(*, quick: bool = False, repeat: int = 1) -> list[dict[str, Any]]:
     """The false-positive rate at no difference and the power at 5 ms (see the module)."""
-    n_boot = 100 if quick else 200
+    n_boot = 50 if quick else 100
     rows = []
     for effect, n in ((0.0, 100 if quick else 600), (5.0, 60 if quick else 300)):
         r = simulate_comparisons(n, effect, n_boot=n_boot, seed=11)
