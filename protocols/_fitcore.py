@@ -32,6 +32,17 @@ CODES = {"logistic": 0, "normal": 1, "weibull": 2}
 TINY = 1e-300
 #: fit_one stops after STALL_STEPS accepted steps in a row that each gain less than
 #: STALL_GAIN in the NLL.
+#: The bootstrap refits' convergence tolerance (relative NLL gain of a step): 1e-7 of an NLL
+#: of about 30 moves a refitted threshold by about 1e-5 ms and an interval end by 3e-4 ms
+#: (far below the bootstrap's own Monte Carlo error), and saves a third of the refits'
+#: iterations (``bench --only analysis.fit_scaling``).
+BOOT_TOL = 1e-7
+#: The bootstrap refits' crawl limit (:data:`STALL_GAIN` of the fits): a refit of a
+#: step-like sample (the slope at its bound) creeps in the lapse rate, gaining ~1e-5 a step
+#: for hundreds of steps (2 % of the refits of 100 trials ran to the 200-step cap); 3 steps
+#: in a row that each gain less than 1e-5 stop it, within about 0.005 standard errors of the
+#: optimum.
+BOOT_STALL_GAIN = 1e-5
 STALL_GAIN = 1e-6
 STALL_STEPS = 3
 
@@ -130,6 +141,13 @@ def nll(code, u, n, k, m, s, lam, guess, pt):
 @njit(cache=True)
 def score(code, u, n, k, m, s, lam, guess, pt, grad, info):
     """Gradient of the NLL and the Fisher information, in place."""
+    score_nll(code, u, n, k, m, s, lam, guess, pt, grad, info)
+
+
+@njit(cache=True)
+def score_nll(code, u, n, k, m, s, lam, guess, pt, grad, info):
+    """:func:`score` in place, and returns :func:`nll` (the same sum, bit for bit): one pass
+    over the levels where the optimiser needs both (a step tried, then its derivatives)."""
     b = math.exp(s)
     scale = 1.0 - guess - lam
     qt = (pt - guess) / scale
@@ -140,26 +158,49 @@ def score(code, u, n, k, m, s, lam, guess, pt, grad, info):
         grad[i] = 0.0
         for j in range(3):
             info[i, j] = 0.0
-    dp = np.empty(3)
+    tot = 0.0
+    d0 = d1 = d2 = 0.0
     for j in range(u.shape[0]):
         nj = n[j]
-        if nj == 0 or u[j] == -np.inf:
+        if nj == 0:
+            continue
+        kj = k[j]
+        if u[j] == -np.inf:  # p = guess whatever θ: in the NLL, not in its derivatives
+            if kj > 0:
+                tot -= kj * math.log(max(guess, TINY))
+            if nj > kj:
+                tot -= (nj - kj) * math.log(max(1.0 - guess, TINY))
             continue
         z0 = b * (u[j] - m)
         g, h, d = link_values(code, z0 + c)
-        p = max(guess + scale * g, TINY)
-        q = max(scale * h + lam, TINY)
+        p0 = guess + scale * g
+        q0 = scale * h + lam
+        if kj > 0:
+            tot -= kj * math.log(max(p0, TINY))
+        if nj > kj:
+            tot -= (nj - kj) * math.log(max(q0, TINY))
+        p = max(p0, TINY)
+        q = max(q0, TINY)
         w = scale * d
-        dp[0] = -w * b
-        dp[1] = w * z0
-        dp[2] = -g + w * dc_dlam
+        d0 = -w * b
+        d1 = w * z0
+        d2 = -g + w * dc_dlam
         pq = p * q
-        r = (k[j] - nj * p) / pq
+        r = (kj - nj * p) / pq
         f = nj / pq
-        for a in range(3):
-            grad[a] -= r * dp[a]
-            for e in range(3):
-                info[a, e] += f * dp[a] * dp[e]
+        grad[0] -= r * d0
+        grad[1] -= r * d1
+        grad[2] -= r * d2
+        info[0, 0] += f * d0 * d0
+        info[0, 1] += f * d0 * d1
+        info[0, 2] += f * d0 * d2
+        info[1, 0] += f * d1 * d0
+        info[1, 1] += f * d1 * d1
+        info[1, 2] += f * d1 * d2
+        info[2, 0] += f * d2 * d0
+        info[2, 1] += f * d2 * d1
+        info[2, 2] += f * d2 * d2
+    return tot
 
 
 @njit(cache=True)
@@ -206,17 +247,24 @@ def solve(mat, rhs, free, out):
 
 
 @njit(cache=True)
-def fit_one(code, u, n, k, guess, pt, lo, hi, theta, max_iter):
+def fit_one(code, u, n, k, guess, pt, lo, hi, theta, max_iter, tol=1e-9, stall=STALL_GAIN):
     """Minimise the NLL from ``theta`` (updated in place). Returns (nll, iterations, status).
+
+    Converged: a nearly undamped step gains less than ``tol`` (1 + NLL) (the fits: 1e-9; the
+    bootstrap's refits :data:`BOOT_TOL`).
 
     status 0: converged; 1: no step improves (a minimum on the bounds or a flat ridge);
     2: out of iterations.
     """
     for i in range(3):
         theta[i] = min(max(theta[i], lo[i]), hi[i])
-    f = nll(code, u, n, k, theta[0], theta[1], theta[2], guess, pt)
     grad = np.empty(3)
     info = np.empty((3, 3))
+    # Each step tried is scored in the same pass as its NLL (score_nll), so that an
+    # accepted step's derivatives are there for the next iteration.
+    f = score_nll(code, u, n, k, theta[0], theta[1], theta[2], guess, pt, grad, info)
+    grad_t = np.empty(3)
+    info_t = np.empty((3, 3))
     mat = np.empty((3, 3))
     step = np.empty(3)
     neg = np.empty(3)
@@ -225,7 +273,6 @@ def fit_one(code, u, n, k, guess, pt, lo, hi, theta, max_iter):
     mu = 1e-3
     stalled = 0
     for it in range(max_iter):
-        score(code, u, n, k, theta[0], theta[1], theta[2], guess, pt, grad, info)
         any_free = False
         for i in range(3):
             at_lo = theta[i] <= lo[i] and grad[i] > 0.0
@@ -247,13 +294,18 @@ def fit_one(code, u, n, k, guess, pt, lo, hi, theta, max_iter):
                 continue
             for i in range(3):
                 trial[i] = min(max(theta[i] + step[i], lo[i]), hi[i])
-            f_new = nll(code, u, n, k, trial[0], trial[1], trial[2], guess, pt)
+            f_new = score_nll(code, u, n, k, trial[0], trial[1], trial[2], guess, pt, grad_t,
+                              info_t)
             if f_new <= f:
                 accepted = True
                 break
             mu *= 8.0
         if not accepted:
             return f, it, 1
+        for i in range(3):
+            grad[i] = grad_t[i]
+            for j in range(3):
+                info[i, j] = info_t[i, j]
         moved = 0.0
         for i in range(3):
             moved = max(moved, abs(trial[i] - theta[i]))
@@ -261,13 +313,13 @@ def fit_one(code, u, n, k, guess, pt, lo, hi, theta, max_iter):
         # Converged when a nearly undamped (Gauss-Newton) step gains nothing, or nothing
         # moves: on a flat ridge (a slope the data do not pin down) the parameters may
         # still drift while the likelihood no longer changes.
-        done = f - f_new < 1e-9 * (1.0 + abs(f)) and (mu <= 1e-2 or moved < 1e-7)
+        done = f - f_new < tol * (1.0 + abs(f)) and (mu <= 1e-2 or moved < 1e-7)
         # A crawl: a step-like function (the slope at its bound) makes Fisher scoring creep
         # along a curved valley, gaining a little each step for hundreds of steps. Stop after
         # STALL_STEPS steps in a row that each gain less than STALL_GAIN in the NLL: the
         # estimate is then within a statistically negligible distance of the optimum (a
         # change of 1e-6 in the NLL is about 0.0014 standard errors).
-        stalled = stalled + 1 if f - f_new < STALL_GAIN else 0
+        stalled = stalled + 1 if f - f_new < stall else 0
         done = done or stalled >= STALL_STEPS
         f = f_new
         mu = max(mu * 0.2, 1e-10)
@@ -277,7 +329,8 @@ def fit_one(code, u, n, k, guess, pt, lo, hi, theta, max_iter):
 
 
 @njit(cache=True)
-def fit_many(code, u, n, k, guess, pt, lo, hi, theta0, max_iter, theta, nll_out, status):
+def fit_many(code, u, n, k, guess, pt, lo, hi, theta0, max_iter, theta, nll_out, status,
+             tol=BOOT_TOL, stall=BOOT_STALL_GAIN):
     """Fit every row of ``n``/``k`` (B x L), each started from ``theta0``; each row's
     estimate, NLL and status go to ``theta``, ``nll_out`` and ``status``.
 
@@ -288,7 +341,8 @@ def fit_many(code, u, n, k, guess, pt, lo, hi, theta0, max_iter, theta, nll_out,
     for r in range(n.shape[0]):
         for i in range(3):
             theta[r, i] = theta0[i]
-        f, _, st = fit_one(code, u, n[r], k[r], guess, pt, lo, hi, theta[r], max_iter)
+        f, _, st = fit_one(code, u, n[r], k[r], guess, pt, lo, hi, theta[r], max_iter, tol,
+                           stall)
         nll_out[r] = f
         status[r] = st
 

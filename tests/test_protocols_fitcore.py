@@ -90,3 +90,54 @@ def test_the_compiled_likelihood_uses_the_psychometric_function(fn):
         _close(p_core, psi, rtol=1e-12, err_msg=f"{fn} {t} {b} {lam}")
         _close(q_core, 1.0 - psi, rtol=1e-12, atol=1e-15,
                                    err_msg=f"{fn} {t} {b} {lam}")
+
+
+def test_score_nll_is_nll_and_score_in_one_pass():
+    from protocols._fitcore import CODES, nll, score, score_nll
+
+    rng = np.random.default_rng(5)
+    u = np.concatenate([[-np.inf], np.log(np.arange(2.0, 62.0, 4.0))])
+    for code in CODES.values():
+        for _ in range(20):
+            n = rng.integers(0, 30, u.size).astype(np.int64)
+            k = rng.binomial(n, 0.7).astype(np.int64)
+            m, s, lam = rng.uniform(1, 4), rng.uniform(-1, 3), rng.uniform(0, 0.06)
+            g1, i1, g2, i2 = np.empty(3), np.empty((3, 3)), np.empty(3), np.empty((3, 3))
+            score(code, u, n, k, m, s, lam, 0.5, 2 ** -0.5, g1, i1)
+            f = score_nll(code, u, n, k, m, s, lam, 0.5, 2 ** -0.5, g2, i2)
+            assert f == nll(code, u, n, k, m, s, lam, 0.5, 2 ** -0.5)  # bit for bit
+            assert np.array_equal(g1, g2) and np.array_equal(i1, i2)
+
+
+def test_bootstrap_refits_stop_sooner_within_a_negligible_distance():
+    """The refits' looser tolerance (BOOT_TOL, BOOT_STALL_GAIN) against the fits' own."""
+    from protocols import fit_psychometric
+    from protocols._fitcore import BOOT_STALL_GAIN, BOOT_TOL, STALL_GAIN, fit_one
+
+    rng = np.random.default_rng(8)
+    levels = np.arange(2.0, 62.0, 4.0)
+    x = rng.choice(levels, 100)
+    y = rng.random(100) < psychometric(x, 15.0, 3.5, lapse=0.02)
+    f = fit_psychometric(x, y, stimulus_range=(0, 100))
+    p = psychometric(f.levels, f.params["threshold"], f.params["slope"],
+                     lapse=f.params["lapse"])
+    kk = rng.binomial(f.n_trials, p, size=(300, f.levels.size)).astype(np.int64)
+    u, nn = to_u("weibull", f.levels), f.n_trials.astype(np.int64)
+    its = {"tight": 0, "boot": 0}
+    ths: dict[str, list[float]] = {"tight": [], "boot": []}
+    for row in kk:
+        ends = {}
+        for name, tol, stall in (("tight", 1e-9, STALL_GAIN),
+                                 ("boot", BOOT_TOL, BOOT_STALL_GAIN)):
+            th = f._theta()
+            res = fit_one(CODES["weibull"], u, nn, row, 0.5, f.p_threshold, f._lo, f._hi, th,
+                          200, tol, stall)
+            its[name] += res[1]
+            ends[name] = res[0]
+            ths[name].append(float(np.exp(th[0])))
+        assert ends["boot"] - ends["tight"] < 0.01, ends  # NLL: LR within 0.02
+    # A step-like sample's threshold lies on a flat ridge (0.1 ms apart at 5e-6 in the NLL);
+    # what the bootstrap gives, its percentile interval, does not move.
+    for q in (2.5, 50, 97.5):
+        assert abs(np.percentile(ths["boot"], q) - np.percentile(ths["tight"], q)) < 0.02
+    assert its["boot"] < 0.8 * its["tight"], its
