@@ -104,6 +104,9 @@ class AnalysisOptions:
         Beside each pooled ML fit, a Bayesian fit with psignifit 4's priors
         (:func:`protocols.bayes.fit_bayes`): rows of method ``bayes_<function>`` with the
         MAP threshold (psignifit's), its credible interval and ``posterior_median_ms``.
+    overdispersion : bool
+        The Bayesian fit models overdispersion as psignifit does (a beta-binomial with its
+        eta fitted; default), or not (binomial, ``--bayes-binomial``).
     compare_boot : int
         Bootstrap data sets of each likelihood-ratio test between conditions
         (:mod:`analysis.compare`; ``--compare-bootstrap``, default 200).
@@ -125,6 +128,9 @@ class AnalysisOptions:
     compare_boot: int = 200
     #: Add a Bayesian fit of each pooled fit's trials (``--bayes``; rows ``bayes_<function>``).
     bayes: bool = False
+    #: The Bayesian fit's overdispersion: psignifit's beta-binomial (True, its default) or
+    #: binomial (False, ``--bayes-binomial``: eta fixed at 0).
+    overdispersion: bool = True
 
     def __post_init__(self) -> None:
         def bad(name: str, why: str) -> AnalysisInputError:
@@ -398,7 +404,8 @@ def _bayes_row(base: dict[str, Any], x: np.ndarray, y: np.ndarray, opts: Analysi
     psignifit 4's priors and beta-binomial overdispersion): the MAP threshold, as
     psignifit's ``threshold``, the posterior median and the credible interval."""
     f = fit_bayes(x, y.astype(np.float64), function=opts.function,  # type: ignore[arg-type]
-                  p_threshold=p_t, stimulus_range=stimulus_range)
+                  p_threshold=p_t, stimulus_range=stimulus_range,
+                  overdispersion=opts.overdispersion)
     lo, hi = f.ci(p_t, opts.ci_level)
     codes = (("too few trials", "few_trials"), ("single level", "single_level"),
              ("all correct", "all_correct"), ("all wrong", "all_wrong"),

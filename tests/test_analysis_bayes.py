@@ -43,3 +43,22 @@ def test_analyze_cli_bayes_writes_bayes_rows_and_group_statistics(tmp_path):
     assert len(bay) == 2 and bay["posterior_median_ms"].notna().all()
     summ = pd.read_csv(out / "summary.csv")
     assert "bayes_weibull" in set(summ["method"])
+
+
+def test_the_binomial_bayes_option_fixes_eta_and_needs_bayes(tmp_path):
+    simulate_study(tmp_path / "d", StudyConfig(), n=1, seed=5)
+    sd = load_data(tmp_path / "d").sessions[0]
+    rows, _ = session_thresholds(sd, AnalysisOptions(n_boot=50, bayes=True,
+                                                     overdispersion=False))
+    b = next(r for r in rows if r["method"] == "bayes_weibull")
+    x = np.concatenate([t.levels_ms for t in sd.tracks])
+    y = np.concatenate([t.correct for t in sd.tracks]).astype(float)
+    f = fit_bayes(x, y, stimulus_range=sd.stimulus_range_ms, p_threshold=b["p_threshold"],
+                  overdispersion=False)
+    assert f.params["eta"] == 0 and b["threshold_ms"] == f.threshold()
+    out = tmp_path / "r"
+    r = subprocess.run([sys.executable, "-m", "latency_lab", "analyze", str(tmp_path / "d"),
+                        "--out", str(out), "--bayes-binomial"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "add --bayes" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and not out.exists()

@@ -108,6 +108,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="beside each pooled ML fit, a Bayesian fit with psignifit 4's priors "
                         "and overdispersion (rows bayes_<function>: the MAP threshold, its "
                         "95%% credible interval, posterior_median_ms)")
+    p.add_argument("--bayes-binomial", action="store_true",
+                   help="with --bayes: a binomial model (psignifit's eta fixed at 0) instead "
+                        "of its beta-binomial overdispersion")
     p.add_argument("--ci", choices=("expanded", "parametric", "nonparametric"),
                    default="expanded",
                    help="interval: the parametric bootstrap expanded over the slope (the "
@@ -198,7 +201,10 @@ def _cmd(args: argparse.Namespace) -> int:
         expanded=args.ci == "expanded", per_staircase_fits=not args.no_per_staircase,
         seed=args.seed, total_latency=args.total_latency,
         compare_boot=args.compare_bootstrap, bayes=args.bayes,
+        overdispersion=not args.bayes_binomial,
         reference=None if args.reference_ms is None else parse_reference(args.reference_ms))
+    if args.bayes_binomial and not args.bayes:
+        raise CLIError("analyze --bayes-binomial chooses the Bayesian fit's model: add --bayes")
     excl = exclusions_from_args(args)
     folder = OutputFolder(args.out, "analyze", force=args.force,
                           arguments=command_arguments(args))
