@@ -34,3 +34,13 @@ def test_trials_for_halfwidth_interpolates_log_log():
     assert trials_for_halfwidth(rows, "m", 24 ** 0.5) == pytest.approx(56.6, abs=0.1)
     assert trials_for_halfwidth(rows, "m", 2.0) is None
     assert trials_for_halfwidth(rows, "m", 7.0) == 40.0
+
+
+def test_trials_for_halfwidth_reads_the_reported_intervals_too():
+    rows = [{"method": "m", "trials": n, "halfwidth95_ms": 1.0, "reported_ci_halfwidth_ms": h}
+            for n, h in ((40, 6.0), (80, 4.0), (160, 3.0))]
+    assert trials_for_halfwidth(rows, "m", 3.0, key="reported_ci_halfwidth_ms") == 160.0
+    assert trials_for_halfwidth(rows, "m", 3.0) == 40.0  # the spread: there already
+    rows.append({"method": "r", "trials": 40, "halfwidth95_ms": 2.0,
+                 "reported_ci_halfwidth_ms": None})  # reversal averages report no interval
+    assert trials_for_halfwidth(rows, "r", 3.0, key="reported_ci_halfwidth_ms") is None

@@ -127,12 +127,13 @@ def efficiency(trial_counts: tuple[int, ...], *, runs: int, seed: int = 0,
     return rows
 
 
-def trials_for_halfwidth(rows: list[dict[str, Any]], method: str, target_ms: float
-                         ) -> float | None:
-    """The trial count at which ``halfwidth95_ms`` falls to ``target_ms``, interpolated
-    log-log between the simulated counts (None outside them)."""
-    pts = sorted((r["trials"], r["halfwidth95_ms"]) for r in rows
-                 if r["method"] == method and r["halfwidth95_ms"])
+def trials_for_halfwidth(rows: list[dict[str, Any]], method: str, target_ms: float, *,
+                         key: str = "halfwidth95_ms") -> float | None:
+    """The trial count at which ``key`` (the spread's 95 % half-width, or the reported
+    intervals' ``reported_ci_halfwidth_ms``) falls to ``target_ms``, interpolated log-log
+    between the simulated counts (None outside them)."""
+    pts = sorted((r["trials"], r[key]) for r in rows
+                 if r["method"] == method and r.get(key))
     for (n0, h0), (n1, h1) in itertools.pairwise(pts):
         if h0 >= target_ms >= h1 and h0 != h1:
             f = (math.log(h0) - math.log(target_ms)) / (math.log(h0) - math.log(h1))
@@ -148,14 +149,28 @@ def bench_efficiency(*, quick: bool = False, repeat: int = 1) -> list[dict[str, 
     runs = 40 if quick else 150
     rows = efficiency(counts, runs=runs, seed=7, n_boot=200 if quick else 1000)
     target = 3.0
-    need = {m: trials_for_halfwidth(rows, m, target)
-            for m in ("staircase_reversals", "staircase_fit", "psi")}
+    methods = ("staircase_reversals", "staircase_fit", "psi")
+    need = {m: trials_for_halfwidth(rows, m, target) for m in methods}
+    # The same at looser precisions: where psi's advantage is largest.
+    looser = {t: {m: trials_for_halfwidth(rows, m, t) for m in methods} for t in (4.0, 5.0)}
     for method, n in need.items():
         summary: dict[str, Any] = {"method": method, "summary": True,
                                    "target_halfwidth95_ms": target,
                                    "trials_for_halfwidth_3ms": n}
         if method != "psi" and n and need["psi"]:
             summary["psi_over_this"] = round(need["psi"] / n, 3)
+        # The interval a lab reports: the fit's (expanded parametric bootstrap) or psi's
+        # credible interval, 3 ms either side.
+        rep = {m: trials_for_halfwidth(rows, m, target, key="reported_ci_halfwidth_ms")
+               for m in ("staircase_fit", "psi")}
+        if method in rep:
+            summary["trials_for_reported_ci_halfwidth_3ms"] = rep[method]
+            if method != "psi" and rep[method] and rep["psi"]:
+                summary["psi_over_this_reported_ci"] = round(rep["psi"] / rep[method], 3)
+        for t, by in looser.items():
+            summary[f"trials_for_halfwidth_{t:g}ms"] = by[method]
+            if method != "psi" and by[method] and by["psi"]:
+                summary[f"psi_over_this_{t:g}ms"] = round(by["psi"] / by[method], 3)
         if method == "psi":
             times = [r["ms_per_trial"] for r in rows if r["method"] == "psi"]
             summary["ms_per_trial"] = max(times)
