@@ -143,6 +143,10 @@ def trials_for_halfwidth(rows: list[dict[str, Any]], method: str, target_ms: flo
     return None
 
 
+def _ratio(a: float | None, b: float | None) -> float | None:
+    return round(a / b, 3) if a and b else None
+
+
 def bench_efficiency(*, quick: bool = False, repeat: int = 1) -> list[dict[str, Any]]:
     """Trials each method needs for a 95 % CI half-width of 3 ms (module notes)."""
     counts = (40, 80, 160) if quick else (40, 60, 80, 120, 160, 240, 320)
@@ -153,24 +157,24 @@ def bench_efficiency(*, quick: bool = False, repeat: int = 1) -> list[dict[str, 
     need = {m: trials_for_halfwidth(rows, m, target) for m in methods}
     # The same at looser precisions: where psi's advantage is largest.
     looser = {t: {m: trials_for_halfwidth(rows, m, t) for m in methods} for t in (4.0, 5.0)}
+    # The interval a lab reports: the fit's (expanded parametric bootstrap) or psi's
+    # credible interval, 3 ms either side.
+    rep = {m: trials_for_halfwidth(rows, m, target, key="reported_ci_halfwidth_ms")
+           for m in ("staircase_fit", "psi")}
     for method, n in need.items():
         summary: dict[str, Any] = {"method": method, "summary": True,
                                    "target_halfwidth95_ms": target,
                                    "trials_for_halfwidth_3ms": n}
         if method != "psi" and n and need["psi"]:
             summary["psi_over_this"] = round(need["psi"] / n, 3)
-        # The interval a lab reports: the fit's (expanded parametric bootstrap) or psi's
-        # credible interval, 3 ms either side.
-        rep = {m: trials_for_halfwidth(rows, m, target, key="reported_ci_halfwidth_ms")
-               for m in ("staircase_fit", "psi")}
         if method in rep:
             summary["trials_for_reported_ci_halfwidth_3ms"] = rep[method]
-            if method != "psi" and rep[method] and rep["psi"]:
-                summary["psi_over_this_reported_ci"] = round(rep["psi"] / rep[method], 3)
+            if method != "psi" and (r := _ratio(rep["psi"], rep[method])) is not None:
+                summary["psi_over_this_reported_ci"] = r
         for t, by in looser.items():
             summary[f"trials_for_halfwidth_{t:g}ms"] = by[method]
-            if method != "psi" and by[method] and by["psi"]:
-                summary[f"psi_over_this_{t:g}ms"] = round(by["psi"] / by[method], 3)
+            if method != "psi" and (r := _ratio(by["psi"], by[method])) is not None:
+                summary[f"psi_over_this_{t:g}ms"] = r
         if method == "psi":
             times = [r["ms_per_trial"] for r in rows if r["method"] == "psi"]
             summary["ms_per_trial"] = max(times)
