@@ -380,6 +380,7 @@ class LivePresenter:
         self.wait_for_keys = wait_for_keys
         self.dropout_ns = int(dropout_ms * 1e6)
         self.recover_s = float(recover_s)
+        self.rate_hz = 0.0  # the tracker's, once it is opened
         self.clock = clock
         self.sleep = sleep
         self.echo = echo
@@ -936,9 +937,9 @@ class LivePresenter:
             try:
                 self._frames(start + round(info.duration_s * 1e9), summaries, start,
                              timing=timing)
-                if not summaries and self.pump.last_rx_ns < start:
-                    # No pose came in the whole interval (a tracker that stopped as it
-                    # began, before the silence reached --dropout-ms): a dropout too.
+                if not summaries and self._went_quiet(start):
+                    # No frame to show and the tracker silent: it stopped as the interval
+                    # began, before the silence reached --dropout-ms. A dropout too.
                     raise _Dropout
             except _Dropout:
                 self.pump.stop_capture()  # the interval starts again, and so does its trace
@@ -970,6 +971,14 @@ class LivePresenter:
                                "clamped_lines": run["clamped_lines"]}, **ft,
                               render_median_ms=(float(np.median(render)) / 1e6 if render
                                                 else None))
+
+    def _went_quiet(self, start_ns: int) -> bool:
+        """Whether the tracker sent nothing since ``start_ns`` or is silent now, for longer
+        than four of its sample periods (20 ms at least), once what waits is taken."""
+        self._pump()
+        quiet_ns = max(round(4e9 / self.rate_hz) if self.rate_hz > 0 else 0, 20_000_000)
+        return (self.pump.last_rx_ns < start_ns or self._tracker_error is not None
+                or self.pump.silent_ns(self.clock()) > quiet_ns)
 
     def _recover(self, info: IntervalInfo) -> None:
         err = self._tracker_error

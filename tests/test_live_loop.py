@@ -388,6 +388,34 @@ def test_an_interval_without_a_single_new_pose_is_a_dropout(tmp_path):
     assert any("tracker dropout" in n for n in pres.notices)
 
 
+def test_an_interval_whose_tracker_stops_just_after_onset_is_a_dropout(tmp_path):
+    """One last sample just after the onset, then silence: still no frame of the interval's
+    own poses, and the tracker is silent at its end, so a dropout, not 'no frame was
+    rendered' (the CI failure of stop 21, on a loaded machine)."""
+    from protocols import AbortSession, IntervalInfo
+
+    pres, clock, _ = _presenter("vsync")
+    pres._pump()
+    state = {"sent": False}
+
+    def one_more_then_silence() -> int:
+        if not state["sent"]:  # one sample is taken at the onset (its pose is not new)
+            state["sent"] = True
+            pres.pump.last_rx_ns = clock.t + 1
+            return 1
+        return 0
+
+    pres._pump = one_more_then_silence
+    pres.pump.silent_ns = lambda now: now - pres.pump.last_rx_ns
+    pres.pump.set_latency = lambda *a, **k: None
+    pres.pump.stop_capture = lambda: None
+    pres.recover_s = 0.2
+    clock.t += 1_000_000
+    with pytest.raises(AbortSession, match="did not come back"):
+        pres.present_interval(IntervalInfo(1, "main", 1, 5.0, 0.2, 0.0, "t.csv", tmp_path))
+    assert any("tracker dropout" in n for n in pres.notices)
+
+
 @pytest.mark.parametrize(("period_scale", "why"), [
     (0.06, "virtual: the swaps did not wait for the vertical blank"),
     (1.02, "virtual: the display's period")])
