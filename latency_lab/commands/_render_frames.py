@@ -153,7 +153,8 @@ def render_frames(args: argparse.Namespace, scene: MRScene, display: HPODisplay,
                          "modules": modules, "features": scene.features(),
                          "tessellation_m": args.tessellation, "camera_time_s": t,
                          "calibration": args.calibration, "frame": i if animated else None,
-                         "rendered_by": {str(k): w for k, w in by.items()} if by else None}
+                         "rendered_by": {str(k): w for k, w in by.items()} if by else None,
+                         "view_mode": getattr(args, "view_mode", "blend") if views else None}
                 if not animated:
                     extra["stats"] = stats
                     extra["cluster"] = cluster_meta
@@ -161,7 +162,9 @@ def render_frames(args: argparse.Namespace, scene: MRScene, display: HPODisplay,
                                     modules=modules)
                 for x in views:
                     write_atomic(where / f"view_{x:+.4f}.png",
-                                 encode_png(observer_view(display, images, x)))
+                                 encode_png(observer_view(
+                                     display, images, x,
+                                     blend=getattr(args, "view_mode", "blend") == "blend")))
                 frames_meta.append({"frame": i, "t_s": t,
                                     "folder": where.name if animated else "."})
 

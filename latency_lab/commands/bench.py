@@ -41,7 +41,8 @@ Benchmarks (:data:`BENCHMARKS`; each module documents its rows)
 ``mixed_reality.*``
     ``mixed_reality.tessellation``, ``.features``, ``.large``, ``.skips`` and
     ``.distributed`` (the large display on 1-8 dask workers): the mixed-reality renderer's
-    speed and accuracy (:mod:`latency_lab.bench.mixed_reality`).
+    speed and accuracy (:mod:`latency_lab.bench.mixed_reality`); ``.observer_view``, the
+    observer's view against a pinhole eye (:mod:`latency_lab.bench.mr_observer`).
 ``live.cpu_loaded``
     The numba kernel's real-time factor idle and with one busy core, before and after issue
     13's schedule, in the same run (:mod:`latency_lab.bench.live_cpu`).
@@ -93,6 +94,7 @@ from latency_lab.bench import live_window as bench_live_window
 from latency_lab.bench import lsl_in as bench_lsl_in
 from latency_lab.bench import lsl_out as bench_lsl_out
 from latency_lab.bench import mixed_reality as bench_mr
+from latency_lab.bench import mr_observer as bench_mr_observer
 from latency_lab.bench import persistence as bench_persistence
 from latency_lab.bench import protocols as bench_protocols
 from latency_lab.bench import renderer as bench_renderer
@@ -285,6 +287,7 @@ BENCHMARKS: dict[str, Benchmark] = {
     "mixed_reality.large": _at_most(3, bench_mr.bench_large),
     "mixed_reality.skips": _at_most(3, bench_mr.bench_skips),
     "mixed_reality.distributed": _at_most(3, bench_mr.bench_distributed),
+    "mixed_reality.observer_view": bench_mr_observer.bench_observer_view,
     "live.gl_kernel": bench_live_gl.bench_gl_kernel,
     "live.frameslices": bench_live_slices.bench_frameslices,
     "live.window_in_place": bench_live_window.bench_window_in_place,

@@ -85,6 +85,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="per-module displacement maps (.npz), or 'synthetic' for made-up ones")
     p.add_argument("--views", metavar="X,...",
                    help="also write what eyes at these x (metres) on the observer line see")
+    p.add_argument("--view-mode", choices=("blend", "nearest"), default="blend",
+                   help="--views as the display shows them, neighbouring modules blended over "
+                        "the screen's diffusion profile (blend, the default), or each column "
+                        "from the nearest module's ray alone (nearest)")
     p.add_argument("--lightfield", type=int, metavar="N",
                    help="also write a 1-axis light field of N views for the JIT simulator")
     p.add_argument("--lightfield-size", default="256x192", metavar="WxH",
@@ -289,6 +293,7 @@ def _render(args: argparse.Namespace) -> int:
              "features": scene.features(),
              "tessellation_m": args.tessellation, "camera_time_s": args.time,
              "calibration": args.calibration, "stats": stats,
+             "view_mode": args.view_mode if views else None,
              "psnr_db_vs_reference": psnrs, "edge_error_px_vs_reference": edges}
     with user_path(args.out), folder.writing() as tmp:  # every file goes under --out
         write_module_images(tmp, list(images), display=display, extra=extra,
@@ -296,7 +301,7 @@ def _render(args: argparse.Namespace) -> int:
         written = [f"{len(modules)} module images"]
         if views:
             for x in views:
-                img = observer_view(display, images, x)
+                img = observer_view(display, images, x, blend=args.view_mode == "blend")
                 write_atomic(tmp / f"view_{x:+.4f}.png", encode_png(img))
             written.append(f"{len(views)} observer view{'s' if len(views) != 1 else ''}")
         if lf is not None:

@@ -39,7 +39,10 @@ __all__ = [
     "LIGHTFIELD_VERSION",
     "MANIFEST_FORMAT",
     "check_eye",
+    "diffusion_weights",
+    "eye_rays",
     "load_lightfield",
+    "modules_seen",
     "observer_view",
     "quilt",
     "quilt_name",
@@ -163,9 +166,35 @@ def diffusion_weights(display: HPODisplay, eye_x: float) -> np.ndarray:
     f = display.footprint_m()
     miss = np.abs(display.origin_x() - float(eye_x))
     sigma = f / math.sqrt(2 * math.log(2))
-    w = np.where(miss <= 2 * f, np.exp(-0.5 * (miss / sigma) ** 2), 0.0)
+    z = np.minimum(miss, 2 * f) / sigma  # beyond the cut-off: no exp() to underflow
+    w = np.where(miss <= 2 * f, np.exp(-0.5 * z * z), 0.0)
     total = w.sum(axis=0, keepdims=True)
     return np.where(total > 0, w / np.where(total > 0, total, 1.0), 0.0)
+
+
+def modules_seen(display: HPODisplay, eye_x: float, *, blend: bool = False) -> list[int]:
+    """The modules whose images :func:`observer_view` uses for an eye at ``eye_x`` (the rest
+    may be left black): rendering only these gives the same view."""
+    if blend:
+        return np.flatnonzero(diffusion_weights(display, eye_x).any(axis=1)).tolist()
+    k, seen = display.eye_view(float(eye_x))
+    return np.unique(k[seen]).tolist()
+
+
+def eye_rays(display: HPODisplay, eye_x: float) -> tuple[np.ndarray, np.ndarray]:
+    """A pinhole eye at ``(eye_x, observer_h_m, observer_d_m)`` on the observer line looking
+    through the centre of every screen pixel: ``(origins, directions)``, each
+    ``(H * W, 3)`` float64 in row-major screen order (row 0 at the top), directions of unit
+    length. What it sees is what :func:`observer_view` approximates (the reference traces
+    them: ``ReferenceTracer.shade``)."""
+    if not math.isfinite(eye_x):
+        raise RendererInputError(f"eye_x must be finite, got {eye_x!r}")
+    sx, sy = np.meshgrid(display.screen_x(), display.screen_y())
+    target = np.stack([sx, sy, np.zeros_like(sx)], axis=-1).reshape(-1, 3)
+    eye = np.array([float(eye_x), display.observer_h_m, display.observer_d_m])
+    dirs = target - eye
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    return np.broadcast_to(eye, dirs.shape).copy(), dirs
 
 
 def _blended_view(display: HPODisplay, imgs: Any, eye_x: float, bg: np.ndarray) -> np.ndarray:
