@@ -37,6 +37,8 @@ ALLOWED = {
     "renderer_sim.mixed_reality.hpo": {"HPODisplay"},
     "renderer_sim.mixed_reality.raytrace": {"module_rays"},
     "renderer_sim.mixed_reality.scene": {"MRScene", "NORMAL_MAPS"},
+    # the skybox's place (the scene description); the reference intersects it itself
+    "renderer_sim.mixed_reality.skybox": {"skybox_for"},
     "renderer_sim.mixed_reality.reference_inputs": None,
 }
 

@@ -9,6 +9,8 @@
   camera, shader variants and the other skips; its GLSL and shader variants are in
   :mod:`.shaders`, its shadow maps in :mod:`.shadows`, its frustum culling in
   :mod:`.culling`, and the GL context (:func:`.gl.create_context`) in :mod:`.gl`;
+- :mod:`.skybox`: the skybox as geometry (paper §3.1), drawn by :mod:`.sky_pass` and
+  compared with the lookup at infinity in :mod:`.skybox_check`;
 - :mod:`.reference`: the ray-traced reference along the exact LUT rays, with the same shading;
   :mod:`.raytrace`: ray casting of analytic spheres, numpy and GL;
 - :mod:`.environment` (HDR light probes), :mod:`.camera` (camera feeds), :mod:`.colour`

@@ -41,6 +41,9 @@ Skipping what a scene does not need
   the background without a draw.
 * Triangles at constant depth are not tessellated: the linear rasterisation is exact there
   (:func:`~renderer_sim.mixed_reality.mesh.tessellate` with ``flat_tol``).
+* A scene without a skybox has no skybox pass; with one, the pass (:mod:`.sky_pass`) draws
+  the box of :mod:`.skybox` through the same projection (or, ``skybox_mode = "lookup"``,
+  looks the probe up along each pixel's ray), first, behind every object.
 
 ``Renderer(..., skip=False)`` turns all of that off while drawing the same image (shadow
 lookups, Fresnel, normal maps and the camera are computed and multiplied by zero where the
@@ -97,6 +100,7 @@ from renderer_sim.mixed_reality.scene import (
 )
 from renderer_sim.mixed_reality.shaders import ProgramSources, Variant, light_uniforms
 from renderer_sim.mixed_reality.shadows import SHADOW_SIZE, ShadowMaps, light_matrices
+from renderer_sim.mixed_reality.sky_pass import SkyPass
 from renderer_sim.mixed_reality.textures import gl_rows
 from renderer_sim.mixed_reality.units import allocate_units, max_texture_units
 
@@ -304,14 +308,9 @@ class Renderer:
         self.programs: dict[Variant, moderngl.Program] = {}
         self.objects: list[_Object] = [self._make_object(obj) for obj in sc.objects]
         self.quad = quad_buffer(ctx)
-        self.sky_prog: dict[bool, moderngl.Program] = {}
-        self.sky_vao: dict[bool, moderngl.VertexArray] = {}
-        if sc.has_skybox:
-            for pin in (False, True):
-                vs, fs = self.sources.sky(pin)
-                self.sky_prog[pin] = ctx.program(vertex_shader=vs, fragment_shader=fs)
-            self.sky_vao = {pin: ctx.vertex_array(p, [(self.quad, "2f", "pos")])
-                            for pin, p in self.sky_prog.items()}
+        #: The skybox pass, geometry or lookup (:mod:`.sky_pass`); None: the scene has none.
+        self.sky = (SkyPass(ctx, self.sources, d, sc.environment.skybox_mode)
+                    if sc.has_skybox else None)
         self.colour_tex = ctx.texture((d.module_w, d.module_h), 4)
         self.depth_rb = ctx.depth_renderbuffer((d.module_w, d.module_h))
         self.fbo = ctx.framebuffer(color_attachments=[self.colour_tex],
@@ -564,12 +563,11 @@ class Renderer:
         self.stats.draws_skipped += len(self.objects) - len(visible)
         bg = self.background8 / 255.0
         fbo.clear(float(bg[0]), float(bg[1]), float(bg[2]), 1.0, depth=1.0)
-        if self.sky_vao:
-            ctx.disable(ctx.DEPTH_TEST)
-            prog = self.sky_prog[pinhole]
+        if self.sky is not None:
+            prog = self.sky.program(pinhole)
             self._set_common(prog, centre, screen_lo, screen_size, size, depth_ab, row)
             self._bind_shared(prog)
-            self.sky_vao[pinhole].render(ctx.TRIANGLE_STRIP)
+            self.sky.draw(pinhole)
         if not visible:
             return False
         ctx.enable(ctx.DEPTH_TEST)
@@ -677,14 +675,12 @@ class Renderer:
         for o in getattr(self, "objects", []):
             o.release()
         for name in ("ox_tex", "env_tex", "camera_tex", "quad", "colour_tex", "depth_rb", "fbo",
-                     "warp_tex", "warp_fbo", "textures", "shadows"):
+                     "warp_tex", "warp_fbo", "textures", "shadows", "sky"):
             obj = getattr(self, name, None)
             if obj is not None:
                 obj.release()
-        for objs in (getattr(self, "programs", {}),
-                     getattr(self, "sky_vao", {}), getattr(self, "sky_prog", {})):
-            for obj in objs.values():
-                obj.release()
+        for obj in getattr(self, "programs", {}).values():
+            obj.release()
         warp = getattr(self, "warp", None)
         if warp is not None:
             warp.release()

@@ -17,6 +17,13 @@ the display as the rasteriser fits it, the built-in probes' radiance, the camera
 frames) and the display's ray table. Shadows are exact: a shadow ray to each
 shadow-casting light, where the rasteriser uses 3 x 3 PCF on 512 x 512 maps, so shadow edges
 are where the two differ most apart from the linear HPO approximation itself.
+
+The skybox (a ray that meets no object) is drawn as the scene's ``skybox_mode`` says: with
+``"lookup"`` the probe along the ray's direction; with ``"geometry"`` the ray is intersected
+here with the five faces of the open box that
+:func:`~renderer_sim.mixed_reality.skybox.skybox_for` describes (its position is part of
+the scene description; the intersection is this module's, :func:`box_faces_hit`), and the
+probe is looked up from the box's projection point towards the hit.
 """
 
 from __future__ import annotations
@@ -42,8 +49,9 @@ from renderer_sim.mixed_reality.reference_inputs import (
     srgb_to_linear,
 )
 from renderer_sim.mixed_reality.scene import NORMAL_MAPS, MRScene
+from renderer_sim.mixed_reality.skybox import skybox_for
 
-__all__ = ["ReferenceTracer", "intersect"]
+__all__ = ["ReferenceTracer", "box_faces_hit", "intersect"]
 
 
 @njit(cache=True)
@@ -136,6 +144,29 @@ def intersect(origins: np.ndarray, dirs: np.ndarray, triangles: np.ndarray,
                       np.array([True]), False)
 
 
+def box_faces_hit(o: np.ndarray, d: np.ndarray, lo, hi) -> tuple[np.ndarray, np.ndarray]:
+    """Where rays (R, 3) first meet one of the five faces of the box ``lo``-``hi`` that is
+    open at ``z = hi[2]`` (its back at ``z = lo[2]``, its four sides): ``(points (R, 3),
+    hit (R,) bool)``; each face a rectangle in its plane, edges included."""
+    lo = np.asarray(lo, dtype=np.float64)
+    hi = np.asarray(hi, dtype=np.float64)
+    best = np.full(o.shape[0], np.inf)
+    faces = [(2, lo[2]), (0, lo[0]), (0, hi[0]), (1, lo[1]), (1, hi[1])]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for axis, plane in faces:
+            t = (plane - o[:, axis]) / d[:, axis]
+            p = o + t[:, None] * d
+            inside = np.ones(o.shape[0], dtype=bool)
+            for b in range(3):
+                if b != axis:
+                    inside &= (p[:, b] >= lo[b]) & (p[:, b] <= hi[b])
+            ok = np.isfinite(t) & (t > 1e-12) & inside & (t < best)
+            best = np.where(ok, t, best)
+    hit = np.isfinite(best)
+    pts = o + np.where(hit, best, 0.0)[:, None] * d
+    return pts, hit
+
+
 #: The face size the rasteriser bakes the built-in probes at (``get_probe``'s default).
 PROBE_SIZE = 64
 
@@ -209,6 +240,9 @@ class ReferenceTracer:
         self.all_on = np.ones(len(sc.objects), dtype=bool)
         self.casters = np.array([o.cast_shadows for o in sc.objects])
         self.env = None
+        #: The skybox's box and projection point, for ``skybox_mode = "geometry"``.
+        self.skybox = skybox_for(display.module_z_m, display.screen_w_m, display.screen_h_m,
+                                 display.observer_d_m, display.observer_h_m)
         probe = sc.environment.probe  # has_probe: not None
         if probe is not None and (sc.reflective or sc.has_skybox):
             self.env = _probe(probe)
@@ -258,6 +292,21 @@ class ReferenceTracer:
             e = e * (1 - a) + cam * sc.camera.gain * a
         return e
 
+    def _sky(self, o: np.ndarray, d: np.ndarray) -> np.ndarray:
+        """The skybox along rays that meet no object (linear RGB), as ``skybox_mode`` says."""
+        sc = self.scene
+        assert self.env is not None
+        if sc.environment.skybox_mode == "lookup":
+            return self.env(d) * sc.environment.intensity
+        box = self.skybox
+        pts, on_box = box_faces_hit(o, d, box.lo, box.hi)
+        out = np.broadcast_to(np.asarray(sc.background, dtype=np.float64), d.shape).copy()
+        if on_box.any():
+            r = pts[on_box] - np.asarray(box.eye)
+            r /= np.linalg.norm(r, axis=1, keepdims=True)
+            out[on_box] = self.env(r) * sc.environment.intensity
+        return out
+
     def shade(self, origins: np.ndarray, dirs: np.ndarray, t_s: float = 0.0) -> np.ndarray:
         """Linear RGB (R, 3) float64 of rays (R, 3), before exposure and encoding."""
         sc = self.scene
@@ -267,7 +316,7 @@ class ReferenceTracer:
         hit = tri >= 0
         out = np.empty((o.shape[0], 3))
         if sc.has_skybox and self.env is not None:  # a skybox: the probe is loaded
-            out[~hit] = self.env(d[~hit]) * sc.environment.intensity
+            out[~hit] = self._sky(o[~hit], d[~hit])
         else:
             out[~hit] = np.asarray(sc.background, dtype=np.float64)
         if not hit.any():

@@ -20,6 +20,8 @@ File format (TOML shown; JSON has the same structure)::
     probe = "studio"        # "studio", "sky" or a file (.npy cube faces, .hdr/.exr)
     intensity = 1.0
     skybox = true
+    skybox_mode = "geometry"  # the probe on a box at the display's far end (skybox.py),
+                              # or "lookup": the probe at infinity along each ray
 
     [camera]                # optional: the live camera, reflected by reflective materials
     source = "synthetic"    # "synthetic", "synthetic:WxH", "video:PATH", "webcam[:N]"
@@ -93,6 +95,7 @@ from renderer_sim.mixed_reality.environment import PROBES
 from renderer_sim.mixed_reality.hpo import HPODisplay
 from renderer_sim.mixed_reality.limits import ResourceLimitError
 from renderer_sim.mixed_reality.mesh import PRIMITIVES, Mesh, load_mesh_file, make_primitive
+from renderer_sim.mixed_reality.skybox import SKYBOX_MODES
 from renderer_sim.mixed_reality.textures import check_texture_path, read_texture
 
 __all__ = ["BUILTIN_SCENES", "NORMAL_MAPS", "CameraSpec", "Environment", "Light", "MRScene",
@@ -158,6 +161,7 @@ class Environment:
     probe: str | None = None
     intensity: float = 1.0
     skybox: bool = True
+    skybox_mode: str = "geometry"
 
 
 @dataclass(frozen=True)
@@ -298,7 +302,7 @@ def normal_map_image(spec: str, base_dir: str = ".", size: int = 256) -> np.ndar
 
 _TOP = {"name", "screen_w_m", "tessellation_m", "ambient", "background", "exposure",
         "tone_map", "environment", "camera", "materials", "objects", "lights", "animation"}
-_ENV = {"probe", "intensity", "skybox"}
+_ENV = {"probe", "intensity", "skybox", "skybox_mode"}
 _CAM = {"source", "fov_deg", "mix", "gain"}
 _MAT = {"albedo", "specular", "shininess", "reflectivity", "normal_map", "uv_scale",
         "albedo_map"}
@@ -394,6 +398,12 @@ def parse_scene(data: dict, *, source: str = "<scene>", base_dir: str = ".") -> 
                                                   lo=0.0))
         if "skybox" in e:
             env = replace(env, skybox=c.boolean(e["skybox"], "environment.skybox"))
+        if "skybox_mode" in e:
+            mode = c.string(e["skybox_mode"], "environment.skybox_mode")
+            if mode not in SKYBOX_MODES:
+                raise c.err("environment.skybox_mode",
+                            f"must be 'geometry' or 'lookup', got {mode!r}")
+            env = replace(env, skybox_mode=mode)
         kw["environment"] = env
     if "camera" in d:
         e = c.table(d["camera"], "camera", _CAM)

@@ -12,6 +12,8 @@ drives them.
   from the ray lookup table): Blinn-Phong per light, tangent-space normal maps, 3 x 3 PCF on
   the shadow maps, and Schlick-Fresnel reflections of the environment (the HDR probe and
   the camera image), then exposure, an optional Reinhard tone map and sRGB encoding.
+* The skybox is drawn as geometry (``SKY``: the vertex shader's projection, depth at the far
+  end; the probe projected onto the box, unlit) or as a full-screen lookup along each ray.
 * A :class:`Variant` says which optional parts a program has; each is a ``#define``, and
   the lights are unrolled by type (:func:`light_code`), so that a program holds no code a
   material does not use. :class:`ProgramSources` assembles the vertex and fragment sources of
@@ -38,8 +40,12 @@ __all__ = ["SHADOW_FS", "SHADOW_VS", "ProgramSources", "Variant", "light_code",
 _VS = """
 #version 330
 in vec3 in_pos;
+#ifndef SKY
 in vec3 in_normal;
 in vec2 in_uv;
+out vec3 v_normal;
+out vec2 v_uv;
+#endif
 #ifdef NORMAL_MAP
 in vec4 in_tangent;
 out vec4 v_tangent;
@@ -51,8 +57,6 @@ uniform vec2 screen_lo;     // the screen rectangle the viewport covers
 uniform vec2 screen_size;
 uniform vec2 depth_ab;
 out vec3 v_world;
-out vec3 v_normal;
-out vec2 v_uv;
 void main() {
     vec3 X = in_pos;
 #ifdef PINHOLE
@@ -66,8 +70,12 @@ void main() {
     vec2 ndc = (S - screen_lo) / screen_size * 2.0 - 1.0;
     gl_Position = vec4(ndc * w, depth_ab.x * w + depth_ab.y, w);
     v_world = X;
+#ifdef SKY
+    gl_Position.z = 0.999 * w;  // the far end (drawn first, without a depth test)
+#else
     v_normal = in_normal;
     v_uv = in_uv;
+#endif
 #ifdef NORMAL_MAP
     v_tangent = in_tangent;
 #endif
@@ -156,6 +164,20 @@ _SKY_FS = """
 void main() {
     vec3 d = normalize(screen_point() - eye_position());
     colour = finish(texture(env_tex, d).rgb * env_intensity);
+}
+"""
+
+_SKY_GEOMETRY_FS = """
+#version 330
+%(defines)s
+%(srgb)s
+%(camera)s
+%(common)s
+%(env)s
+in vec3 v_world;
+uniform vec3 sky_eye;       // the probe is projected onto the box from here
+void main() {
+    colour = finish(texture(env_tex, normalize(v_world - sky_eye)).rgb * env_intensity);
 }
 """
 
@@ -370,6 +392,16 @@ class ProgramSources:
         return "#version 330\n" + vs, _FS % parts
 
     def sky(self, pinhole: bool) -> tuple[str, str]:
-        """``(vertex shader, fragment shader)`` of the skybox pass (a full-screen quad)."""
+        """``(vertex shader, fragment shader)`` of the skybox pass as a lookup (a
+        full-screen quad: the probe at infinity along each pixel's ray)."""
         variant = Variant(pinhole, False, False, True, False, False)
         return QUAD_VS, _SKY_FS % self._parts(variant)
+
+    def sky_geometry(self, pinhole: bool) -> tuple[str, str]:
+        """``(vertex shader, fragment shader)`` of the skybox as geometry
+        (:mod:`~renderer_sim.mixed_reality.skybox`): the objects' projection, the probe
+        projected onto the box, no lighting."""
+        variant = Variant(pinhole, False, False, True, False, False)
+        defines = "#define SKY\n" + self.defines(variant)
+        vs = defines + "\n" + _VS.replace("#version 330", "")
+        return "#version 330\n" + vs, _SKY_GEOMETRY_FS % self._parts(variant)
