@@ -12,6 +12,9 @@ Benchmarks (:data:`BENCHMARKS`; each module documents its rows)
     (mono or stereo), ``policy``, ``kernel`` (numba, numpy or metrics-only), ``seconds``,
     ``realtime_factor``, ``mpix_per_s`` and ``error``, for the kernels, the update policies
     and the blend modes.
+``renderer.lightfield_2axis``
+    The 2-axis (vertical-parallax) JIT renderer: run time against error, numba against numpy,
+    beside one row of its views (:mod:`latency_lab.bench.lightfield2`).
 ``renderer.persistence``
     The display-response stage (CRT decay, sample and hold, LCD transitions, strobing): time
     per frame against its error by quadrature samples (:mod:`latency_lab.bench.persistence`).
@@ -87,6 +90,7 @@ from latency_lab._version import __version__
 from latency_lab.bench import analysis as bench_analysis
 from latency_lab.bench import conditions as bench_conditions
 from latency_lab.bench import fuzz as bench_fuzz
+from latency_lab.bench import lightfield2 as bench_lightfield2
 from latency_lab.bench import live_cpu as bench_live_cpu
 from latency_lab.bench import live_gl as bench_live_gl
 from latency_lab.bench import live_slices as bench_live_slices
@@ -172,6 +176,8 @@ def _cmd(args: argparse.Namespace) -> int:
 #: (time column, error column, label columns) of each benchmark's run-time-against-error plot.
 PLOTS: dict[str, tuple[str, str, tuple[str, ...]]] = {
     "renderer": ("realtime_factor", "error", ("name", "policy", "kernel")),
+    "renderer.lightfield_2axis": ("realtime_factor", "error", ("field", "stereo", "policy",
+                                                               "kernel")),
     "analysis.bootstrap_cost": ("seconds_median", "ci_error_ms", ("n_boot",)),
     "simulate.scaling": ("seconds", "speedup_vs_1_worker", ("workers",)),
     "protocols.staircase_bias": ("trials_per_session", "bias_ms", ("n_reversals",)),
@@ -208,7 +214,7 @@ def write_results(rows: list[Row], out_dir: str | os.PathLike[str]) -> list[Path
         for r in sel:
             ax.annotate(" ".join(str(r.get(k, "")) for k in labels), (r[tcol], r[ecol]),
                         fontsize=6, xytext=(3, 3), textcoords="offset points")
-        if name == "renderer":
+        if name in ("renderer", "renderer.lightfield_2axis"):
             ax.set_xscale("log")
         ax.set_xlabel(tcol)
         ax.set_ylabel(ecol + (f" ({sel[0]['error_unit']})" if "error_unit" in sel[0] else ""))
@@ -264,6 +270,7 @@ def _at_most(repeat_max: int, bench: Benchmark) -> Benchmark:
 
 BENCHMARKS: dict[str, Benchmark] = {
     "renderer": _at_most(3, bench_renderer.renderer_rows),
+    "renderer.lightfield_2axis": _at_most(3, bench_lightfield2.bench_lightfield_2axis),
     "renderer.persistence": bench_persistence.bench_persistence,
     "analysis.fit": bench_analysis.bench_fit,
     "analysis.fit_scaling": bench_analysis.bench_fit_scaling,
