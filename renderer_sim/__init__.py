@@ -6,6 +6,8 @@ sync the renderer latches the newest coefficients ``s(x) = s0 + ds·x`` that the
 (:class:`HostLoop`) has computed from the pose timeline (:class:`PoseTimeline`), exactly in
 the hardware's fixed point (:class:`FixedPoint`). :class:`JITRenderer` renders frames with a
 per-line log and metrics (latency, registration error, swim), or metrics only.
+:class:`JITRenderer2` does the same for a 2-axis light field (:class:`LightField2`, vertical
+parallax), latching ``t`` beside ``s``.
 
 ``renderer_sim`` imports no ``tracker``: its input is arrays of ``t_ns`` and eye positions.
 Frames go out through :mod:`renderer_sim.display` (PNG sequences, video, a real window).
@@ -23,8 +25,10 @@ from renderer_sim._errors import (
 )
 from renderer_sim.geometry import FixedPoint, eye_coefficients, quantize_line
 from renderer_sim.lightfield import LightField, LightFieldGeometry, synthetic_lightfield
+from renderer_sim.lightfield2 import LightField2, LightFieldGeometry2, synthetic_lightfield2
 from renderer_sim.live import LiveRenderer, PoseBuffer
 from renderer_sim.simulator import FrameResult, JITRenderer, LineLog, RenderConfig, intensity_rmse
+from renderer_sim.simulator2 import JITRenderer2, LineLog2
 from renderer_sim.timeline import HostLoop, Policy, PoseTimeline, parse_policy
 from renderer_sim.timing import MODES, VGA_60, VGA_60_PAPER, VideoMode, get_mode
 
@@ -36,9 +40,13 @@ __all__ = [
     "FrameResult",
     "HostLoop",
     "JITRenderer",
+    "JITRenderer2",
     "LightField",
+    "LightField2",
     "LightFieldGeometry",
+    "LightFieldGeometry2",
     "LineLog",
+    "LineLog2",
     "LiveRenderer",
     "MissingDependencyError",
     "Policy",
@@ -57,4 +65,5 @@ __all__ = [
     "parse_policy",
     "quantize_line",
     "synthetic_lightfield",
+    "synthetic_lightfield2",
 ]

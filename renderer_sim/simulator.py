@@ -550,7 +550,7 @@ class JITRenderer:
             # A line shows one eye only. Where its channel changed since this buffer was last
             # drawn (field stereo flips every frame), clear the channel it showed before.
             if self._prev is not None and self._prev[0] is out:
-                flip = np.flatnonzero(todo & (self._prev[3] != chan))
+                flip = np.flatnonzero(todo & (self._prev[3] != chan) & (self._prev[3] >= 0))
                 if flip.size:
                     buf3[self.lines[flip], :, self._prev[3][flip]] = 0
             elif not own:

@@ -304,7 +304,7 @@ class JITRenderer2(JITRenderer):
         reused = ~todo
         if cfg.stereo is not None:
             if prev is not None:
-                flip = np.flatnonzero(todo & (prev[5] != chan))
+                flip = np.flatnonzero(todo & (prev[5] != chan) & (prev[5] >= 0))
                 if flip.size:
                     buf3[self.lines[flip], :, prev[5][flip]] = 0
             elif not own:

@@ -245,3 +245,35 @@ def test_numba_and_numpy_renderers_agree_bit_for_bit(ex, ey, ez, rows, cols, ste
         np.testing.assert_array_equal(a.image, b.image)
         np.testing.assert_array_equal(a.log.clamped, b.log.clamped)
         np.testing.assert_array_equal(a.log.t0_fx, b.log.t0_fx)
+
+
+@pytest.mark.parametrize("stereo", [None, "field"])
+def test_frameslices_draw_the_whole_frame_and_reuse_still_lines(stereo):
+    lf = synthetic_lightfield2("planes", n_rows=5, n_cols=6, height=40, width=48)
+    tl = sway(latency_ns=0)
+    whole = JITRenderer2(lf, RenderConfig(stereo=stereo))
+    sliced = JITRenderer2(lf, RenderConfig(stereo=stereo))
+    n = whole.lines.size
+    for f in range(3):
+        want = whole.render_frame(tl, f).image.copy()
+        for a, b in ((0, 13), (13, 30), (30, n)):
+            res = sliced.render_frame(tl, f, lines=(a, b))
+            assert res.log.reused[:a].all() and res.log.reused[b:].all()
+        np.testing.assert_array_equal(res.image, want)
+    # a still head: the next frame redraws no line
+    st = still((0.01, 0.02, 0.6))
+    whole.render_frame(st, 5)
+    assert whole.render_frame(st, 6 if stereo is None else 7).log.reused.all()
+
+
+def test_field_stereo_frameslices_on_a_fresh_1axis_renderer(lf1):
+    # The first slices of a fresh renderer leave lines never drawn: there is no channel to
+    # clear on them (an IndexError before).
+    tl = sway()
+    whole, sliced = (JITRenderer(lf1, RenderConfig(stereo="field")) for _ in range(2))
+    n = whole.lines.size
+    for f in range(2):
+        want = whole.render_frame(tl, f).image.copy()
+        for a, b in ((0, 13), (13, n)):
+            got = sliced.render_frame(tl, f, lines=(a, b)).image
+        np.testing.assert_array_equal(got, want)

@@ -108,3 +108,21 @@ def test_npy_round_trip_and_errors(tmp_path):
     np.save(tmp_path / "flat.npy", np.zeros((3, 4, 5), np.uint8))
     with pytest.raises(RendererInputError, match=r"flat\.npy: .*\(3, 4, 5\)"):
         LightField2.from_npy(tmp_path / "flat.npy")
+
+
+@pytest.mark.parametrize("name", ["renderer_sim.lightfield2", "renderer_sim.geometry2",
+                                  "renderer_sim.kernels2", "renderer_sim.simulator2",
+                                  "latency_lab.bench.lightfield2"])
+def test_submodule_all_names_exist(name):
+    import importlib
+
+    mod = importlib.import_module(name)
+    assert mod.__all__ and all(hasattr(mod, n) for n in mod.__all__)
+
+
+def test_the_package_exports_the_2axis_names():
+    import renderer_sim
+
+    for n in ("LightField2", "LightFieldGeometry2", "JITRenderer2", "LineLog2",
+              "synthetic_lightfield2"):
+        assert n in renderer_sim.__all__ and hasattr(renderer_sim, n)
