@@ -163,9 +163,12 @@ def test_no_skybox_no_pass(gl, monkeypatch):
 # -- the checker-probe comparison (its bench row) ------------------------------------------
 def test_the_skybox_bench_row(gl):
     from latency_lab.bench.mixed_reality import bench_skybox
+    from latency_lab.commands.bench import BENCHMARKS
 
-    (row,) = bench_skybox(quick=True)
-    assert row["scene"] == "checker-probe" and len(row["eyes_m"]) == 5
+    assert BENCHMARKS["mixed_reality.skybox"] is bench_skybox
+    (row,) = bench_skybox(quick=True)  # the small display only
+    assert row["scene"] == "checker-probe" and row["display"] == "small"
+    assert len(row["eyes_m"]) == 5
     # the observer views against a pinhole eye: the geometry scores clearly better
     assert row["skybox_geometry_psnr_db"] > row["skybox_lookup_psnr_db"] + 5
     assert row["skybox_geometry_edge_error_px"] < 0.6 * row["skybox_lookup_edge_error_px"]

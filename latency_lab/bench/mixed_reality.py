@@ -46,9 +46,9 @@ All on the ``small`` preset, headless through EGL (llvmpipe on the CPU machines)
     frame costs beyond rendering; ``image_mb_per_frame`` what comes back over the wire.
 ``mixed_reality.skybox``
     The skybox as geometry (paper §3.1, the default) against the lookup at infinity, in the
-    checker-probe case on the ``small`` preset
-    (:func:`~renderer_sim.mixed_reality.skybox_check.compare_skybox_modes`): observer views
-    at five eyes against a pinhole eye ray-traced the same mode's way,
+    checker-probe case on the ``small`` and ``large`` presets (``small`` only with
+    ``--quick``; :func:`~renderer_sim.mixed_reality.skybox_check.compare_skybox_modes`):
+    observer views at five eyes against a pinhole eye ray-traced the same mode's way,
     ``skybox_geometry_psnr_db`` / ``skybox_lookup_psnr_db`` and
     ``skybox_geometry_edge_error_px`` / ``skybox_lookup_edge_error_px``; each mode's module
     images against the reference's (``*_module_psnr_db``, 100 for identical images) and
@@ -390,25 +390,29 @@ def bench_distributed(*, quick: bool = False, repeat: int = 3, display_name: str
 
 
 def bench_skybox(*, quick: bool = False, repeat: int = 1) -> list[Row]:
-    """``mixed_reality.skybox``: one row, the two skybox modes in the checker-probe case
-    (see the module notes)."""
-    del quick, repeat  # one render of 16 small modules per mode: the figures are errors
-    return _on_gl(_skybox)
+    """``mixed_reality.skybox``: a row per display (``small``; ``large`` too unless
+    ``quick``), the two skybox modes in the checker-probe case (see the module notes)."""
+    del repeat  # one render of every module per mode: the figures are errors
+    return _on_gl(partial(_skybox, displays=("small",) if quick else ("small", "large")))
 
 
-def _skybox(ctx: moderngl.Context) -> list[Row]:
+def _skybox(ctx: moderngl.Context, *, displays: tuple[str, ...]) -> list[Row]:
     from renderer_sim.mixed_reality.skybox_check import compare_skybox_modes
 
-    display = get_display("small")
-    with tempfile.TemporaryDirectory() as tmp:
-        res = compare_skybox_modes(display, tmp, ctx=ctx)
-    row: Row = {"scene": "checker-probe", "display": display.name, "eyes_m": res["eyes_m"],
-                "modules": res["modules"], "cell_deg": res["cell_deg"]}
-    for mode in ("geometry", "lookup"):
-        m = res[mode]
-        row[f"skybox_{mode}_psnr_db"] = m["observer_psnr_db"]
-        row[f"skybox_{mode}_edge_error_px"] = m["observer_edge_error_px"]
-        row[f"skybox_{mode}_module_psnr_db"] = min(m["module_psnr_db"], 100.0)  # 100: equal
-        row[f"skybox_{mode}_seconds_per_module"] = m["seconds_per_module"]
-    row["renderer"] = ctx.info.get("GL_RENDERER", "?")
-    return [row]
+    rows = []
+    for name in displays:
+        display = get_display(name)
+        with tempfile.TemporaryDirectory() as tmp:
+            res = compare_skybox_modes(display, tmp, ctx=ctx)
+        row: Row = {"scene": "checker-probe", "display": display.name,
+                    "eyes_m": res["eyes_m"], "modules": res["modules"],
+                    "cell_deg": res["cell_deg"]}
+        for mode in ("geometry", "lookup"):
+            m = res[mode]
+            row[f"skybox_{mode}_psnr_db"] = m["observer_psnr_db"]
+            row[f"skybox_{mode}_edge_error_px"] = m["observer_edge_error_px"]
+            row[f"skybox_{mode}_module_psnr_db"] = min(m["module_psnr_db"], 100.0)  # 100: equal
+            row[f"skybox_{mode}_seconds_per_module"] = m["seconds_per_module"]
+        row["renderer"] = ctx.info.get("GL_RENDERER", "?")
+        rows.append(row)
+    return rows

@@ -43,7 +43,8 @@ Benchmarks (:data:`BENCHMARKS`; each module documents its rows)
     over a real pseudo-terminal to the serial source (:mod:`latency_lab.bench.tracker`).
 ``mixed_reality.*``
     ``mixed_reality.tessellation``, ``.features``, ``.large``, ``.skips`` and
-    ``.distributed`` (the large display on 1-8 dask workers): the mixed-reality renderer's
+    ``.distributed`` (the large display on 1-8 dask workers), ``.skybox`` (the skybox as
+    geometry against the lookup, checker probe): the mixed-reality renderer's
     speed and accuracy (:mod:`latency_lab.bench.mixed_reality`); ``.observer_view``, the
     observer's view against a pinhole eye (:mod:`latency_lab.bench.mr_observer`).
 ``live.cpu_loaded``
@@ -294,6 +295,7 @@ BENCHMARKS: dict[str, Benchmark] = {
     "mixed_reality.large": _at_most(3, bench_mr.bench_large),
     "mixed_reality.skips": _at_most(3, bench_mr.bench_skips),
     "mixed_reality.distributed": _at_most(3, bench_mr.bench_distributed),
+    "mixed_reality.skybox": bench_mr.bench_skybox,
     "mixed_reality.observer_view": bench_mr_observer.bench_observer_view,
     "live.gl_kernel": bench_live_gl.bench_gl_kernel,
     "live.frameslices": bench_live_slices.bench_frameslices,

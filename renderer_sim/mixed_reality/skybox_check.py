@@ -8,7 +8,8 @@ module images in each mode, composes observer views for eyes on the observer lin
 (:func:`~renderer_sim.mixed_reality.outputs.observer_view`, each screen column from the
 module whose ray lands nearest the eye), and scores them against the reference seen by a
 pinhole eye at the same place (:func:`eye_reference`: the ray tracer along the rays from the
-eye through each screen pixel, the skybox drawn the same mode's way), with PSNR and the edge
+eye through each screen pixel, :func:`~renderer_sim.mixed_reality.outputs.eye_rays`, the
+skybox drawn the same mode's way), with PSNR and the edge
 position error (:func:`~renderer_sim.mixed_reality.imagemetrics.edge_error_px`). The module
 images are scored against the reference's module images too, so that each mode is also
 checked against its own ray-traced version.
@@ -26,7 +27,7 @@ from renderer_sim.mixed_reality.colour import psnr
 from renderer_sim.mixed_reality.environment import face_directions, save_probe
 from renderer_sim.mixed_reality.hpo import HPODisplay
 from renderer_sim.mixed_reality.imagemetrics import edge_error_px
-from renderer_sim.mixed_reality.outputs import observer_view
+from renderer_sim.mixed_reality.outputs import eye_rays, observer_view
 from renderer_sim.mixed_reality.raster import Renderer
 from renderer_sim.mixed_reality.reference import ReferenceTracer
 from renderer_sim.mixed_reality.scene import MRScene, parse_scene
@@ -79,13 +80,8 @@ def default_eyes(display: HPODisplay, n: int = 5) -> list[float]:
 def eye_reference(tracer: ReferenceTracer, display: HPODisplay, eye_x: float) -> np.ndarray:
     """What a pinhole eye at ``eye_x`` on the observer line sees through each module pixel's
     screen point, ray-traced: (H, W, 3) uint8, row 0 at the top."""
-    sx, sy = display.screen_x(), display.screen_y()
-    s = np.stack(np.meshgrid(sx, sy), axis=-1).reshape(-1, 2)
-    eye = np.array([eye_x, display.observer_h_m, display.observer_d_m])
-    dirs = np.column_stack([s, np.zeros(len(s))]) - eye
-    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
-    lin = tracer.shade(np.broadcast_to(eye, dirs.shape), dirs)
-    return tracer.encode(lin).reshape(display.module_h, display.module_w, 3)
+    o, d = eye_rays(display, eye_x)
+    return tracer.encode(tracer.shade(o, d)).reshape(display.module_h, display.module_w, 3)
 
 
 def compare_skybox_modes(display: HPODisplay, folder: str | os.PathLike[str], *,
