@@ -160,6 +160,16 @@ def test_no_skybox_no_pass(gl, monkeypatch):
         sky_pass.SkyPass(gl, r.sources, d, "dome")
 
 
+def test_no_skip_draws_the_same_skybox(gl, tmp_path):
+    scene = checker_scene(checker_probe(tmp_path / "c.npy"), "geometry")
+    d = get_display("small")
+    with Renderer(scene, d, ctx=gl) as r:
+        fast = r.render(modules=[3, 9])
+    with Renderer(scene, d, ctx=gl, skip=False) as r:
+        assert r.sky is not None and r.sky.mode == "geometry"
+        np.testing.assert_array_equal(r.render(modules=[3, 9]), fast)
+
+
 # -- the checker-probe comparison (its bench row) ------------------------------------------
 def test_the_skybox_bench_row(gl):
     from latency_lab.bench.mixed_reality import bench_skybox
