@@ -43,6 +43,7 @@ from protocols.config import DEFAULT_CAPTURE_Z_M, GeometryConfig, StimulusConfig
 from renderer_sim import HostLoop, LightField, LightFieldGeometry, RendererError
 from renderer_sim.geometry import FixedPoint, eye_coefficients
 from renderer_sim.lightfield import raster_offsets
+from renderer_sim.lightfield2 import LightField2
 from renderer_sim.timing import MODES, VideoMode, get_mode
 
 __all__ = ["MODE_ALIASES", "Stage", "add_stage_arguments", "check_fits", "file_sha256",
@@ -75,6 +76,8 @@ class Stage:
     viewing_distance_m: float
     stimulus: dict[str, Any]
     geometry: dict[str, Any]
+    #: A 2-axis light field (:mod:`latency_lab.stimulus2`; ``lightfield`` is then its row 0).
+    lightfield2: LightField2 | None = None
 
     def renderer_config(self) -> dict[str, Any]:
         """The ``RenderConfig`` fields that the stage sets."""
@@ -226,11 +229,12 @@ def check_fits(lf: LightField, mode: VideoMode, viewing_distance_m: float, *,
 
 
 def resolve_stage(study: StudyConfig, *, source: str = "the study config",
-                  video_mode_name: str | None = None, lightfield: str | None = None
-                  ) -> Stage:
+                  video_mode_name: str | None = None, lightfield: str | None = None,
+                  allow_2axis: bool = False) -> Stage:
     """The study's stimulus and geometry (with the command-line overrides), checked.
 
-    ``source`` names where the config came from (its file), for the messages.
+    ``source`` names where the config came from (its file), for the messages. A 2-axis
+    light field (:mod:`latency_lab.stimulus2`) is refused unless ``allow_2axis``.
     """
     stim, geo = study.stimulus, study.geometry
     if video_mode_name is not None:
@@ -260,6 +264,21 @@ def resolve_stage(study: StudyConfig, *, source: str = "the study config",
                                "sha256": hashlib.sha256(lf.data.tobytes()).hexdigest()}
         label = "the built-in light field"
     else:
+        from latency_lab import stimulus2
+
+        pitch2 = _pitch(geo, mode, where) or BUILTIN_GEOMETRY.pixel_pitch_m
+        two = stimulus2.load_if_2axis(stim, geo, pitch2, path, where)
+        if two is not None:
+            if not allow_2axis:
+                raise CLIError(f"{path}: a 2-axis light field (rows x cols views; {where}) is "
+                               "drawn by latency-lab replay only; give this command a 1-axis "
+                               "one (N views)")
+            stimulus2.check_fits_2axis(two[0], mode, geo.viewing_distance_m, name=path)
+            lf2, (lf, rec) = two[0], (two[0].row(0), two[1])
+            rec.update(name=lf2.name, shape=list(lf2.data.shape),
+                       lightfield_geometry=dataclasses.asdict(lf2.geometry))
+            return Stage(lf, mode, host, geo.viewing_distance_m, rec,
+                         geometry_info(lf, mode, host, geo.viewing_distance_m), lf2)
         lf, rec = _load(stim, geo, mode, path, where)
         rec["name"] = lf.name
         label = path
@@ -295,4 +314,5 @@ def add_stage_arguments(p: argparse.ArgumentParser, *, frames: str = "the frames
     p.add_argument("--lightfield", metavar="PATH",
                    help="the light field (default: the config's [stimulus], else the "
                         "built-in one): an .npy, a folder of images, or what render "
-                        "--lightfield wrote")
+                        "--lightfield wrote; replay also draws 2-axis fields: a (rows, "
+                        "cols, H, W) .npy or a folder of <row>_<col>.png images")

@@ -65,6 +65,7 @@ from renderer_sim import (
 )
 from renderer_sim.display import PngSequenceWriter, VideoWriter
 from renderer_sim.persistence import DisplayResponse, parse_response, perceived
+from renderer_sim.simulator2 import T_SUMMARY_COLUMNS, JITRenderer2
 from tracker import DelayLine, read_trace
 
 __all__ = ["METRIC_COLUMNS", "add_arguments", "replay"]
@@ -236,7 +237,10 @@ def _replay_into(trace: str | os.PathLike[str], latency_ms: float, *, update: st
     t0 = int(q[0]) + cfg_host.delay_ns + cfg_host.period_ns
     delayed = PoseTimeline(q - t0, d.pose[:, :3], d.pose[:, 3:], sample_t_ns=d.sample_t_ns - t0)
     truth = PoseTimeline(q - t0, d.true_pose[:, :3], d.true_pose[:, 3:])
-    r = JITRenderer(stage.lightfield if stage is not None else default_lightfield(), cfg)
+    two = stage.lightfield2 if stage is not None else None  # a 2-axis light field
+    r = JITRenderer(stage.lightfield if stage is not None else default_lightfield(), cfg) \
+        if two is None else JITRenderer2(two, cfg)
+    extra = T_SUMMARY_COLUMNS if two is not None else ()  # vertical error and swim
     m = cfg.mode
     n_frames = int(m.ns_to_ticks(int(delayed.t_ns[-1]))) // m.frame_ticks
     if n_frames < 1:
@@ -255,7 +259,7 @@ def _replay_into(trace: str | os.PathLike[str], latency_ms: float, *, update: st
     mid_log: LineLog | None = None
     per_frame = bool(sinks or per_line or response is not None
                      or parse_policy(cfg.policy).kind == "pixel")
-    cols = METRIC_COLUMNS + (PERSIST_COLUMNS if response is not None else ())
+    cols = METRIC_COLUMNS + extra + (PERSIST_COLUMNS if response is not None else ())
     delay_ms = None
     # Load (or compile) the kernels before the clock starts: the factor is the simulator's.
     w0 = time.perf_counter()
@@ -273,7 +277,7 @@ def _replay_into(trace: str | os.PathLike[str], latency_ms: float, *, update: st
                 for s in sinks:
                     s.write(drawn(res))
                 rows["frame"].append(f)
-                for c in METRIC_COLUMNS[2:]:
+                for c in METRIC_COLUMNS[2:] + extra:
                     rows[c].append(res.summary[c])
                 lg = res.log
                 if response is not None:
@@ -333,6 +337,8 @@ def _replay_into(trace: str | os.PathLike[str], latency_ms: float, *, update: st
         "no_pose_lines": run["no_pose_lines"], "clamped_lines": run["clamped_lines"],
         "swim_rms_px": float(np.sqrt(np.mean(np.asarray(met["swim_rms_px"]) ** 2))),
         "s_err_rms": float(np.sqrt(np.mean(np.asarray(met["s_err_rms"]) ** 2))),
+        **{c: float(np.sqrt(np.mean(np.asarray(met[c]) ** 2)))
+           for c in ("swim_v_rms_px", "t_err_rms") if c in extra},
         **({} if response is None else {
             "display_response": str(response), "persist_delay_ms": delay_ms,
             **{c: float(np.sqrt(np.mean(np.asarray(met[c]) ** 2))) for c in PERSIST_COLUMNS}}),
@@ -351,7 +357,8 @@ def _stage(config: str | os.PathLike[str] | None, video_mode: str | None,
             study = load_study(config)
     return resolve_stage(study, source=str(config) if config else "the built-in study design",
                          video_mode_name=video_mode,
-                         lightfield=None if lightfield is None else str(lightfield))
+                         lightfield=None if lightfield is None else str(lightfield),
+                         allow_2axis=True)
 
 
 def _stage_summary(r: JITRenderer, stage: Stage | None, mid_log: LineLog | None,
