@@ -5,8 +5,10 @@
 ``(s0, ds)`` as before and ``(t0, dt)`` beside them (:mod:`renderer_sim.geometry2`), in the same
 fixed point, and the kernel blends four views (:mod:`renderer_sim.kernels2`). Every update
 policy (``pixel``, ``scanline``, ``lines:N``, ``frame:K``), mono and anaglyph stereo, metrics-
-only mode and frameslices (``lines=``) work as for the 1-axis renderer; the GL kernel is 1-axis
-only (``kernel="gl"`` is refused).
+only mode and frameslices (``lines=``) work as for the 1-axis renderer; ``kernel="gl"`` draws
+latched policies with :mod:`renderer_sim.gl_kernel2` (bit-exact; blend weights of at most 11
+bits), the pixel policy on the CPU. :class:`~renderer_sim.live.LiveRenderer`'s in-place window
+drawing is 1-axis only.
 
 Metrics in two axes: beside the 1-axis columns (``s_err_*``, ``swim_*``, unchanged) each line
 has the vertical registration error ``t_err_rms``/``t_err_max`` (camera rows) and the vertical
@@ -30,6 +32,7 @@ from renderer_sim import kernels, kernels2
 from renderer_sim._errors import RendererInputError
 from renderer_sim.geometry import eye_coefficients
 from renderer_sim.geometry2 import _t_coeffs, screen_y
+from renderer_sim.gl_kernel2 import MAX_WEIGHT_BITS
 from renderer_sim.lightfield2 import LightField2
 from renderer_sim.simulator import (
     EYE_LEFT,
@@ -94,9 +97,11 @@ class JITRenderer2(JITRenderer):
             raise RendererInputError("lightfield must be a LightField2 (a 2-axis light field), "
                                      f"got {type(lightfield).__name__}")
         cfg = config or RenderConfig()
-        if cfg.kernel == "gl":
-            raise RendererInputError("kernel='gl' draws 1-axis light fields only; render a "
-                                     "2-axis light field with kernel='numba' or 'numpy'")
+        if cfg.kernel == "gl" and cfg.fixed is not None \
+                and cfg.fixed.weight_bits > MAX_WEIGHT_BITS:
+            raise RendererInputError(f"kernel='gl' blends 2-axis light fields with weight_bits "
+                                     f"<= {MAX_WEIGHT_BITS}, got FixedPoint.weight_bits="
+                                     f"{cfg.fixed.weight_bits}; use kernel='numba'")
         if not np.isfinite(swim_y_m):
             raise RendererInputError(f"swim_y_m must be finite, got {swim_y_m!r}")
         super().__init__(lightfield.row(0), cfg, t0_ns=t0_ns, gl_ctx=gl_ctx)
@@ -321,6 +326,10 @@ class JITRenderer2(JITRenderer):
                 c = kernels2.render_pixels_fixed2(
                     lf, *args, px[0][idx], px[1][idx], ch, self.x_off, self.xa, self.xb,
                     fx.frac_bits, fx.weight_bits, nearest, ker)
+            elif fx is not None and cfg.kernel == "gl":
+                c = self._gl_kernel2(plane_i).draw_lines(
+                    *args, d["s0_fx"][idx], d["ds_fx"][idx], d["t0_fx"][idx], d["dt_fx"][idx],
+                    ch, self.x_off, self.xa, self.xb, fx.frac_bits, fx.weight_bits, nearest)
             elif fx is not None:
                 c = kernels2.render_lines_fixed2(
                     lf, *args, d["s0_fx"][idx], d["ds_fx"][idx], d["t0_fx"][idx],
@@ -343,6 +352,15 @@ class JITRenderer2(JITRenderer):
                 self._prev = (out, *(np.where(todo, k, o) for k, o in zip(key, olds,
                                                                           strict=True)))
         return out, clamped, reused
+
+    def _gl_kernel2(self, plane: int) -> Any:
+        """The 2-axis GL kernel of plane ``plane`` (made, the field uploaded, on first use;
+        released with the renderer as the 1-axis ones are)."""
+        if not self._gl:
+            from renderer_sim.gl_kernel2 import GLKernel2
+
+            self._gl.extend(GLKernel2(p, self._gl_ctx) for p in self._planes)
+        return self._gl[plane]
 
     # -- the ideal image ------------------------------------------------------------------
     def ideal_image(self, frame: int, truth: PoseTimeline, *,

@@ -111,9 +111,3 @@ def test_replay_draws_a_2axis_field_with_the_vertical_columns(tmp_path, lf2_npy,
     assert tuple(met.columns) == METRIC_COLUMNS + T_SUMMARY_COLUMNS
     assert np.isfinite(met["swim_v_rms_px"]).all() and len(met) > 20
     assert len(list((out / "frames").glob("*.png"))) == len(met)
-    # --kernel gl draws 1-axis fields only: one line, exit 2
-    assert main(["replay", str(trace), "--latency-ms", "20", "--config",
-                 str(tmp_path / "study.toml"), "--lightfield", str(lf2_npy), "--out",
-                 str(tmp_path / "g"), "--kernel", "gl"]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "kernel='gl' draws 1-axis" in err[0], err
