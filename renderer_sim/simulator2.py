@@ -30,6 +30,7 @@ import numpy as np
 from renderer_sim import _linetable as _lt
 from renderer_sim import kernels, kernels2
 from renderer_sim._errors import RendererInputError
+from renderer_sim._linetable2 import TSpec, t_table_numba
 from renderer_sim.geometry import eye_coefficients
 from renderer_sim.geometry2 import _t_coeffs, screen_y
 from renderer_sim.gl_kernel2 import MAX_WEIGHT_BITS
@@ -111,6 +112,14 @@ class JITRenderer2(JITRenderer):
             else lightfield
         self._planes = ([np.ascontiguousarray(src.data[..., c]) for c in range(3)]
                         if src.is_color else [src.data])
+        g, fx = lightfield.geometry, cfg.fixed
+        m1, m2 = _lt._moments(self.xa, self.xb)
+        self._tspec = TSpec(
+            rows=self.rows, top_m=g.top_m, pitch=g.pixel_pitch_m, y0=g.y0_m,
+            t_spacing=g.t_spacing_m, capture_z=g.capture_z_m, min_z=cfg.min_eye_z_m,
+            fixed=fx is not None, one=fx.one if fx else 1, s_limit=fx.s_limit if fx else 1,
+            ds_limit=fx.ds_limit if fx else 1, width=g.width_px, xa=self.xa, xb=self.xb,
+            n_rows=g.n_rows, m1=m1, m2=m2, swim_z=cfg.swim_depth_m, swim_y=self.swim_y_m)
 
     # -- the vertical coordinate per line -------------------------------------------------
     def _t_fixed(self, t0: np.ndarray, dt: np.ndarray
@@ -157,10 +166,17 @@ class JITRenderer2(JITRenderer):
         }
 
     def t_table(self, timeline: PoseTimeline, table: _lt.LineTable,
-                truth: PoseTimeline | None = None) -> dict[str, np.ndarray]:
+                truth: PoseTimeline | None = None, *, reference: bool = False
+                ) -> dict[str, np.ndarray]:
         """The vertical columns (each (F, L)) of a latched line table: the pose each line
         latched (the newest at its host update, as for ``s``) and the true eye at the line's
-        middle photon time."""
+        middle photon time. The fused numba loop (:mod:`renderer_sim._linetable2`) where the
+        kernel is numba's, else (or with ``reference``) the numpy reference."""
+        if kernels.cpu_kernel(self.config.kernel) == "numba" and not reference:
+            key, tl, tr = self._truth_arrays(timeline, truth)
+            return t_table_numba(self._tspec, table.update_ns, table.eye,
+                                 table.photon_first_ns, table.photon_last_ns, timeline.t_ns,
+                                 timeline.left_m, timeline.right_m, key, tl, tr)
         tl_t = timeline.t_ns
         idx = np.clip(np.searchsorted(tl_t, table.update_ns, side="right") - 1, 0,
                       tl_t.size - 1)

@@ -278,3 +278,25 @@ def test_field_stereo_frameslices_on_a_fresh_1axis_renderer(lf1):
         for a, b in ((0, 13), (13, n)):
             got = sliced.render_frame(tl, f, lines=(a, b)).image
         np.testing.assert_array_equal(got, want)
+
+
+@settings(max_examples=examples(30), deadline=None)
+@given(lat=st.integers(0, 60_000_000), stereo=st.sampled_from([None, "line", "field"]),
+       policy=st.sampled_from(["scanline", "lines:7", "frame:2"]),
+       fixed=st.booleans(), z=st.floats(0.02, 3.0), ay=st.floats(0.0, 1.5))
+def test_the_fused_vertical_columns_equal_the_numpy_reference(lat, stereo, policy, fixed, z,
+                                                              ay):
+    from renderer_sim._linetable2 import t_table_numba
+
+    lf = synthetic_lightfield2("planes", n_rows=4, n_cols=6, height=30, width=40)
+    r = JITRenderer2(lf, RenderConfig(stereo=stereo, policy=policy,
+                                      fixed=FixedPoint() if fixed else None))
+    tl, truth = sway(latency_ns=lat, ay=ay, z=z), sway(ay=ay, z=z)
+    table = r.line_table(tl, np.arange(4), truth)
+    key, tlf, trt = r._truth_arrays(tl, truth)
+    a = t_table_numba(r._tspec, table.update_ns, table.eye, table.photon_first_ns,
+                      table.photon_last_ns, tl.t_ns, tl.left_m, tl.right_m, key, tlf, trt)
+    b = r.t_table(tl, table, truth, reference=True)
+    assert a.keys() == b.keys()
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
