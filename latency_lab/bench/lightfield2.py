@@ -13,7 +13,10 @@ the timed frames), ``ms_per_frame``, ``realtime_factor``, ``error`` (grey RMSE a
 2-axis analytic image for the true eye at every pixel's photon time, ``error_unit``; with one
 row it includes the missing vertical parallax), the registration
 error in both axes (``s_err_rms``, ``t_err_rms``, views) and the swim (``swim_rms_px``,
-``swim_v_rms_px``), and ``bitexact_vs_numpy`` on the kernel rows.
+``swim_v_rms_px``), and ``bitexact_vs_numpy`` on the kernel rows (the GL kernel's row, where
+moderngl and a GL 3.3 context exist, against numpy's frames; else a row with ``skipped``).
+The ``metrics-only`` row times :meth:`JITRenderer2.metrics` (no pixels) over 3000 frames; its
+``error`` is the vertical registration error ``t_err_rms``.
 """
 
 from __future__ import annotations
@@ -25,7 +28,14 @@ from typing import Any
 import numpy as np
 
 from latency_lab.pipeline import drawn
-from renderer_sim import JITRenderer, LightField, PoseTimeline, RenderConfig, intensity_rmse
+from renderer_sim import (
+    JITRenderer,
+    LightField,
+    PoseTimeline,
+    RenderConfig,
+    RendererError,
+    intensity_rmse,
+)
 from renderer_sim.lightfield2 import LightField2, LightFieldGeometry2, synthetic_lightfield2
 from renderer_sim.simulator2 import JITRenderer2
 
@@ -58,8 +68,10 @@ def _middle_row(lf: LightField2) -> LightField2:
 
 
 def bench_lightfield_2axis(*, quick: bool = False, repeat: int = 3,
-                           shape: tuple[int, int, int, int] | None = None) -> list[dict[str, Any]]:
-    """The rows (module notes); ``shape`` (rows, cols, H, W) overrides the field's size."""
+                           shape: tuple[int, int, int, int] | None = None,
+                           gl: bool = True) -> list[dict[str, Any]]:
+    """The rows (module notes); ``shape`` (rows, cols, H, W) overrides the field's size;
+    ``gl`` False leaves out the GL kernel's row."""
     nr, nc, h, w = shape or ((8, 16, 128, 128) if quick else (16, 32, 256, 256))
     g = LightFieldGeometry2(n_rows=nr, n_cols=nc, width_px=w, height_px=h,
                             pixel_pitch_m=0.3 / w, camera_spacing_m=0.64 / nc,
@@ -122,11 +134,38 @@ def bench_lightfield_2axis(*, quick: bool = False, repeat: int = 3,
         b = measure(lf, label, RenderConfig(stereo=stereo, kernel="numpy"), n_slow)
         same = all(np.array_equal(x, y) for x, y in zip(a["_imgs"], b["_imgs"], strict=True))
         a["bitexact_vs_numpy"] = b["bitexact_vs_numpy"] = same
+        if stereo is None and gl:
+            try:
+                c = measure(lf, label, RenderConfig(kernel="gl"), n_fast)
+            except (RendererError, RuntimeError) as e:  # no GL here: the row says why
+                rows.append({"field": label, "stereo": "mono", "policy": "scanline",
+                             "kernel": "gl", "skipped": f"{type(e).__name__}: {e}"})
+            else:
+                c["bitexact_vs_numpy"] = all(np.array_equal(x, y) for x, y in
+                                             zip(c["_imgs"], b["_imgs"], strict=True))
+    # metrics only: no pixels fetched, the vertical columns beside today's
+    r = JITRenderer2(lf, RenderConfig())
+    r.metrics(tl, range(10, 20))
+    n_met = 300 if quick else 3000
+    t0 = time.perf_counter()
+    met = r.metrics(tl, range(100, 100 + n_met))
+    wall = time.perf_counter() - t0
+    rows.append({"field": label, "stereo": "mono", "policy": "scanline",
+                 "kernel": "metrics-only", "seconds": round(wall, 6),
+                 "ms_per_frame": round(1e3 * wall / n_met, 4),
+                 "realtime_factor": round(n_met * frame_s / wall, 2),
+                 "error": float(np.sqrt(np.mean(met["t_err_rms"] ** 2))),
+                 "error_unit": "t view RMS vs true eye", "frames": n_met,
+                 "s_err_rms": float(np.sqrt(np.mean(met["s_err_rms"] ** 2))),
+                 "t_err_rms": float(np.sqrt(np.mean(met["t_err_rms"] ** 2))),
+                 "swim_rms_px": float(np.sqrt(np.mean(met["swim_rms_px"] ** 2))),
+                 "swim_v_rms_px": float(np.sqrt(np.mean(met["swim_v_rms_px"] ** 2))),
+                 "_imgs": []})
     for policy in ("pixel", "frame:1"):
         measure(lf, label, RenderConfig(policy=policy), n_slow if policy == "pixel" else n_fast)
     one = _middle_row(lf)
     measure(one, "one row", RenderConfig(), n_fast)
     measure(one.row(0), "1-axis (one row)", RenderConfig(), n_fast)
-    for r in rows:
-        del r["_imgs"]
+    for row in rows:
+        row.pop("_imgs", None)
     return rows
