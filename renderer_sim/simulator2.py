@@ -335,11 +335,12 @@ class JITRenderer2(JITRenderer):
         nearest = cfg.blend == "nearest"
         fx = cfg.fixed
         ker = kernels.cpu_kernel(cfg.kernel)
-        for plane_i, lf in enumerate(self._planes):
-            ch = chan[idx] if len(self._planes) == 1 else np.full(idx.size, plane_i, np.int64)
+        planes = self._kernel_planes if self._kernel_planes is not None else self._planes
+        for plane_i, lf in enumerate(planes):
+            ch = chan[idx] if len(planes) == 1 else np.full(idx.size, plane_i, np.int64)
             args = (buf3, self.lines[idx], self.rows[idx])
             if px is not None and fx is not None:
-                c = kernels2.render_pixels_fixed2(
+                c = self._pixels_kernel(
                     lf, *args, px[0][idx], px[1][idx], ch, self.x_off, self.xa, self.xb,
                     fx.frac_bits, fx.weight_bits, nearest, ker)
             elif fx is not None and cfg.kernel == "gl":
@@ -347,7 +348,7 @@ class JITRenderer2(JITRenderer):
                     *args, d["s0_fx"][idx], d["ds_fx"][idx], d["t0_fx"][idx], d["dt_fx"][idx],
                     ch, self.x_off, self.xa, self.xb, fx.frac_bits, fx.weight_bits, nearest)
             elif fx is not None:
-                c = kernels2.render_lines_fixed2(
+                c = self._lines_kernel(
                     lf, *args, d["s0_fx"][idx], d["ds_fx"][idx], d["t0_fx"][idx],
                     d["dt_fx"][idx], ch, self.x_off, self.xa, self.xb, fx.frac_bits,
                     fx.weight_bits, nearest, ker)
@@ -368,6 +369,12 @@ class JITRenderer2(JITRenderer):
                 self._prev = (out, *(np.where(todo, k, o) for k, o in zip(key, olds,
                                                                           strict=True)))
         return out, clamped, reused
+
+    #: What the fixed-point CPU kernels draw from, where not :attr:`_planes` (a subclass's
+    #: compressed planes, :class:`renderer_sim.vq.VQRenderer2`), and the kernels themselves.
+    _kernel_planes: list[Any] | None = None
+    _lines_kernel = staticmethod(kernels2.render_lines_fixed2)
+    _pixels_kernel = staticmethod(kernels2.render_pixels_fixed2)
 
     def _gl_kernel2(self, plane: int) -> Any:
         """The 2-axis GL kernel of plane ``plane`` (made, the field uploaded, on first use;
