@@ -6,7 +6,7 @@ module is that compression done in the manner of Levoy and Hanrahan's light-fiel
 (1996): the field ``lf[t, s, y, x]`` is cut into blocks of ``bt × bs × by × bx`` samples
 (``2x2x2x2`` over both camera axes and both image axes, or ``4x4`` tiles within each view,
 ``1x1x4x4``), every block becomes the index of its nearest codeword, and the codebook is
-trained by k-means (scipy's ``kmeans2`` with k-means++ seeding on a sample of the blocks,
+trained by k-means (scipy's ``kmeans2`` from k-means++ seeds on a sample of the blocks,
 then Lloyd iterations over all of them).
 
 The kernel never decodes the field: each sample it fetches is looked up as
@@ -34,9 +34,10 @@ import numpy as np
 
 from renderer_sim._errors import RendererInputError
 from renderer_sim.kernels import HAVE_NUMBA, _check_kernel, _run_numba
+from renderer_sim.simulator2 import JITRenderer2
 
-__all__ = ["BLOCKS", "VQPlane", "parse_block", "render_lines_fixed2_vq",
-           "render_pixels_fixed2_vq", "train_vq"]
+__all__ = ["BLOCKS", "VQPlane", "VQRenderer2", "compress_lightfield", "parse_block",
+           "render_lines_fixed2_vq", "render_pixels_fixed2_vq", "train_vq"]
 
 #: Named block shapes ``(bt, bs, by, bx)``.
 BLOCKS = {"2x2x2x2": (2, 2, 2, 2), "4x4": (1, 1, 4, 4), "1x2x2x2": (1, 2, 2, 2)}
@@ -131,22 +132,40 @@ def _blocks(plane: np.ndarray, b: tuple[int, int, int, int]) -> tuple[np.ndarray
     return np.ascontiguousarray(v).reshape(-1, bt * bs * by * bx), (r2, c2, h2, w2)
 
 
-def _assign(vecs: np.ndarray, code: np.ndarray, chunk: int = 1 << 16
+def _assign(vecs: np.ndarray, code: np.ndarray, chunk: int = 1 << 15
             ) -> tuple[np.ndarray, float]:
-    """Nearest codeword of every vector (squared distance through one matrix product per
-    chunk) and the total squared error."""
+    """Nearest codeword of every vector and the total squared error, through one matrix
+    product per chunk: ``|x - c|² = |x|² - 2 x·c + |c|²``."""
     c = code.astype(np.float32)
+    m2 = -2.0 * c.T
     cc = (c * c).sum(axis=1)
     out = np.empty(len(vecs), dtype=np.int64)
     sse = 0.0
     for a in range(0, len(vecs), chunk):
         x = vecs[a:a + chunk].astype(np.float32)
-        d = cc[None, :] - 2.0 * (x @ c.T)
+        d = x @ m2
+        d += cc
         k = np.argmin(d, axis=1)
         out[a:a + chunk] = k
-        diff = x - c[k]
-        sse += float(np.einsum("ij,ij->", diff, diff, dtype=np.float64))
-    return out, sse
+        best = np.take_along_axis(d, k[:, None], axis=1)
+        sse += float(np.einsum("ij,ij->", x, x, dtype=np.float64)) + float(best.sum(
+            dtype=np.float64))
+    return out, max(sse, 0.0)
+
+
+def _seed_plus_plus(x: np.ndarray, k: int, rng: np.random.Generator) -> np.ndarray:
+    """k-means++ seeding (Arthur and Vassilvitskii 2007) of ``k`` rows of ``x``, O(n k):
+    each new centre drawn with probability proportional to the squared distance to the
+    nearest one so far."""
+    centres = np.empty((k, x.shape[1]))
+    centres[0] = x[rng.integers(len(x))]
+    dist = ((x - centres[0]) ** 2).sum(axis=1)
+    for i in range(1, k):
+        total = dist.sum()
+        j = int(rng.choice(len(x), p=dist / total)) if total > 0 else int(rng.integers(len(x)))
+        centres[i] = x[j]
+        np.minimum(dist, ((x - x[j]) ** 2).sum(axis=1), out=dist)
+    return centres
 
 
 def train_vq(plane: np.ndarray, n_codes: int = 256, *, block: str | tuple[int, ...] = "2x2x2x2",
@@ -176,13 +195,13 @@ def train_vq(plane: np.ndarray, n_codes: int = 256, *, block: str | tuple[int, .
     if k < 2:
         code = train[:1].copy()
     else:
-        code, _ = kmeans2(train, k, iter=20, minit="++", seed=rng)
+        code, _ = kmeans2(train, _seed_plus_plus(train, k, rng), iter=20, minit="matrix")
     code = np.clip(np.rint(code), 0, 255).astype(np.uint8)
     assign, sse = _assign(vecs, code)
     for _ in range(max(0, int(iterations))):
         counts = np.bincount(assign, minlength=len(code)).astype(np.float64)
-        sums = np.zeros((len(code), vecs.shape[1]))
-        np.add.at(sums, assign, vecs)
+        sums = np.stack([np.bincount(assign, weights=vecs[:, d], minlength=len(code))
+                         for d in range(vecs.shape[1])], axis=1)  # np.add.at is far slower
         used = counts > 0
         new = code.astype(np.float64)
         new[used] = sums[used] / counts[used, None]
@@ -319,7 +338,7 @@ def _run(fn: Any, args: tuple[Any, ...]) -> np.ndarray:
     return _run_numba(lambda *a: fn(*a[:-2]), args)
 
 
-def render_lines_fixed2_vq(plane: VQPlane, out: np.ndarray, lines_y: np.ndarray,
+def render_lines_fixed2_vq(lf: VQPlane, out: np.ndarray, lines_y: np.ndarray,
                            rows: np.ndarray, s0: np.ndarray, ds: np.ndarray, t0: np.ndarray,
                            dt: np.ndarray, chan: np.ndarray, x_off: int, xa: int, xb: int,
                            frac_bits: int, weight_bits: int, nearest: bool = False,
@@ -332,15 +351,15 @@ def render_lines_fixed2_vq(plane: VQPlane, out: np.ndarray, lines_y: np.ndarray,
     if lines_y.size == 0 or xb <= xa:
         return np.zeros(lines_y.size, dtype=np.int64)
     if kernel == "numpy":
-        return kernels2.render_lines_fixed2(_decoded(plane), out, lines_y, rows, s0, ds, t0,
+        return kernels2.render_lines_fixed2(_decoded(lf), out, lines_y, rows, s0, ds, t0,
                                             dt, chan, x_off, xa, xb, frac_bits, weight_bits,
                                             nearest, "numpy")
-    return _run(_lines_vq, (*_vq_args(plane, out), lines_y, rows, s0, ds, t0, dt, chan,
+    return _run(_lines_vq, (*_vq_args(lf, out), lines_y, rows, s0, ds, t0, dt, chan,
                             np.int64(x_off), np.int64(xa), np.int64(xb), np.int64(frac_bits),
                             np.int64(weight_bits), bool(nearest)))
 
 
-def render_pixels_fixed2_vq(plane: VQPlane, out: np.ndarray, lines_y: np.ndarray,
+def render_pixels_fixed2_vq(lf: VQPlane, out: np.ndarray, lines_y: np.ndarray,
                             rows: np.ndarray, s: np.ndarray, t: np.ndarray, chan: np.ndarray,
                             x_off: int, xa: int, xb: int, frac_bits: int, weight_bits: int,
                             nearest: bool = False, kernel: str = "numba") -> np.ndarray:
@@ -351,9 +370,71 @@ def render_pixels_fixed2_vq(plane: VQPlane, out: np.ndarray, lines_y: np.ndarray
     if lines_y.size == 0 or xb <= xa:
         return np.zeros(lines_y.size, dtype=np.int64)
     if kernel == "numpy":
-        return kernels2.render_pixels_fixed2(_decoded(plane), out, lines_y, rows, s, t, chan,
+        return kernels2.render_pixels_fixed2(_decoded(lf), out, lines_y, rows, s, t, chan,
                                              x_off, xa, xb, frac_bits, weight_bits, nearest,
                                              "numpy")
-    return _run(_pixels_vq, (*_vq_args(plane, out), lines_y, rows, s, t, chan,
+    return _run(_pixels_vq, (*_vq_args(lf, out), lines_y, rows, s, t, chan,
                              np.int64(x_off), np.int64(xa), np.int64(xb),
                              np.int64(frac_bits), np.int64(weight_bits), bool(nearest)))
+
+
+# ------------------------------------------------------------------------------- renderer
+def compress_lightfield(lightfield: Any, n_codes: int = 256, *,
+                        block: str | tuple[int, ...] = "2x2x2x2", seed: int = 0,
+                        **kw: Any) -> list[VQPlane]:
+    """One :class:`VQPlane` per plane of a :class:`~renderer_sim.lightfield2.LightField2`
+    (grey: one; colour: R, G and B, each its own codebook)."""
+    from renderer_sim.lightfield2 import LightField2
+
+    if not isinstance(lightfield, LightField2):
+        raise RendererInputError(f"VQ compresses a LightField2, got {type(lightfield).__name__}")
+    d = lightfield.data
+    planes = [np.ascontiguousarray(d[..., c]) for c in range(3)] if d.ndim == 5 else [d]
+    return [train_vq(p, n_codes, block=block, seed=seed + i, **kw)
+            for i, p in enumerate(planes)]
+
+
+class VQRenderer2(JITRenderer2):
+    """:class:`~renderer_sim.simulator2.JITRenderer2` drawing from VQ planes: every
+    policy, mono and stereo, the same line tables and metrics; only the fetch differs.
+    The ideal image and the metrics use the uncompressed field (the truth).
+
+    ``planes``: from :func:`compress_lightfield` of the same field (for stereo on a
+    colour field: of its grey version), or None to train them here with ``n_codes`` and
+    ``block``. Fixed point only, CPU kernels (``numba`` or the ``numpy`` reference).
+    """
+
+    def __init__(self, lightfield: Any, config: Any = None, *,
+                 planes: list[VQPlane] | None = None, n_codes: int = 256,
+                 block: str | tuple[int, ...] = "2x2x2x2", **kw: Any):
+        from renderer_sim.simulator import RenderConfig
+
+        cfg = config or RenderConfig()
+        if cfg.fixed is None:
+            raise RendererInputError("VQ draws in fixed point: leave RenderConfig.fixed "
+                                     "at its default")
+        if cfg.kernel not in ("numba", "numpy"):
+            raise RendererInputError(f"VQ draws with kernel='numba' or 'numpy', got "
+                                     f"{cfg.kernel!r}")
+        super().__init__(lightfield, cfg, **kw)
+        if planes is None:
+            planes = [train_vq(p, n_codes, block=block, seed=i)
+                      for i, p in enumerate(self._planes)]
+        if len(planes) != len(self._planes) or any(
+                not isinstance(q, VQPlane) or q.shape != p.shape
+                for q, p in zip(planes, self._planes, strict=False)):
+            raise RendererInputError(
+                f"VQ planes do not match the field: {len(self._planes)} plane(s) of "
+                f"{self._planes[0].shape} needed, got "
+                f"{[getattr(q, 'shape', type(q).__name__) for q in planes]}")
+        self.vq_planes = list(planes)
+        self._kernel_planes = self.vq_planes
+
+    _lines_kernel = staticmethod(render_lines_fixed2_vq)
+    _pixels_kernel = staticmethod(render_pixels_fixed2_vq)
+
+    @property
+    def vq_nbytes(self) -> int:
+        """The bytes the kernel reads from: every plane's index and codebook."""
+        return sum(p.nbytes for p in self.vq_planes)
+

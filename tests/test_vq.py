@@ -113,3 +113,71 @@ def test_bad_input_is_refused_in_one_line(call, match):
     with pytest.raises(ValueError, match=match) as e:
         call()
     assert "\n" not in str(e.value)
+
+
+# ------------------------------------------------------------------------------- renderer
+def _small_field():
+    from renderer_sim.lightfield2 import LightFieldGeometry2, synthetic_lightfield2
+
+    g = LightFieldGeometry2(n_rows=6, n_cols=10, width_px=48, height_px=40,
+                            pixel_pitch_m=0.3 / 48, camera_spacing_m=0.64 / 10,
+                            row_spacing_m=0.32 / 6)
+    return synthetic_lightfield2("planes", geometry=g)
+
+
+@pytest.mark.parametrize(("policy", "stereo"), [("scanline", None), ("frame:1", None),
+                                                ("pixel", None), ("scanline", "line")])
+def test_the_vq_renderer_draws_the_decoded_fields_frames(policy, stereo):
+    """Every policy, mono and stereo: the VQ renderer's frames are bit for bit those of the
+    2-axis renderer on the decoded field, and its metrics those of the uncompressed one."""
+    from latency_lab.bench.lightfield2 import sway_xy
+    from renderer_sim import RenderConfig
+    from renderer_sim.lightfield2 import LightField2
+    from renderer_sim.simulator2 import JITRenderer2
+
+    lf = _small_field()
+    planes = vq.compress_lightfield(lf, 32, block="2x2x2x2")
+    dec = LightField2(planes[0].decode(), lf.geometry)
+    tl = sway_xy(1.0)
+    for kernel in ("numba", "numpy"):
+        cfg = RenderConfig(policy=policy, stereo=stereo, kernel=kernel)
+        r = vq.VQRenderer2(lf, cfg, planes=planes)
+        ref = JITRenderer2(dec, cfg)
+        truth = JITRenderer2(lf, cfg)
+        for f in (3, 4):
+            a, b, c = r.render_frame(tl, f), ref.render_frame(tl, f), truth.render_frame(tl, f)
+            np.testing.assert_array_equal(a.image, b.image)
+            assert a.summary == c.summary  # the metrics are the field's, not the codebook's
+        assert r.vq_nbytes == planes[0].nbytes < lf.data.nbytes
+
+
+def test_a_lossless_codebook_renders_the_uncompressed_frames():
+    from latency_lab.bench.lightfield2 import sway_xy
+    from renderer_sim import RenderConfig
+    from renderer_sim.lightfield2 import LightField2
+    from renderer_sim.simulator2 import JITRenderer2
+
+    g = _small_field().geometry
+    lf = LightField2(np.full((6, 10, 40, 48), 90, np.uint8), g)
+    lf.data[:, :, ::4] = 200  # rows of a few distinct 2x2x2x2 blocks
+    r = vq.VQRenderer2(lf, RenderConfig(), n_codes=8)
+    assert r.vq_planes[0].mse == 0.0
+    tl = sway_xy(1.0)
+    np.testing.assert_array_equal(r.render_frame(tl, 2).image,
+                                  JITRenderer2(lf, RenderConfig()).render_frame(tl, 2).image)
+
+
+def test_the_vq_renderer_refuses_what_it_cannot_draw():
+    from renderer_sim import RenderConfig
+
+    lf = _small_field()
+    with pytest.raises(ValueError, match="fixed point"):
+        vq.VQRenderer2(lf, RenderConfig(fixed=None))
+    with pytest.raises(ValueError, match="kernel='numba' or 'numpy'"):
+        vq.VQRenderer2(lf, RenderConfig(kernel="gl"))
+    wrong = vq.compress_lightfield(_small_field(), 4)
+    wrong = [vq.train_vq(wrong[0].decode()[:, :5].copy(), 4)]
+    with pytest.raises(ValueError, match="do not match the field"):
+        vq.VQRenderer2(lf, RenderConfig(), planes=wrong)
+    with pytest.raises(ValueError, match="compresses a LightField2"):
+        vq.compress_lightfield(np.zeros((2, 2, 2, 2), np.uint8))
