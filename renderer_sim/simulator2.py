@@ -376,6 +376,13 @@ class JITRenderer2(JITRenderer):
     _lines_kernel = staticmethod(kernels2.render_lines_fixed2)
     _pixels_kernel = staticmethod(kernels2.render_pixels_fixed2)
 
+    def _gl_kernel(self, plane: int) -> Any:
+        """The 1-axis GL kernel that :class:`~renderer_sim.live.LiveRenderer` draws into a
+        window with: a 2-axis field has none (refused in one line)."""
+        raise RendererInputError("drawing in place into a window's frame target is 1-axis "
+                                 "only: give LiveRenderer a sink that takes frames, or a "
+                                 "1-axis light field")
+
     def _gl_kernel2(self, plane: int) -> Any:
         """The 2-axis GL kernel of plane ``plane`` (made, the field uploaded, on first use;
         released with the renderer as the 1-axis ones are)."""

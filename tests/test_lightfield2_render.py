@@ -208,6 +208,8 @@ def test_bad_input_is_refused_in_one_line(lf1):
     with pytest.raises(RendererInputError, match="LightField2"):
         JITRenderer2(lf1)
     lf = synthetic_lightfield2("planes", n_rows=2, n_cols=2, height=4, width=4)
+    with pytest.raises(RendererInputError, match=r"in place into a window.*1-axis only"):
+        JITRenderer2(lf)._gl_kernel(0)  # LiveRenderer's in-place window drawing
     wide = FixedPoint(weight_bits=12)
     with pytest.raises(ValueError, match=r"kernel='gl' blends .* weight_bits <= 11.*=12"):
         JITRenderer2(lf, RenderConfig(kernel="gl", fixed=wide))
