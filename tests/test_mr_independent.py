@@ -40,10 +40,12 @@ ALLOWED = {
     # the skybox's place (the scene description); the reference intersects it itself
     "renderer_sim.mixed_reality.skybox": {"skybox_for"},
     "renderer_sim.mixed_reality.reference_inputs": None,
+    "renderer_sim.mixed_reality.reference_brdf": None,
 }
 
 
-@pytest.mark.parametrize("module", ["reference.py", "reference_inputs.py"])
+@pytest.mark.parametrize("module", ["reference.py", "reference_inputs.py",
+                                    "reference_brdf.py"])
 def test_the_reference_imports_nothing_of_the_shader(module):
     tree = ast.parse((MR / module).read_text())
     for node in ast.walk(tree):

@@ -395,7 +395,7 @@ class Renderer:
         reflect = self.use_reflect and (mat.reflectivity > 0 or all_on)
         return Variant(pinhole, self.use_shadows, reflect, self.use_env and reflect,
                        self.use_camera and reflect, bool(mat.normal_map) or all_on,
-                       bool(mat.albedo_map) or all_on)
+                       bool(mat.albedo_map) or all_on, mat.brdf == "cook-torrance")
 
     def _program(self, mat: Material, pinhole: bool) -> moderngl.Program:
         key = self._key(mat, pinhole)
@@ -522,6 +522,7 @@ class Renderer:
     def _set_material(self, prog: moderngl.Program, mat: Material) -> None:
         vals = {"albedo": tuple(float(v) for v in mat.albedo), "ks": float(mat.specular),
                 "shininess": float(mat.shininess), "reflectivity": float(mat.reflectivity),
+                "roughness": float(mat.roughness), "metallic": float(mat.metallic),
                 "ambient": tuple(float(v) for v in self.scene.ambient),
                 "uv_scale": float(mat.uv_scale),
                 "nm_on": 1.0 if mat.normal_map else 0.0,

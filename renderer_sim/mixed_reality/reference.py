@@ -5,7 +5,8 @@ Every module pixel's ray (:meth:`HPODisplay.ray_lut`) is intersected with the sc
 triangles as authored, before any tessellation (Möller–Trumbore in float64, compiled with
 numba, objects culled by their bounding boxes). Shading follows the paper's equations, written
 here and not taken from the shader: barycentric normals and texture coordinates; Blinn-Phong
-for each light with the eye at the ray's origin (spot cones with a smoothstep between the
+(or Cook-Torrance, :mod:`.reference_brdf`) for each light with the eye at the ray's
+origin (spot cones with a smoothstep between the
 cone angles, :math:`1/d^2` for spot and point lights); tangent-space normal maps in the frame
 :math:`(\partial P/\partial u, \partial P/\partial v, n)` of each triangle; Schlick
 reflections of the environment (the probe and the camera). Every texture, probe and camera
@@ -38,6 +39,7 @@ from renderer_sim.mixed_reality.camera import CameraFeed, open_camera
 from renderer_sim.mixed_reality.environment import PROBES, probe_radiance
 from renderer_sim.mixed_reality.hpo import HPODisplay
 from renderer_sim.mixed_reality.raytrace import module_rays
+from renderer_sim.mixed_reality.reference_brdf import cook_torrance_fs
 from renderer_sim.mixed_reality.reference_inputs import (
     CubeMap,
     EquirectProbe,
@@ -370,6 +372,14 @@ class ReferenceTracer:
                                     repeat=True) * 2.0 - 1.0
             nm = tt * tn[:, 0:1] + bb * tn[:, 1:2] + nn * tn[:, 2:3]
             n[sel] = nm / np.linalg.norm(nm, axis=1, keepdims=True)
+        # Cook-Torrance materials (brdf.py): F0 between 0.04 and the albedo by metallic,
+        # the diffuse albedo scaled by 1 - metallic (the ambient term included)
+        ct = np.array([m.brdf == "cook-torrance" for m in mats])[objs]
+        if ct.any():
+            metal = np.array([m.metallic for m in mats])[objs][:, None]
+            alpha = np.array([m.roughness for m in mats])[objs] ** 2
+            f0 = 0.04 * (1.0 - metal) + albedo * metal
+            albedo = np.where(ct[:, None], albedo * (1.0 - metal), albedo)
         c = albedo * np.asarray(sc.ambient)
         for lt in sc.lights:
             if lt.type == "directional":
@@ -402,6 +412,9 @@ class ReferenceTracer:
             with np.errstate(under="ignore"):
                 spec = ks * ndh ** shin
             term = albedo * np.maximum(ndl, 0)[:, None] + spec[:, None]
+            if ct.any():  # a light adds pi f_s n.l per unit of colour * intensity (brdf.py)
+                fs = cook_torrance_fs(n[ct], v[ct], np.asarray(ld)[ct], alpha[ct], f0[ct])
+                term[ct] = (albedo[ct] + np.pi * fs) * np.maximum(ndl[ct], 0)[:, None]
             col = np.asarray(lt.colour) * lt.intensity
             c += np.where(lit, vis * atten, 0.0)[:, None] * col * term
         if sc.reflective:

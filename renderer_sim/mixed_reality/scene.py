@@ -40,6 +40,8 @@ File format (TOML shown; JSON has the same structure)::
                             # decoded to linear by the GL before filtering, mipmapped) or
                             # an .exr file (linear); it multiplies albedo; uv as normal_map
     uv_scale = 1.0          # texture coordinates times this, for normal_map and albedo_map
+    brdf = "blinn-phong"    # or "cook-torrance" with roughness and metallic instead of
+                            # specular and shininess (brdf.py: GGX, Smith, Schlick)
 
     [[objects]]
     name = "vase"
@@ -91,6 +93,7 @@ import numpy as np
 
 from renderer_sim._errors import RendererFileNotFoundError, RendererInputError
 from renderer_sim.mixed_reality.animation import Animation, parse_animation
+from renderer_sim.mixed_reality.brdf import parse_brdf
 from renderer_sim.mixed_reality.environment import PROBES
 from renderer_sim.mixed_reality.hpo import HPODisplay
 from renderer_sim.mixed_reality.limits import ResourceLimitError
@@ -122,6 +125,10 @@ class Material:
     #: Texture maps mipmapped (trilinear, anisotropic where the GL has it); False: level 0
     #: with LINEAR filtering only, as the reference samples (the geometry probe's checker).
     mipmaps: bool = True
+    #: "blinn-phong" or "cook-torrance" (:mod:`.brdf`; roughness and metallic are its keys).
+    brdf: str = "blinn-phong"
+    roughness: float = 0.5
+    metallic: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -305,7 +312,7 @@ _TOP = {"name", "screen_w_m", "tessellation_m", "ambient", "background", "exposu
 _ENV = {"probe", "intensity", "skybox", "skybox_mode"}
 _CAM = {"source", "fov_deg", "mix", "gain"}
 _MAT = {"albedo", "specular", "shininess", "reflectivity", "normal_map", "uv_scale",
-        "albedo_map"}
+        "albedo_map", "brdf", "roughness", "metallic"}
 _OBJ = {"name", "mesh", "params", "material", "position", "rotation_deg", "scale",
         "cast_shadows"}
 _LIGHT = {"type", "position", "direction", "colour", "intensity", "inner_deg", "outer_deg",
@@ -425,7 +432,7 @@ def parse_scene(data: dict, *, source: str = "<scene>", base_dir: str = ".") -> 
     for mname, m in mats.items():
         where = f"materials.{mname}"
         m = c.table(m, where, _MAT)
-        mat = Material(name=mname)
+        mat = parse_brdf(c, m, where, Material(name=mname))
         if "albedo" in m:
             mat = replace(mat, albedo=c.vec3(m["albedo"], f"{where}.albedo", nonneg=True))
         if "specular" in m:

@@ -34,7 +34,7 @@ from renderer_sim.mixed_reality.colour import SRGB_GLSL
 from renderer_sim.mixed_reality.gl import QUAD_VS
 from renderer_sim.mixed_reality.scene import MAX_LIGHTS, Light
 
-__all__ = ["SHADOW_FS", "SHADOW_VS", "ProgramSources", "Variant", "light_code",
+__all__ = ["CT_GLSL", "SHADOW_FS", "SHADOW_VS", "ProgramSources", "Variant", "light_code",
            "light_uniforms"]
 
 _VS = """
@@ -213,6 +213,7 @@ in vec4 v_tangent;
 uniform sampler2D albedo_tex;   // sRGB (decoded before filtering) or linear float
 uniform float am_on;
 #endif
+%(ct)s
 #ifdef SHADOWS
 uniform sampler2DShadow shadow_maps[%(n_maps)d];
 uniform mat4 shadow_mats[%(n_maps)d];
@@ -247,6 +248,10 @@ void main() {
 #ifdef ALBEDO_MAP
     kd *= mix(vec3(1.0), texture(albedo_tex, v_uv * uv_scale).rgb, am_on);
 #endif
+#ifdef COOK_TORRANCE
+    vec3 f0 = mix(vec3(0.04), kd, metallic);
+    kd *= 1.0 - metallic;
+#endif
     vec3 c = kd * ambient;
     vec3 l; vec3 L; float atten; float ndl; float vis; vec3 h; float dist;
 %(lights)s
@@ -275,15 +280,49 @@ _LIGHT_SHADE = """
 %(shadow)s
     if (ndl > 0.0) {
         h = normalize(l + v);
-        c += vis * atten * l_col[%(i)d] * (kd * ndl + ks * pow(max(dot(n, h), 0.0), shininess));
+        c += vis * atten * l_col[%(i)d] * (%(terms)s);
     }
 """
 
+#: Cook-Torrance (:mod:`~renderer_sim.mixed_reality.brdf`): GGX D times the height-correlated
+#: Smith-GGX visibility V = G2 / (4 n.l n.v) in Lagarde's form, Schlick's F. ``ggx_dv`` is
+#: also what :mod:`~renderer_sim.mixed_reality.furnace` integrates on the GL.
+CT_GLSL = """
+const float CT_PI = 3.14159265358979;
+float ggx_dv(float ndl, float ndv, float ndh, float a) {
+    float a2 = a * a;
+    float q = ndh * ndh * (a2 - 1.0) + 1.0;
+    float vl = ndv * sqrt(ndl * ndl * (1.0 - a2) + a2);
+    float vv = ndl * sqrt(ndv * ndv * (1.0 - a2) + a2);
+    return a2 / (CT_PI * q * q) * 0.5 / max(vl + vv, 1e-12);
+}
+"""
 
-def light_code(lights: Sequence[Light], shadow_first: Sequence[int], with_shadows: bool) -> str:
+_CT_FS = """
+#ifdef COOK_TORRANCE
+uniform float roughness;
+uniform float metallic;
+""" + CT_GLSL + """
+// pi f_s n.l per unit of light (a light's colour is pi times its irradiance, brdf.py)
+vec3 ct_spec(vec3 n, vec3 v, vec3 l, vec3 h, vec3 f0) {
+    float ndl = max(dot(n, l), 0.0);
+    float ndv = max(dot(n, v), 1e-4);
+    vec3 f = f0 + (1.0 - f0) * pow(1.0 - max(dot(v, h), 0.0), 5.0);
+    return CT_PI * ggx_dv(ndl, ndv, max(dot(n, h), 0.0), roughness * roughness) * ndl * f;
+}
+#endif
+"""
+
+_CT_TERMS = "kd * ndl + ct_spec(n, v, l, h, f0)"
+_BP_TERMS = "kd * ndl + ks * pow(max(dot(n, h), 0.0), shininess)"
+
+
+def light_code(lights: Sequence[Light], shadow_first: Sequence[int], with_shadows: bool,
+               cook_torrance: bool = False) -> str:
     """The fragment shader's lighting, unrolled: for each light its vector and attenuation
     by type, its shadow lookup (``with_shadows`` and ``shadow_first[i] >= 0``: the light's
-    first map; a point light has six, one per cube face) and its Blinn-Phong terms."""
+    first map; a point light has six, one per cube face) and its Blinn-Phong terms (or,
+    with ``cook_torrance``, the diffuse and Cook-Torrance terms)."""
     out = []
     for i, lt in enumerate(lights):
         code = (_LIGHT_DIR if lt.type == "directional" else _LIGHT_POS) % {"i": i}
@@ -307,7 +346,8 @@ def light_code(lights: Sequence[Light], shadow_first: Sequence[int], with_shadow
                 shadow = (f"    vis = pcf(shadow_maps[{j}], shadow_mats[{j}], p, ng, "
                           f"shadow_texel[{j}] * {scale});\n")
             shadow += f"    vis = mix(1.0, vis, l_cast[{i}]);\n"
-        out.append(code + _LIGHT_SHADE % {"i": i, "shadow": shadow})
+        out.append(code + _LIGHT_SHADE % {"i": i, "shadow": shadow, "terms": (
+            _CT_TERMS if cook_torrance else _BP_TERMS)})
     return "".join(out)
 
 
@@ -332,7 +372,8 @@ def light_uniforms(lights: Sequence[Light]) -> dict[str, np.ndarray]:
 class Variant(NamedTuple):
     """Which optional parts a program has (each a ``#define``): a pinhole camera instead of
     a module, shadow lookups, Schlick reflections, the light probe and the camera image in
-    them, a tangent frame for a normal map, and an albedo (colour) texture."""
+    them, a tangent frame for a normal map, an albedo (colour) texture, and Cook-Torrance in
+    place of Blinn-Phong (a material's BRDF: never compiled for a Blinn-Phong material)."""
 
     pinhole: bool
     shadows: bool
@@ -341,6 +382,7 @@ class Variant(NamedTuple):
     camera: bool
     normal_map: bool
     albedo_map: bool = False
+    cook_torrance: bool = False
 
     @property
     def name(self) -> str:
@@ -376,18 +418,21 @@ class ProgramSources:
         names = [("PINHOLE", variant.pinhole), ("SHADOWS", variant.shadows),
                  ("REFLECT", variant.reflect), ("ENVIRONMENT", variant.environment),
                  ("CAMERA", variant.camera), ("NORMAL_MAP", variant.normal_map),
-                 ("ALBEDO_MAP", variant.albedo_map), ("REINHARD", self.reinhard)]
+                 ("ALBEDO_MAP", variant.albedo_map), ("COOK_TORRANCE", variant.cook_torrance),
+                 ("REINHARD", self.reinhard)]
         return "\n".join(f"#define {n}" for n, on in names if on)
 
     def _parts(self, variant: Variant) -> dict[str, str | int]:
         return {"defines": self.defines(variant), "srgb": SRGB_GLSL, "camera": CAMERA_GLSL,
-                "common": _COMMON, "env": _ENV, "n_maps": self.n_maps,
+                "common": _COMMON, "env": _ENV,
+                "ct": _CT_FS if variant.cook_torrance else "", "n_maps": self.n_maps,
                 "size": self.shadow_size}
 
     def surface(self, variant: Variant) -> tuple[str, str]:
         """``(vertex shader, fragment shader)`` of an object's program."""
         parts = self._parts(variant)
-        parts["lights"] = light_code(self.lights, self.shadow_first, variant.shadows)
+        parts["lights"] = light_code(self.lights, self.shadow_first, variant.shadows,
+                                     variant.cook_torrance)
         vs = self.defines(variant) + "\n" + _VS.replace("#version 330", "")
         return "#version 330\n" + vs, _FS % parts
 
