@@ -111,3 +111,16 @@ def test_replay_draws_a_2axis_field_with_the_vertical_columns(tmp_path, lf2_npy,
     assert tuple(met.columns) == METRIC_COLUMNS + T_SUMMARY_COLUMNS
     assert np.isfinite(met["swim_v_rms_px"]).all() and len(met) > 20
     assert len(list((out / "frames").glob("*.png"))) == len(met)
+
+
+def test_replay_per_line_has_the_vertical_columns(tmp_path, lf2_npy, capsys):
+    trace = tmp_path / "sway.trace.csv"
+    assert main(["tracker", "record", "--source", SYNTH, "--duration", "1", "--out",
+                 str(trace)]) == 0
+    (tmp_path / "study.toml").write_text(STUDY)
+    assert main(["replay", str(trace), "--latency-ms", "5", "--config",
+                 str(tmp_path / "study.toml"), "--lightfield", str(lf2_npy), "--out",
+                 str(tmp_path / "r"), "--per-line", "--duration", "0.3"]) == 0
+    lines = pd.read_csv(tmp_path / "r" / "lines.csv")
+    assert list(lines.columns[-2:]) == ["t_err_rms", "swim_v_px"]
+    assert np.isfinite(lines["swim_v_px"]).all() and len(lines) > 1000

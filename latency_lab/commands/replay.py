@@ -254,7 +254,8 @@ def _replay_into(trace: str | os.PathLike[str], latency_ms: float, *, update: st
     if video:
         with user_path(video):
             sinks.append(VideoWriter(video, fps=m.refresh_hz))
-    lines: dict[str, list[np.ndarray]] = {c: [] for c in LINE_COLUMNS}
+    line_cols = LINE_COLUMNS + (("t_err_rms", "swim_v_px") if extra else ())
+    lines: dict[str, list[np.ndarray]] = {c: [] for c in line_cols}
     mid = n_frames // 2
     mid_log: LineLog | None = None
     per_frame = bool(sinks or per_line or response is not None
@@ -299,6 +300,8 @@ def _replay_into(trace: str | os.PathLike[str], latency_ms: float, *, update: st
                     lines["s_err_max"].append(lg.s_err_max)
                     lines["swim_px"].append(lg.swim_px)
                     lines["flags"].append(lg.flags)
+                    for c in line_cols[len(LINE_COLUMNS):]:  # a 2-axis field's LineLog2
+                        lines[c].append(getattr(lg, c))
             met = {c: np.asarray(v) for c, v in rows.items()}
         else:
             met = r.metrics(delayed, range(n_frames), truth=truth)
@@ -318,7 +321,7 @@ def _replay_into(trace: str | os.PathLike[str], latency_ms: float, *, update: st
     _write_csv(out / "metrics.csv", cols, met)
     files = {"metrics": out / "metrics.csv"}
     if per_line:
-        _write_csv(out / "lines.csv", LINE_COLUMNS,
+        _write_csv(out / "lines.csv", line_cols,
                    {c: np.concatenate(v) for c, v in lines.items()})
         files["lines"] = out / "lines.csv"
     sim_s = n_frames * m.frame_ns / 1e9
