@@ -270,7 +270,12 @@ if HAVE_NUMBA:
             y = rows[k]
             s = s0[k] + xa * ds[k]
             t = t0[k] + xa * dt[k]
+            s_last = s0[k] + (xb - 1) * ds[k]
             cnt = 0
+            if (not nearest) and dt[k] == 0 and min(s, s_last) >= 0 and max(s, s_last) < stop:
+                clamped[k] = _line_fast_vq(cb, dim, ix, c2, h2, w2, sh, nr, out, ob, nch, y,
+                                           s, ds[k], t, xa, xb, frac_bits, weight_bits, ttop)
+                continue
             for x in range(xa, xb):
                 if s < 0 or s > stop or _out_of(t, nr, ttop):
                     cnt += 1
@@ -281,6 +286,51 @@ if HAVE_NUMBA:
                 t += dt[k]
             clamped[k] = cnt
         return clamped
+
+    @njit(cache=True, inline="always")
+    def _line_fast_vq(cb, dim, ix, c2, h2, w2, sh, nr, out, ob, nch, y, s, d, t, xa, xb,
+                      frac_bits, weight_bits, ttop):
+        """A line with t constant and s inside the views throughout (the screen-parallel
+        case): the view rows, their weight and the row parts of every address are fixed, as
+        in kernels2's fast path; the same arithmetic, so the same pixels."""
+        lt, ls, ly, lx = sh[0], sh[1], sh[2], sh[3]
+        ms, mx = (1 << ls) - 1, (1 << lx) - 1
+        wmax = np.int64(1) << weight_bits
+        wm1 = wmax - 1
+        shift = frac_bits - weight_bits
+        half2 = np.int64(1) << (2 * weight_bits - 1)
+        j0, j1, wt = _axis(t, nr, frac_bits, weight_bits, wmax)
+        yb = (y >> ly) * w2
+        yo = (y & ((1 << ly) - 1)) << lx
+        r0 = (j0 >> lt) * c2
+        r1 = (j1 >> lt) * c2
+        o0 = (j0 & ((1 << lt) - 1)) << ls
+        o1 = (j1 & ((1 << lt) - 1)) << ls
+        udim = uint64(dim)
+        unch = uint64(nch)
+        cnt = (xb - xa) if _out_of(t, nr, ttop) else 0
+        for x in range(xa, xb):
+            i0 = s >> frac_bits
+            i1 = i0 + 1
+            ws = (s >> shift) & wm1
+            xb_ = x >> lx
+            xo = x & mx
+            a00 = ix[((r0 + (i0 >> ls)) * h2) * w2 + yb + xb_]
+            a01 = ix[((r0 + (i1 >> ls)) * h2) * w2 + yb + xb_]
+            a10 = ix[((r1 + (i0 >> ls)) * h2) * w2 + yb + xb_]
+            a11 = ix[((r1 + (i1 >> ls)) * h2) * w2 + yb + xb_]
+            f00 = ((((o0 | (i0 & ms)) << ly) << lx) | yo | xo)
+            f01 = ((((o0 | (i1 & ms)) << ly) << lx) | yo | xo)
+            f10 = ((((o1 | (i0 & ms)) << ly) << lx) | yo | xo)
+            f11 = ((((o1 | (i1 & ms)) << ly) << lx) | yo | xo)
+            a = np.int64(cb[uint64(a00) * udim + uint64(f00)])
+            h0 = (a << weight_bits) + (np.int64(cb[uint64(a01) * udim + uint64(f01)]) - a) * ws
+            b = np.int64(cb[uint64(a10) * udim + uint64(f10)])
+            h1 = (b << weight_bits) + (np.int64(cb[uint64(a11) * udim + uint64(f11)]) - b) * ws
+            out[ob + uint64(x) * unch] = np.uint8(((h0 << weight_bits) + (h1 - h0) * wt + half2)
+                                                  >> (2 * weight_bits))
+            s += d
+        return cnt
 
     @njit(parallel=True, cache=True)
     def _pixels_vq(cb, dim, ix, c2, h2, w2, sh, nr, nc, out, row_stride, nch, lines_y, rows,

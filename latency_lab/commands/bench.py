@@ -15,6 +15,9 @@ Benchmarks (:data:`BENCHMARKS`; each module documents its rows)
 ``renderer.lightfield_2axis``
     The 2-axis (vertical-parallax) JIT renderer: run time against error, numba against numpy,
     beside one row of its views (:mod:`latency_lab.bench.lightfield2`).
+``renderer.vq``
+    Vector-quantised 2-axis light fields: compression ratio, PSNR against the uncompressed
+    frames and real-time factor per codebook (:mod:`latency_lab.bench.vq`).
 ``renderer.persistence``
     The display-response stage (CRT decay, sample and hold, LCD transitions, strobing): time
     per frame against its error by quadrature samples (:mod:`latency_lab.bench.persistence`).
@@ -92,6 +95,7 @@ from latency_lab.bench import analysis as bench_analysis
 from latency_lab.bench import conditions as bench_conditions
 from latency_lab.bench import fuzz as bench_fuzz
 from latency_lab.bench import lightfield2 as bench_lightfield2
+from latency_lab.bench import vq as bench_vq
 from latency_lab.bench import live_cpu as bench_live_cpu
 from latency_lab.bench import live_gl as bench_live_gl
 from latency_lab.bench import live_slices as bench_live_slices
@@ -177,6 +181,7 @@ def _cmd(args: argparse.Namespace) -> int:
 #: (time column, error column, label columns) of each benchmark's run-time-against-error plot.
 PLOTS: dict[str, tuple[str, str, tuple[str, ...]]] = {
     "renderer": ("realtime_factor", "error", ("name", "policy", "kernel")),
+    "renderer.vq": ("realtime_factor", "psnr_db", ("codebook",)),
     "renderer.lightfield_2axis": ("realtime_factor", "error", ("field", "stereo", "policy",
                                                                "kernel")),
     "analysis.bootstrap_cost": ("seconds_median", "ci_error_ms", ("n_boot",)),
@@ -272,6 +277,7 @@ def _at_most(repeat_max: int, bench: Benchmark) -> Benchmark:
 BENCHMARKS: dict[str, Benchmark] = {
     "renderer": _at_most(3, bench_renderer.renderer_rows),
     "renderer.lightfield_2axis": _at_most(3, bench_lightfield2.bench_lightfield_2axis),
+    "renderer.vq": _at_most(3, bench_vq.bench_vq),
     "renderer.persistence": bench_persistence.bench_persistence,
     "analysis.fit": bench_analysis.bench_fit,
     "analysis.fit_scaling": bench_analysis.bench_fit_scaling,
