@@ -90,3 +90,14 @@ def test_render_writes_blended_views_by_default_and_nearest_on_request(tmp_path,
         assert json.loads((out / "manifest.json").read_text())["extra"]["view_mode"] == mode
     assert not np.array_equal(got["blend"], got["nearest"])
     capsys.readouterr()
+
+
+def test_the_bench_row_scores_the_small_display(gl):
+    from latency_lab.bench.mr_observer import bench_observer_view
+    from latency_lab.commands.bench import BENCHMARKS
+
+    assert "mixed_reality.observer_view" in BENCHMARKS
+    rows = bench_observer_view(quick=True, displays=("small",))
+    assert [(r["display"], r["view"]) for r in rows] == [("small", "nearest"), ("small", "blend")]
+    assert all(20 < r["psnr_db"] < GOAL_DB and r["goal_met"] is None for r in rows)
+    assert rows[1]["psnr_db"] > rows[0]["psnr_db"]  # the blend hides the module bands

@@ -181,3 +181,20 @@ def test_the_vq_renderer_refuses_what_it_cannot_draw():
         vq.VQRenderer2(lf, RenderConfig(), planes=wrong)
     with pytest.raises(ValueError, match="compresses a LightField2"):
         vq.compress_lightfield(np.zeros((2, 2, 2, 2), np.uint8))
+
+
+def test_the_bench_row_is_registered_and_reports_its_goal():
+    from latency_lab.bench.vq import bench_vq
+    from latency_lab.commands.bench import BENCHMARKS, PLOTS
+
+    assert "renderer.vq" in BENCHMARKS and "renderer.vq" in PLOTS
+    rows = bench_vq(quick=True, repeat=1, shape=(4, 8, 16, 24))
+    assert [r["codebook"] for r in rows] == ["none", "16 x 2x2x2x2", "64 x 2x2x2x2",
+                                             "256 x 2x2x2x2"]
+    base, *coded = rows
+    assert base["psnr_db"] == float("inf") and base["compression_ratio"] == 1.0
+    for r in coded:
+        assert r["compression_ratio"] > 1 and r["megabytes"] < base["megabytes"]
+        assert 0 < r["psnr_db"] < float("inf") and r["realtime_factor"] > 0
+        assert isinstance(r["goal_met"], bool)
+    assert coded[0]["field_psnr_db"] < coded[-1]["field_psnr_db"]  # more words, less loss

@@ -51,21 +51,22 @@ def eye_image(tracer: ReferenceTracer, display: Any, eye_x: float) -> np.ndarray
     return tracer.encode(tracer.shade(o, d)).reshape(display.module_h, display.module_w, 3)
 
 
-def bench_observer_view(*, quick: bool = False, repeat: int = 1) -> list[Row]:
+def bench_observer_view(*, quick: bool = False, repeat: int = 1,
+                        displays: tuple[str, ...] = ("small", "large")) -> list[Row]:
     del repeat  # one render per view: the figure is an error, not a time
     try:
         ctx = create_context()
     except GLUnavailable as e:
         return [{"skipped": str(e)}]
     try:
-        return _rows(ctx, quick=quick)
+        return _rows(ctx, quick=quick, displays=displays)
     finally:
         ctx.release()
 
 
-def _rows(ctx: moderngl.Context, *, quick: bool) -> list[Row]:
+def _rows(ctx: moderngl.Context, *, quick: bool, displays: tuple[str, ...]) -> list[Row]:
     rows: list[Row] = []
-    for dname in ("small", "large"):
+    for dname in displays:
         display = get_display(dname)
         eyes = EYES[dname][1:2] if quick else EYES[dname]
         for sname in SCENES[:1] if quick else SCENES:

@@ -43,10 +43,12 @@ def _psnr(a: np.ndarray, b: np.ndarray) -> float:
     return float("inf") if mse == 0 else 10 * float(np.log10(255.0**2 / mse))
 
 
-def bench_vq(*, quick: bool = False, repeat: int = 3) -> list[dict[str, Any]]:
+def bench_vq(*, quick: bool = False, repeat: int = 3,
+             shape: tuple[int, int, int, int] | None = None) -> list[dict[str, Any]]:
+    """The rows (module notes); ``shape`` (rows, cols, H, W) overrides the field's size."""
     from latency_lab.bench.lightfield2 import sway_xy
 
-    nr, nc, h, w = (8, 16, 128, 128) if quick else (32, 32, 256, 256)
+    nr, nc, h, w = shape or ((8, 16, 128, 128) if quick else (32, 32, 256, 256))
     g = LightFieldGeometry2(n_rows=nr, n_cols=nc, width_px=w, height_px=h,
                             pixel_pitch_m=0.3 / w, camera_spacing_m=0.64 / nc,
                             row_spacing_m=0.32 / nr)
