@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from latency_lab.pipeline import drawn
 from renderer_sim import RenderConfig
 from renderer_sim.lightfield2 import LightFieldGeometry2, synthetic_lightfield2
 from renderer_sim.simulator2 import JITRenderer2
@@ -72,7 +73,7 @@ def bench_vq(*, quick: bool = False, repeat: int = 3,
 
     base = JITRenderer2(lf, cfg)
     mask = base.view_mask()
-    truth = [base.render_frame(tl, f).image.copy() for f in err_frames]
+    truth = [drawn(base.render_frame(tl, f)).copy() for f in err_frames]
     base_s = timed(base)
     label = f"{nr}x{nc}x{h}x{w}"
     rows: list[dict[str, Any]] = [{
@@ -86,7 +87,7 @@ def bench_vq(*, quick: bool = False, repeat: int = 3,
         planes = compress_lightfield(lf, k, block=block)
         train_s = time.perf_counter() - t0
         r = VQRenderer2(lf, cfg, planes=planes)
-        frames = [r.render_frame(tl, f).image.copy() for f in err_frames]  # one buffer
+        frames = [drawn(r.render_frame(tl, f)).copy() for f in err_frames]  # one buffer
         db = _psnr(np.stack([f[mask] for f in frames]), np.stack([f[mask] for f in truth]))
         sec = timed(r)
         mib = r.vq_nbytes / 2**20
