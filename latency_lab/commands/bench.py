@@ -49,7 +49,8 @@ Benchmarks (:data:`BENCHMARKS`; each module documents its rows)
     ``.distributed`` (the large display on 1-8 dask workers), ``.skybox`` (the skybox as
     geometry against the lookup, checker probe): the mixed-reality renderer's
     speed and accuracy (:mod:`latency_lab.bench.mixed_reality`); ``.observer_view``, the
-    observer's view against a pinhole eye (:mod:`latency_lab.bench.mr_observer`).
+    observer's view against a pinhole eye (:mod:`latency_lab.bench.mr_observer`); ``.brdf``,
+    Blinn-Phong against Cook-Torrance (:mod:`latency_lab.bench.mr_brdf`).
 ``live.cpu_loaded``
     The numba kernel's real-time factor idle and with one busy core, before and after issue
     13's schedule, in the same run (:mod:`latency_lab.bench.live_cpu`).
@@ -103,6 +104,7 @@ from latency_lab.bench import live_window as bench_live_window
 from latency_lab.bench import lsl_in as bench_lsl_in
 from latency_lab.bench import lsl_out as bench_lsl_out
 from latency_lab.bench import mixed_reality as bench_mr
+from latency_lab.bench import mr_brdf as bench_mr_brdf
 from latency_lab.bench import mr_observer as bench_mr_observer
 from latency_lab.bench import persistence as bench_persistence
 from latency_lab.bench import protocols as bench_protocols
@@ -302,6 +304,7 @@ BENCHMARKS: dict[str, Benchmark] = {
     "mixed_reality.skips": _at_most(3, bench_mr.bench_skips),
     "mixed_reality.distributed": _at_most(3, bench_mr.bench_distributed),
     "mixed_reality.skybox": bench_mr.bench_skybox,
+    "mixed_reality.brdf": _at_most(3, bench_mr_brdf.bench_brdf),
     "mixed_reality.observer_view": bench_mr_observer.bench_observer_view,
     "live.gl_kernel": bench_live_gl.bench_gl_kernel,
     "live.frameslices": bench_live_slices.bench_frameslices,
