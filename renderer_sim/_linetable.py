@@ -172,8 +172,9 @@ def _interp(key, left, right, q):
     span = key[j] - key[i]
     w = np.where(span > 0, (q - key[i]) / np.where(span > 0, span, 1), 0.0)
     w = np.clip(w, 0.0, 1.0)
-    lo = left[i] * (1 - w[..., None]) + left[j] * w[..., None]
-    ro = right[i] * (1 - w[..., None]) + right[j] * w[..., None]
+    with np.errstate(under="ignore"):  # subnormal poses are harmless
+        lo = left[i] * (1 - w[..., None]) + left[j] * w[..., None]
+        ro = right[i] * (1 - w[..., None]) + right[j] * w[..., None]
     return lo, ro
 
 

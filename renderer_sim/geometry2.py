@@ -56,4 +56,5 @@ def _t_coeffs(ey: np.ndarray, ez: np.ndarray, g: LightFieldGeometry2, rows: np.n
 def screen_y(eye: np.ndarray, depth_m: float, y_m: float, min_z: float) -> np.ndarray:
     """Screen y at which the point ``(., y_m, depth_m)`` is drawn for eyes (..., 3)."""
     ey, ez = eye[..., 1], np.maximum(eye[..., 2], min_z)
-    return ey + (y_m - ey) * ez / (ez - depth_m)
+    with np.errstate(under="ignore"):  # subnormal eye heights are harmless
+        return ey + (y_m - ey) * ez / (ez - depth_m)

@@ -302,3 +302,15 @@ def test_the_fused_vertical_columns_equal_the_numpy_reference(lat, stereo, polic
     assert a.keys() == b.keys()
     for k in a:
         np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+
+@pytest.mark.parametrize("kernel", ["numpy", "numba"])
+def test_subnormal_eye_coordinates_render(lf1, kernel):
+    # hypothesis found it: the numpy line table's truth interpolation underflowed (an error
+    # under the tests' np.errstate) for an eye at y = 2.2e-308
+    e = np.array([[0.0, 2.2250738585072014e-308, 1.0]])
+    tl = PoseTimeline(np.array([0, 10**6], dtype=np.int64), np.vstack([e, e]),
+                      np.vstack([e, e]) + [IPD, 0, 0])
+    for r in (JITRenderer(lf1, RenderConfig(kernel=kernel)),
+              JITRenderer2(LightField2.from_lightfield(lf1), RenderConfig(kernel=kernel))):
+        assert r.render_frame(tl, 0).image is not None
