@@ -438,8 +438,8 @@ class Staircase:
 
         Accepted keywords: ``startVal``, ``nUp`` (default 1), ``nDown`` (3), ``stepSizes``
         (4; a number or a list), ``nReversals`` (None), ``nTrials`` (0),
-        ``applyInitialRule`` (True), ``minVal``, ``maxVal`` (None), ``stepType`` ('lin'
-        only); ``extraInfo``, ``method``, ``name``, ``autoLog``, ``originPath`` are ignored.
+        ``applyInitialRule`` (True), ``minVal``, ``maxVal`` (None), ``stepType`` (required,
+        'lin' only: StairHandler's default is 'db'); ``extraInfo``, ``method``, ``name``, ``autoLog``, ``originPath`` are ignored.
 
         Notes
         -----
@@ -461,9 +461,11 @@ class Staircase:
                              f"accepted: {', '.join(sorted(allowed))}")
         if "startVal" not in kwargs:
             raise ConfigError("from_psychopy: startVal is required")
-        if kwargs.get("stepType", "lin") != "lin":
-            raise ConfigError(f"from_psychopy: only stepType='lin' is supported, got "
-                             f"{kwargs['stepType']!r}")
+        if kwargs.get("stepType") != "lin":
+            # Left out, StairHandler steps in dB: taking it as 'lin' would give other levels.
+            raise ConfigError(
+                f"from_psychopy: only stepType='lin' is supported, got "
+                f"{kwargs.get('stepType', 'db (StairHandler default)')!r}: add stepType='lin'")
         steps = kwargs.get("stepSizes", 4)
         steps = [float(s) for s in (steps if isinstance(steps, list | tuple) else [steps])]
         n_rev = kwargs.get("nReversals")

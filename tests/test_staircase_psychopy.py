@@ -61,3 +61,6 @@ def test_unknown_keywords_and_other_step_types_are_refused():
         Staircase.from_psychopy(startVal=10, nDwn=2)
     with pytest.raises(ValueError, match="stepType='lin'"):
         Staircase.from_psychopy(startVal=10, stepType="db")
+    # Left out, StairHandler's stepType is 'db': not silently taken as 'lin'.
+    with pytest.raises(ValueError, match=r"'db \(StairHandler default\)': add stepType='lin'"):
+        Staircase.from_psychopy(startVal=10)
