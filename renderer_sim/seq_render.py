@@ -317,7 +317,7 @@ class SequenceRenderer(JITRenderer):
         fs = s - i0
         for pi, lfs in enumerate(self._seq_planes):
             if sq.scene is not None and not sq.is_color:
-                v = sq.scene(s, x[None, :], r, (true / 1e9)[:, None])
+                v = sq.scene(s, x[None, :], r, (self._stored_time_ns(true) / 1e9)[:, None])
             else:
                 va = lfs[fa, i0, r, x] * (1 - fs) + lfs[fa, i0 + 1, r, x] * fs
                 vb = lfs[fb, i0, r, x] * (1 - fs) + lfs[fb, i0 + 1, r, x] * fs
@@ -325,3 +325,15 @@ class SequenceRenderer(JITRenderer):
             ch = chan if len(self._seq_planes) == 1 else np.full(eye.size, pi)
             img3[self.lines[:, None], (x + self.x_off)[None, :], ch[:, None]] = v
         return img
+
+    def _stored_time_ns(self, t_ns: np.ndarray) -> np.ndarray:
+        """Content times (float ns) where the stored sequence has them: modulo its length
+        (loop) or held at its ends (hold): the scene time the ideal image shows."""
+        sq, clk = self.seq, self.seq.clock
+        t = np.asarray(t_ns, dtype=np.int64)
+        if sq.end == "hold":
+            last = float(clk.period) * (sq.n_frames - 1)
+            return np.clip(t.astype(np.float64), 0.0, last)
+        f, _ = clk.index(t)
+        k = (f - sq.wrap(f)).astype(np.float64)  # whole loops, a multiple of F frames
+        return t.astype(np.float64) - k * clk.num / clk.den

@@ -322,3 +322,25 @@ def test_folder_errors(tmp_path):
         LightFieldSequence.from_folder(tmp_path / "empty", period_ns=10)
     with pytest.raises(FileNotFoundError, match="no such sequence folder"):
         LightFieldSequence.from_folder(tmp_path / "nowhere", period_ns=10)
+
+
+@pytest.mark.parametrize("end", ["loop", "hold"])
+def test_ideal_image_of_an_analytic_sequence_past_its_end(end):
+    """The exact image is the scene at the content time the stored sequence shows: wrapped
+    modulo its length (loop) or held at its ends (hold)."""
+    def clock_scene(s, x, y, t_s):  # the value is the content time in ms
+        return np.broadcast_to(1e3 * np.asarray(t_s, float),
+                               np.broadcast_shapes(np.shape(s), np.shape(x), np.shape(y),
+                                                   np.shape(t_s)))
+
+    seq = LightFieldSequence(np.zeros((4, 16, 28, 40), np.uint8), GEOM, period_ns=500_000,
+                             scene=clock_scene, end=end)
+    r = SequenceRenderer(seq, cfg(), content_policy="blend", content_origin_ns=-300_000)
+    tl = PoseTimeline(np.array([0]), np.array([[-IPD / 2, 0, 0.5]]),
+                      np.array([[IPD / 2, 0, 0.5]]))
+    for frame in (0, 9):
+        ph = r.photon_ns(frame, np.array([r.xa, r.xb - 1]))
+        t = (ph[:, 0] + (ph[:, 1] - ph[:, 0]) // 2 + 300_000) / 1e6  # ms
+        exp = t % 2.0 if end == "loop" else np.clip(t, 0.0, 1.5)
+        got = r.ideal_image(frame, tl)[r.lines, r.x_off + r.xa]
+        assert np.allclose(got, exp, rtol=0, atol=1e-9)

@@ -18,6 +18,9 @@ Benchmarks (:data:`BENCHMARKS`; each module documents its rows)
 ``renderer.vq``
     Vector-quantised 2-axis light fields: compression ratio, PSNR against the uncompressed
     frames and real-time factor per codebook (:mod:`latency_lab.bench.vq`).
+``renderer.sequence``
+    Motion sequences of 1-axis light fields: time per frame and real-time factor against the
+    content-time error per content policy, numba against numpy (:mod:`latency_lab.bench.sequence`).
 ``renderer.persistence``
     The display-response stage (CRT decay, sample and hold, LCD transitions, strobing): time
     per frame against its error by quadrature samples (:mod:`latency_lab.bench.persistence`).
@@ -96,7 +99,6 @@ from latency_lab.bench import analysis as bench_analysis
 from latency_lab.bench import conditions as bench_conditions
 from latency_lab.bench import fuzz as bench_fuzz
 from latency_lab.bench import lightfield2 as bench_lightfield2
-from latency_lab.bench import vq as bench_vq
 from latency_lab.bench import live_cpu as bench_live_cpu
 from latency_lab.bench import live_gl as bench_live_gl
 from latency_lab.bench import live_slices as bench_live_slices
@@ -109,7 +111,9 @@ from latency_lab.bench import mr_observer as bench_mr_observer
 from latency_lab.bench import persistence as bench_persistence
 from latency_lab.bench import protocols as bench_protocols
 from latency_lab.bench import renderer as bench_renderer
+from latency_lab.bench import sequence as bench_sequence
 from latency_lab.bench import tracker as bench_tracker
+from latency_lab.bench import vq as bench_vq
 from latency_lab.errors import CLIError, user_path
 from latency_lab.outdir import OutputFolder, add_force_argument, command_arguments
 
@@ -186,6 +190,7 @@ PLOTS: dict[str, tuple[str, str, tuple[str, ...]]] = {
     "renderer.vq": ("realtime_factor", "psnr_db", ("codebook",)),
     "renderer.lightfield_2axis": ("realtime_factor", "error", ("field", "stereo", "policy",
                                                                "kernel")),
+    "renderer.sequence": ("realtime_factor", "content_err_rms_ms", ("content_policy", "kernel")),
     "analysis.bootstrap_cost": ("seconds_median", "ci_error_ms", ("n_boot",)),
     "simulate.scaling": ("seconds", "speedup_vs_1_worker", ("workers",)),
     "protocols.staircase_bias": ("trials_per_session", "bias_ms", ("n_reversals",)),
@@ -280,6 +285,7 @@ BENCHMARKS: dict[str, Benchmark] = {
     "renderer": _at_most(3, bench_renderer.renderer_rows),
     "renderer.lightfield_2axis": _at_most(3, bench_lightfield2.bench_lightfield_2axis),
     "renderer.vq": _at_most(3, bench_vq.bench_vq),
+    "renderer.sequence": _at_most(3, bench_sequence.bench_sequence),
     "renderer.persistence": bench_persistence.bench_persistence,
     "analysis.fit": bench_analysis.bench_fit,
     "analysis.fit_scaling": bench_analysis.bench_fit_scaling,
