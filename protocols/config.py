@@ -128,6 +128,7 @@ import hashlib
 import json
 import math
 import os
+import re
 import tomllib
 from dataclasses import dataclass, field
 from typing import Any, Literal
@@ -218,6 +219,43 @@ def _number(v: Any) -> bool:
     return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
 
 
+#: The keys of ``[stimulus]`` (and a condition's ``stimulus``).
+STIMULUS_KEYS = frozenset({"lightfield", "pattern", "camera_spacing_m", "sequence", "fps",
+                           "content_policy", "latency_applies"})
+_SEQUENCE_DEFAULTS: dict[str, Any] = {"sequence": None, "fps": None, "content_policy": "line",
+                                      "latency_applies": "viewpoint"}
+
+
+def _check_sequence_keys(st: StimulusConfig) -> None:
+    """The sequence keys of ``[stimulus]``, one line naming the key on a bad value."""
+    if st.sequence is not None and (not isinstance(st.sequence, str) or not st.sequence):
+        raise ConfigError(f"stimulus.sequence must be a path (text) to a folder of "
+                          f"frame_NNNN/ light fields, got {st.sequence!r}")
+    if st.sequence is not None and st.lightfield is not None:
+        raise ConfigError("stimulus: give lightfield or sequence, not both")
+    v = st.fps
+    if v is not None:
+        if isinstance(v, str):
+            m = re.fullmatch(r"\s*(\d+)\s*(?:/\s*(\d+)\s*)?", v)
+            ok = m is not None and int(m.group(1)) > 0 and int(m.group(2) or 1) > 0
+        else:
+            ok = _number(v) and v > 0
+        if not ok:
+            raise ConfigError(f"stimulus.fps must be a rate > 0 (a number or 'num/den' such "
+                              f"as '30000/1001'), got {v!r}")
+    if st.content_policy not in ("frame", "line", "blend"):
+        raise ConfigError(f"stimulus.content_policy must be 'frame', 'line' or 'blend', got "
+                          f"{st.content_policy!r}")
+    if st.latency_applies not in ("viewpoint", "content", "both"):
+        raise ConfigError(f"stimulus.latency_applies must be 'viewpoint', 'content' or "
+                          f"'both', got {st.latency_applies!r}")
+    if st.sequence is None and (st.fps is not None or st.content_policy != "line"
+                                or st.latency_applies != "viewpoint"):
+        raise ConfigError("stimulus.fps, content_policy and latency_applies go with "
+                          "stimulus.sequence (a light-field sequence); add it or leave "
+                          "them out")
+
+
 @dataclass(frozen=True)
 class StimulusConfig:
     """The light field a session shows: None for the built-in analytic one, else a path
@@ -228,6 +266,13 @@ class StimulusConfig:
     pattern: str = "*.png"
     camera_spacing_m: float | None = None
     base_dir: str = field(default="", compare=False)
+    #: A light-field sequence (a folder of ``frame_NNNN/`` light fields), its content frame
+    #: rate (a number or "num/den"; default: its manifest's), how a line chooses its content
+    #: frame, and what the injected latency applies to (issue 17; renderer_sim.seq_render).
+    sequence: str | None = None
+    fps: float | str | None = None
+    content_policy: str = "line"
+    latency_applies: str = "viewpoint"
 
     def __post_init__(self) -> None:
         if self.lightfield is not None and (not isinstance(self.lightfield, str)
@@ -241,6 +286,7 @@ class StimulusConfig:
         if v is not None and not (_number(v) and v > 0):
             raise ConfigError(f"stimulus.camera_spacing_m must be a number of metres > 0, got "
                               f"{v!r}")
+        _check_sequence_keys(self)
 
     def path(self) -> str | None:
         """The light field's path, resolved against ``base_dir``; None for the built-in."""
@@ -248,9 +294,26 @@ class StimulusConfig:
             return None
         return os.path.join(self.base_dir, os.path.expanduser(self.lightfield))
 
+    def sequence_path(self) -> str | None:
+        """The sequence folder's path, resolved against ``base_dir``; None without one."""
+        if self.sequence is None:
+            return None
+        return os.path.join(self.base_dir, os.path.expanduser(self.sequence))
+
+    def latency_split_ns(self, latency_ns: int) -> tuple[int, int]:
+        """``(viewpoint_ns, content_ns)``: what an injected latency delays, the poses and the
+        content, as ``latency_applies`` says."""
+        lat = int(latency_ns)
+        return ((0 if self.latency_applies == "content" else lat),
+                (0 if self.latency_applies == "viewpoint" else lat))
+
     def to_dict(self) -> dict[str, Any]:
-        return {"lightfield": self.lightfield, "pattern": self.pattern,
-                "camera_spacing_m": self.camera_spacing_m}
+        d: dict[str, Any] = {"lightfield": self.lightfield, "pattern": self.pattern,
+                             "camera_spacing_m": self.camera_spacing_m}
+        # The sequence keys only where set: a study without them hashes as before.
+        d.update({k: getattr(self, k) for k, v in _SEQUENCE_DEFAULTS.items()
+                  if getattr(self, k) != v})
+        return d
 
 
 @dataclass(frozen=True)
@@ -553,7 +616,7 @@ def study_from_mapping(raw: dict[str, Any], *, source: str = "<config>") -> Stud
     ana = raw.get("analysis", {})
     _known(source, "analysis", ana, {"reversals_used", "reference_ms"})
     stim = raw.get("stimulus", {})
-    _known(source, "stimulus", stim, {"lightfield", "pattern", "camera_spacing_m"})
+    _known(source, "stimulus", stim, set(STIMULUS_KEYS))
     geo = raw.get("geometry", {})
     _known(source, "geometry", geo, {f.name for f in dataclasses.fields(GeometryConfig)})
     # Paths in the file are relative to the file (a mapping from elsewhere: to the cwd).
@@ -671,8 +734,7 @@ def _conditions(source: str, items: Any, staircases: list[dict[str, Any]],
         cstim = item.get("stimulus")
         stimulus = None
         if cstim is not None:
-            _known(source, f"conditions #{i} stimulus", cstim,
-                   {"lightfield", "pattern", "camera_spacing_m"})
+            _known(source, f"conditions #{i} stimulus", cstim, set(STIMULUS_KEYS))
             try:
                 stimulus = StimulusConfig(**{**stim, **cstim}, base_dir=base_dir)
             except ConfigError as e:
