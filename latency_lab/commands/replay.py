@@ -41,6 +41,7 @@ import csv
 import dataclasses
 import io
 import json
+import math
 import os
 import sys
 import time
@@ -64,6 +65,7 @@ from renderer_sim import (
     parse_policy,
 )
 from renderer_sim.display import PngSequenceWriter, VideoWriter
+from renderer_sim.lightfield2 import LightField2
 from renderer_sim.persistence import DisplayResponse, parse_response, perceived
 from renderer_sim.simulator2 import T_SUMMARY_COLUMNS, JITRenderer2
 from tracker import DelayLine, read_trace
@@ -111,6 +113,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="the display's light after a line is written: crt:TAU_MS, hold, "
                         "hold:RISE_MS[,FALL_MS], strobe:DUTY or measured:FILE.csv; adds the "
                         "perceived error and smear to metrics.csv and the summary")
+    p.add_argument("--vq", metavar="CODES[:BLOCK]",
+                   help="draw the light field vector-quantised: CODES codewords (2-65536) of "
+                        "BLOCK samples, 2x2x2x2 (t, s, y, x; the default) or 4x4 (a tile in a "
+                        "view); the kernel decodes per fetched sample (a 1-axis field is "
+                        "drawn as a 2-axis one of one row, blocks 1x2x2x2)")
     p.add_argument("--stream", metavar="NAME",
                    help="TRACE is an XDF recording (*.xdf): replay this pose stream "
                         "(default: its only one)")
@@ -144,8 +151,13 @@ def replay(trace: str | os.PathLike[str], latency_ms: float, *, update: str = "s
            kernel: Literal["numpy", "numba", "gl"] | None = None,
            config: str | os.PathLike[str] | None = None, video_mode: str | None = None,
            lightfield: str | os.PathLike[str] | None = None,
-           stream: str | None = None, display_response: str | None = None) -> dict[str, Any]:
+           stream: str | None = None, display_response: str | None = None,
+           vq: str | None = None) -> dict[str, Any]:
     """Replay ``trace`` at ``latency_ms`` (see the module notes); returns the summary.
+
+    ``vq`` (``"CODES[:BLOCK]"``) draws the light field compressed by vector quantisation
+    (:mod:`renderer_sim.vq`); the summary's ``vq`` says how (size, ratio, PSNR of the field
+    and of the middle frame against the uncompressed one).
 
     ``trace`` may be an XDF recording (``*.xdf``): its pose stream ``stream`` (default the
     only one) is replayed (:mod:`tracker.xdf`).
@@ -165,7 +177,9 @@ def replay(trace: str | os.PathLike[str], latency_ms: float, *, update: str = "s
             "video": video, "per_line": per_line, "stereo": stereo, "plots": plots,
             "allow_truncated": allow_truncated, "force": force, "kernel": kernel,
             **({"stream": stream} if stream is not None else {}),
-            **({"display_response": display_response} if display_response else {})}
+            **({"display_response": display_response} if display_response else {}),
+            **({"vq": vq} if vq else {})}
+    vq_spec = None if vq is None else _vq_spec(vq, kernel)
     try:
         response = None if display_response is None else parse_response(display_response)
     except RendererInputError as e:
@@ -180,7 +194,7 @@ def replay(trace: str | os.PathLike[str], latency_ms: float, *, update: str = "s
                            video=str(folder.staged(video)) if video else None,
                            per_line=per_line, stereo=stereo, plots=plots,
                            allow_truncated=allow_truncated, kernel=kernel, stage=stage,
-                           stream=stream, response=response)
+                           stream=stream, response=response, vq=vq_spec)
         res["files"] = {k: str(folder.final(v)) for k, v in res["files"].items()}
     return res
 
@@ -192,7 +206,8 @@ def _replay_into(trace: str | os.PathLike[str], latency_ms: float, *, update: st
                  allow_truncated: bool = False,
                  kernel: Literal["numpy", "numba", "gl"] | None = None,
                  stage: Stage | None = None, stream: str | None = None,
-                 response: DisplayResponse | None = None) -> dict[str, Any]:
+                 response: DisplayResponse | None = None,
+                 vq: tuple[int, str | None] | None = None) -> dict[str, Any]:
     """Replay ``trace`` at ``latency_ms`` into ``out_dir`` as it is; returns the summary.
 
     A trace whose last line was cut off is refused unless ``allow_truncated``; what was cut
@@ -238,8 +253,14 @@ def _replay_into(trace: str | os.PathLike[str], latency_ms: float, *, update: st
     delayed = PoseTimeline(q - t0, d.pose[:, :3], d.pose[:, 3:], sample_t_ns=d.sample_t_ns - t0)
     truth = PoseTimeline(q - t0, d.true_pose[:, :3], d.true_pose[:, 3:])
     two = stage.lightfield2 if stage is not None else None  # a 2-axis light field
-    r = JITRenderer(stage.lightfield if stage is not None else default_lightfield(), cfg) \
-        if two is None else JITRenderer2(two, cfg)
+    vq_info: dict[str, Any] | None = None
+    if vq is not None:
+        two, r, vq_info = _vq_renderer(two or LightField2.from_lightfield(
+            stage.lightfield if stage is not None else default_lightfield()), cfg, vq,
+            delayed)
+    else:
+        r = JITRenderer(stage.lightfield if stage is not None else default_lightfield(),
+                        cfg) if two is None else JITRenderer2(two, cfg)
     extra = T_SUMMARY_COLUMNS if two is not None else ()  # vertical error and swim
     m = cfg.mode
     n_frames = int(m.ns_to_ticks(int(delayed.t_ns[-1]))) // m.frame_ticks
@@ -347,8 +368,63 @@ def _replay_into(trace: str | os.PathLike[str], latency_ms: float, *, update: st
             **{c: float(np.sqrt(np.mean(np.asarray(met[c]) ** 2))) for c in PERSIST_COLUMNS}}),
         "files": {k: str(v) for k, v in files.items()},
         "warnings": warnings,
+        **({"vq": vq_info} if vq_info is not None else {}),
         **_stage_summary(r, stage, mid_log, left, right),
     }
+
+
+def _vq_spec(spec: str, kernel: str | None) -> tuple[int, str | None]:
+    """``--vq CODES[:BLOCK]``, checked before anything is written."""
+    from renderer_sim.vq import parse_block
+
+    codes, _, block = spec.partition(":")
+    try:
+        n = int(codes)
+    except ValueError:
+        raise CLIError(f"--vq: CODES must be an integer, got {codes!r} (e.g. --vq 256 or "
+                       "--vq 256:4x4)") from None
+    if not 2 <= n <= 65536:
+        raise CLIError(f"--vq: CODES must be in [2, 65536], got {n}")
+    if block:
+        try:
+            parse_block(block)
+        except RendererInputError as e:
+            raise CLIError(f"--vq: {e}") from None
+    if kernel == "gl":
+        raise CLIError("--vq draws with the numba or numpy kernel, not --kernel gl")
+    return n, block or None
+
+
+def _vq_renderer(two: LightField2, cfg: RenderConfig, vq: tuple[int, str | None],
+                 timeline: PoseTimeline) -> tuple[LightField2, JITRenderer, dict[str, Any]]:
+    """The VQ renderer of ``two`` and the summary's ``vq``: the codebook, what the kernel
+    reads, the field's PSNR and the middle frame's against the uncompressed renderer's."""
+    from renderer_sim.vq import VQRenderer2, compress_lightfield
+
+    n, block = vq
+    block = block or ("2x2x2x2" if two.n_rows > 1 else "1x2x2x2")
+    t0 = time.perf_counter()
+    planes = compress_lightfield(two.grey() if (cfg.stereo is not None and two.is_color)
+                                 else two, n, block=block)
+    train_s = time.perf_counter() - t0
+    r = VQRenderer2(two, cfg, planes=planes)
+    m = cfg.mode
+    mid = max(0, int(m.ns_to_ticks(int(timeline.t_ns[-1]))) // m.frame_ticks // 2)
+    # The check draws on renderers of its own: the replay's starts afresh.
+    a = drawn(VQRenderer2(two, cfg, planes=planes).render_frame(timeline, mid))
+    b = drawn(JITRenderer2(two, cfg).render_frame(timeline, mid))
+    mask = r.view_mask()
+
+    def db(mse: float) -> float:
+        return float("inf") if mse == 0 else 10 * math.log10(255.0**2 / mse)
+
+    d = np.asarray(a, np.float64)[mask] - np.asarray(b, np.float64)[mask]
+    nbytes = r.vq_nbytes
+    return two, r, {
+        "codes": max(p.n_codes for p in planes), "block": block, "megabytes": nbytes / 2**20,
+        "compression_ratio": two.data.nbytes / nbytes,
+        "field_psnr_db": db(float(np.mean([p.mse for p in planes]))),
+        "frame_psnr_db": db(float(np.mean(d * d))), "frame": mid, "train_s": train_s}
 
 
 def _stage(config: str | os.PathLike[str] | None, video_mode: str | None,
@@ -405,7 +481,7 @@ def _cmd(args: argparse.Namespace) -> int:
                  per_line=args.per_line, stereo=args.stereo,
                  allow_truncated=args.allow_truncated, force=args.force, kernel=args.kernel,
                  config=args.config, video_mode=args.video_mode, lightfield=args.lightfield,
-                 stream=args.stream, display_response=args.display_response)
+                 stream=args.stream, display_response=args.display_response, vq=args.vq)
     for w in res["warnings"]:
         print(f"latency-lab replay: warning: {w}", file=sys.stderr)
     if args.json:
@@ -420,6 +496,12 @@ def _cmd(args: argparse.Namespace) -> int:
               f"{res['persist_error_rms_px']:.3f} px, smear RMS "
               f"{res['persist_blur_rms_px']:.3f} px, {res['persist_delay_ms']:.3f} ms added "
               "for a steady motion")
+    if "vq" in res:
+        v = res["vq"]
+        print(f"vector-quantised: {v['codes']} codewords of {v['block']}, {v['megabytes']:.2f} "
+              f"MiB ({v['compression_ratio']:.1f}:1); field {v['field_psnr_db']:.2f} dB, "
+              f"frame {v['frame']} {v['frame_psnr_db']:.2f} dB against the uncompressed "
+              f"(trained in {v['train_s']:.1f} s)")
     print(f"lines latched before the first pose (left out of the latency): "
           f"{res['no_pose_lines']}; lines clamped to an edge view: {res['clamped_lines']}")
     st, geo = res["stimulus"], res["geometry"]
