@@ -41,11 +41,13 @@ ALLOWED = {
     "renderer_sim.mixed_reality.skybox": {"skybox_for"},
     "renderer_sim.mixed_reality.reference_inputs": None,
     "renderer_sim.mixed_reality.reference_brdf": None,
+    # the Monte Carlo reference of camera lighting builds on the reference tracer
+    "renderer_sim.mixed_reality.reference": {"ReferenceTracer", "_probe"},
 }
 
 
 @pytest.mark.parametrize("module", ["reference.py", "reference_inputs.py",
-                                    "reference_brdf.py"])
+                                    "reference_brdf.py", "reference_mc.py"])
 def test_the_reference_imports_nothing_of_the_shader(module):
     tree = ast.parse((MR / module).read_text())
     for node in ast.walk(tree):

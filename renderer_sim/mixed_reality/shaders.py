@@ -196,11 +196,11 @@ uniform float ks;
 uniform float shininess;
 uniform float reflectivity;
 uniform vec3 ambient;
-uniform vec4 l_pos[4];      // xyz: position (spot, point)
-uniform vec3 l_dir[4];      // unit direction the light travels (directional, spot)
-uniform vec3 l_col[4];      // colour * intensity
-uniform vec2 l_cone[4];     // cos(outer), cos(inner)
-uniform float l_cast[4];    // 1: the light casts shadows (0 only with skips off)
+uniform vec4 l_pos[%(n_lights)d];      // xyz: position (spot, point)
+uniform vec3 l_dir[%(n_lights)d];      // unit direction the light travels (directional, spot)
+uniform vec3 l_col[%(n_lights)d];      // colour * intensity
+uniform vec2 l_cone[%(n_lights)d];     // cos(outer), cos(inner)
+uniform float l_cast[%(n_lights)d];    // 1: the light casts shadows (0 only with skips off)
 #if defined(NORMAL_MAP) || defined(ALBEDO_MAP)
 uniform float uv_scale;
 #endif
@@ -354,12 +354,15 @@ def light_code(lights: Sequence[Light], shadow_first: Sequence[int], with_shadow
 
 def light_uniforms(lights: Sequence[Light]) -> dict[str, np.ndarray]:
     """The lights' uniform arrays (``l_pos``, ``l_dir``, ``l_col``, ``l_cone``, ``l_cast``),
-    float32, :data:`~renderer_sim.mixed_reality.scene.MAX_LIGHTS` long."""
-    pos = np.zeros((MAX_LIGHTS, 4), "f4")
-    dirs = np.zeros((MAX_LIGHTS, 3), "f4")
-    col = np.zeros((MAX_LIGHTS, 3), "f4")
-    cone = np.zeros((MAX_LIGHTS, 2), "f4")
-    cast = np.zeros(MAX_LIGHTS, "f4")
+    float32, :data:`~renderer_sim.mixed_reality.scene.MAX_LIGHTS` long (or as long as
+    ``lights``, where more are given: the lights estimated from the camera,
+    :mod:`~renderer_sim.mixed_reality.camera_lighting`)."""
+    n = max(MAX_LIGHTS, len(lights))
+    pos = np.zeros((n, 4), "f4")
+    dirs = np.zeros((n, 3), "f4")
+    col = np.zeros((n, 3), "f4")
+    cone = np.zeros((n, 2), "f4")
+    cast = np.zeros(n, "f4")
     for i, lt in enumerate(lights):
         pos[i, :3] = lt.position
         dirs[i] = lt.unit_direction
@@ -425,7 +428,8 @@ class ProgramSources:
     def _parts(self, variant: Variant) -> dict[str, str | int]:
         return {"defines": self.defines(variant), "srgb": SRGB_GLSL, "camera": CAMERA_GLSL,
                 "common": _COMMON, "env": _ENV,
-                "ct": _CT_FS if variant.cook_torrance else "", "n_maps": self.n_maps,
+                "ct": _CT_FS if variant.cook_torrance else "",
+                "n_lights": max(MAX_LIGHTS, len(self.lights)), "n_maps": self.n_maps,
                 "size": self.shadow_size}
 
     def surface(self, variant: Variant) -> tuple[str, str]:
