@@ -439,7 +439,8 @@ class Staircase:
         Accepted keywords: ``startVal``, ``nUp`` (default 1), ``nDown`` (3), ``stepSizes``
         (4; a number or a list), ``nReversals`` (None), ``nTrials`` (0),
         ``applyInitialRule`` (True), ``minVal``, ``maxVal`` (None), ``stepType`` (required,
-        'lin' only: StairHandler's default is 'db'); ``extraInfo``, ``method``, ``name``, ``autoLog``, ``originPath`` are ignored.
+        'lin' only: StairHandler's default is 'db'); ``extraInfo``, ``method``, ``name``,
+        ``autoLog``, ``originPath`` are ignored.
 
         Notes
         -----
