@@ -53,7 +53,9 @@ Benchmarks (:data:`BENCHMARKS`; each module documents its rows)
     geometry against the lookup, checker probe): the mixed-reality renderer's
     speed and accuracy (:mod:`latency_lab.bench.mixed_reality`); ``.observer_view``, the
     observer's view against a pinhole eye (:mod:`latency_lab.bench.mr_observer`); ``.brdf``,
-    Blinn-Phong against Cook-Torrance (:mod:`latency_lab.bench.mr_brdf`).
+    Blinn-Phong against Cook-Torrance (:mod:`latency_lab.bench.mr_brdf`);
+    ``.camera_lighting``, K lights from the camera against Monte Carlo
+    (:mod:`latency_lab.bench.mr_camera_lighting`).
 ``live.cpu_loaded``
     The numba kernel's real-time factor idle and with one busy core, before and after issue
     13's schedule, in the same run (:mod:`latency_lab.bench.live_cpu`).
@@ -107,6 +109,7 @@ from latency_lab.bench import lsl_in as bench_lsl_in
 from latency_lab.bench import lsl_out as bench_lsl_out
 from latency_lab.bench import mixed_reality as bench_mr
 from latency_lab.bench import mr_brdf as bench_mr_brdf
+from latency_lab.bench import mr_camera_lighting as bench_mr_camera_lighting
 from latency_lab.bench import mr_observer as bench_mr_observer
 from latency_lab.bench import persistence as bench_persistence
 from latency_lab.bench import protocols as bench_protocols
@@ -311,6 +314,7 @@ BENCHMARKS: dict[str, Benchmark] = {
     "mixed_reality.distributed": _at_most(3, bench_mr.bench_distributed),
     "mixed_reality.skybox": bench_mr.bench_skybox,
     "mixed_reality.brdf": _at_most(3, bench_mr_brdf.bench_brdf),
+    "mixed_reality.camera_lighting": _at_most(5, bench_mr_camera_lighting.bench_camera_lighting),
     "mixed_reality.observer_view": bench_mr_observer.bench_observer_view,
     "live.gl_kernel": bench_live_gl.bench_gl_kernel,
     "live.frameslices": bench_live_slices.bench_frameslices,
