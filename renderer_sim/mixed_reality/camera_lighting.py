@@ -33,6 +33,7 @@ import numpy as np
 
 from renderer_sim._errors import RendererInputError
 from renderer_sim.mixed_reality.camera import CameraFeed, camera_uv, open_camera
+from renderer_sim.mixed_reality.camera_rig import CameraRig, open_rig
 from renderer_sim.mixed_reality.colour import srgb_decode
 from renderer_sim.mixed_reality.environment import get_probe, sample_cube
 from renderer_sim.mixed_reality.raster import Renderer
@@ -72,9 +73,10 @@ def reflection_map(scene: MRScene, frame: np.ndarray | None, w: int = MAP_W,
                    probe: np.ndarray | None = None, ss: int = 4) -> np.ndarray:
     """The environment the scene's reflections show, (w/2, w, 3) linear RGB: the probe
     (``probe``: its cube faces, default the scene's) times its intensity, or the
-    background, with the camera ``frame`` (H, W, 3 uint8 sRGB, row 0 at the top; None: no
-    camera) mixed in by ``camera.mix`` where it sees (:func:`~.camera.camera_uv`), the
-    average of ``ss`` x ``ss`` sub-samples per texel."""
+    background, with the camera ``frame`` (H, W, 3 uint8 sRGB, row 0 at the top; or a camera
+    rig's (6, N, N, 4) cube map, :mod:`~.camera_rig`; None: no camera) mixed in by
+    ``camera.mix`` where it sees (:func:`~.camera.camera_uv`), the average of ``ss`` x ``ss``
+    sub-samples per texel."""
     d, _ = latlong_directions(w, ss)
     flat = d.reshape(-1, 3)
     if scene.environment.probe is not None:
@@ -82,7 +84,11 @@ def reflection_map(scene: MRScene, frame: np.ndarray | None, w: int = MAP_W,
         e = sample_cube(faces, flat) * scene.environment.intensity
     else:
         e = np.broadcast_to(np.asarray(scene.background, dtype=np.float64), flat.shape)
-    if frame is not None:
+    if frame is not None and np.ndim(frame) == 4:  # several cameras: their cube map
+        ce = sample_cube(frame, flat)  # linear RGB and the rig's weight (camera_rig)
+        a = (ce[:, 3] * scene.camera.mix)[:, None]
+        e = e * (1 - a) + ce[:, :3] * scene.camera.gain * a
+    elif frame is not None:
         img = srgb_decode(np.asarray(frame, dtype=np.float64) / 255.0)
         fh, fw = img.shape[:2]
         u, v, wt = camera_uv(flat, scene.camera.fov_deg, fw / fh)
@@ -252,7 +258,9 @@ class CameraLitRenderer(Renderer):
                                      f"(GL_MAX_TEXTURE_IMAGE_UNITS); give fewer lights shadows")
         n_sh = min(k, budget) if shadows is None else shadows
         self.camera_lights = CameraLights(scene, k, smoothing=smoothing, n_shadows=n_sh)
-        self._light_feed = camera or open_camera(scene.camera.source or "synthetic")
+        self._light_feed: CameraFeed | CameraRig = camera or (
+            open_rig(scene.camera.rig) if scene.camera.rig
+            else open_camera(scene.camera.source or "synthetic"))
         self._own_light_feed = camera is None
         self._light_t: float | None = 0.0
         #: Seconds of the last light update (the map, the cut and the smoothing).

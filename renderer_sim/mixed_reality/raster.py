@@ -72,6 +72,7 @@ import numpy as np
 from renderer_sim._errors import RendererInputError
 from renderer_sim.mixed_reality.calibration import Calibration, GLWarp
 from renderer_sim.mixed_reality.camera import CameraFeed, open_camera
+from renderer_sim.mixed_reality.camera_rig import CameraRig, open_rig
 from renderer_sim.mixed_reality.colour import reinhard, to_srgb8
 from renderer_sim.mixed_reality.culling import Clusters, frustum_visible
 from renderer_sim.mixed_reality.environment import get_probe
@@ -213,7 +214,8 @@ class Renderer:
 
     def __init__(self, scene: MRScene, display: HPODisplay, *,
                  ctx: moderngl.Context | None = None, tessellation_m: float | None = None,
-                 camera: CameraFeed | None = None, calibration: Calibration | None = None,
+                 camera: CameraFeed | CameraRig | None = None,
+                 calibration: Calibration | None = None,
                  skip: bool | Iterable[str] = True):
         self.display = display
         #: The uniform scale that fitted the scene to the display (MRScene.fit_scale).
@@ -233,7 +235,7 @@ class Renderer:
         self._set_bounds(*self.scene.bounds())
         self._own_ctx = ctx is None
         self.ctx = ctx or create_context()
-        self._feed = camera
+        self._feed: CameraFeed | CameraRig | None = camera
         self._own_feed = False
         self._released = False
         self._member_names: dict[int, frozenset[str]] = {}
@@ -260,8 +262,9 @@ class Renderer:
         # synthetic feed where the scene names none), as a renderer that does not look at
         # its materials must.
         self.use_camera = f["camera"] or all_on
-        if self.use_camera and self._feed is None:
-            self._feed = open_camera(sc.camera.source or "synthetic")
+        if self.use_camera and self._feed is None:  # several cameras: one cube map (rig)
+            self._feed = (open_rig(sc.camera.rig) if sc.camera.rig
+                          else open_camera(sc.camera.source or "synthetic"))
             self._own_feed = True
         elif not self.use_camera:
             self._feed = None
@@ -395,7 +398,8 @@ class Renderer:
         reflect = self.use_reflect and (mat.reflectivity > 0 or all_on)
         return Variant(pinhole, self.use_shadows, reflect, self.use_env and reflect,
                        self.use_camera and reflect, bool(mat.normal_map) or all_on,
-                       bool(mat.albedo_map) or all_on, mat.brdf == "cook-torrance")
+                       bool(mat.albedo_map) or all_on, mat.brdf == "cook-torrance",
+                       isinstance(self._feed, CameraRig))
 
     def _program(self, mat: Material, pinhole: bool) -> moderngl.Program:
         key = self._key(mat, pinhole)
@@ -463,6 +467,11 @@ class Renderer:
     def _upload_camera(self, t_s: float) -> None:
         if self._feed is None or self._camera_t == t_s:
             return
+        if isinstance(self._feed, CameraRig):
+            self.camera_tex = self._feed.upload(self.ctx, self.camera_tex, t_s)
+            self._camera_t = t_s
+            self.stats.camera_uploads += 1
+            return
         img = np.ascontiguousarray(self._feed.frame(t_s), dtype=np.uint8)
         h, w = img.shape[:2]
         if self.camera_tex is None or self.camera_tex.size != (w, h):
@@ -510,9 +519,10 @@ class Renderer:
             if self.camera_tex is not None:
                 self.camera_tex.use(unit)
             prog["camera_tex"] = unit
-            prog["cam_tan"] = math.tan(math.radians(cam.fov_deg) / 2)
-            w, h = self.camera_tex.size if self.camera_tex is not None else (4, 3)
-            prog["cam_aspect"] = w / h
+            if "cam_tan" in names:  # one camera's picture (not a rig's cube map)
+                prog["cam_tan"] = math.tan(math.radians(cam.fov_deg) / 2)
+                w, h = self.camera_tex.size if self.camera_tex is not None else (4, 3)
+                prog["cam_aspect"] = w / h
             prog["cam_mix"] = float(cam.mix)
             prog["cam_gain"] = float(cam.gain)
             prog["cam_on"] = 1.0 if self.features["camera"] else 0.0

@@ -47,6 +47,7 @@ from renderer_sim.mixed_reality.reference_inputs import (
     camera_lookup,
     linear_to_srgb8,
     read_picture,
+    rig_lookup,
     sample_picture,
     srgb_to_linear,
 )
@@ -250,7 +251,13 @@ class ReferenceTracer:
             self.env = _probe(probe)
         self.feed: CameraFeed | None = None
         self._own_feed = False
-        source = sc.camera.source  # uses_camera: not None
+        source = sc.camera.source  # uses_camera: not None, or a rig
+        #: Several cameras (``[[cameras]]``): their feeds, looked up straight (rig_lookup).
+        self.rig_feeds: list[CameraFeed] = []
+        if sc.uses_camera and sc.camera.rig and camera is None:
+            self.rig_feeds = [open_camera(c.source) for c in sc.camera.rig]
+        elif sc.uses_camera and sc.camera.rig:
+            source = "given"  # a camera given overrides the rig, as the renderer's does
         if sc.uses_camera and source is not None:
             if camera is None:
                 camera = open_camera(source)
@@ -276,20 +283,27 @@ class ReferenceTracer:
     def close(self) -> None:
         if self._own_feed and self.feed is not None:
             self.feed.close()
+        for f in self.rig_feeds:
+            f.close()
+        self.rig_feeds = []
 
     def _hits(self, o, d, tmax, on, any_hit):
         return _intersect(np.ascontiguousarray(o), np.ascontiguousarray(d), tmax, self.v0,
                           self.e1, self.e2, self.starts, self.ends, self.obj_lo, self.obj_hi,
                           on, any_hit)
 
-    def _environment(self, r: np.ndarray, cam_img: np.ndarray | None) -> np.ndarray:
+    def _environment(self, r: np.ndarray, cam_img: np.ndarray | list | None) -> np.ndarray:
         sc = self.scene
         if self.env is not None:
             e = self.env(r) * sc.environment.intensity
         else:
             e = np.broadcast_to(np.asarray(sc.background, dtype=np.float64), r.shape).copy()
-        if cam_img is not None:
-            cam, wt = camera_lookup(cam_img, r, sc.camera.fov_deg)
+        if isinstance(cam_img, list):  # several cameras' pictures
+            cam, wt = rig_lookup(cam_img, sc.camera.rig, r)
+            a = (wt * sc.camera.mix)[:, None]
+            e = e * (1 - a) + cam * sc.camera.gain * a
+        elif cam_img is not None:
+            cam, wt = camera_lookup(np.asarray(cam_img), r, sc.camera.fov_deg)
             a = (wt * sc.camera.mix)[:, None]
             e = e * (1 - a) + cam * sc.camera.gain * a
         return e
@@ -418,7 +432,8 @@ class ReferenceTracer:
             col = np.asarray(lt.colour) * lt.intensity
             c += np.where(lit, vis * atten, 0.0)[:, None] * col * term
         if sc.reflective:
-            cam_img = self.feed.frame(t_s) if self.feed is not None else None
+            cam_img = (self.feed.frame(t_s) if self.feed is not None else
+                       [f.frame(t_s) for f in self.rig_feeds] if self.rig_feeds else None)
             r = -v - 2 * np.einsum("ij,ij->i", n, -v)[:, None] * n
             nv = np.maximum(np.einsum("ij,ij->i", n, v), 0.0)
             with np.errstate(under="ignore"):

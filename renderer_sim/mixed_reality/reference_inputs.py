@@ -407,3 +407,27 @@ def camera_lookup(frame: np.ndarray, dirs: np.ndarray,
     edge = np.minimum(np.minimum(fx, 1.0 - fx), np.minimum(fy, 1.0 - fy))
     weight = _smooth(0.0, 0.05, edge) * _smooth(0.0, 0.1, d[..., 2])
     return srgb_to_linear(enc), weight
+
+
+def rig_lookup(frames: list[np.ndarray], cameras: tuple,
+               dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Several cameras seen along each direction, straight from their pictures (no cube
+    map): ``(linear RGB, weight)``. Camera k (``direction`` f, ``up``) sees a direction r as
+    ``(r·a, r·b, r·f)`` with ``a = unit(up × f)`` (what its picture has on the left) and
+    ``b = f × a`` (up in its picture); its colours are averaged by their weights, and the
+    weight is their sum, at most 1."""
+    d = np.asarray(dirs, dtype=np.float64)
+    total = np.zeros(d.shape[:-1])
+    acc = np.zeros(d.shape[:-1] + (3,))
+    for frame, cam in zip(frames, cameras, strict=True):
+        f = np.asarray(cam.direction, dtype=np.float64)
+        f = f / math.sqrt(float(f @ f))
+        a = np.cross(np.asarray(cam.up, dtype=np.float64), f)
+        a = a / math.sqrt(float(a @ a))
+        b = np.cross(f, a)
+        local = np.stack([d @ a, d @ b, d @ f], axis=-1)
+        col, wt = camera_lookup(frame, local, cam.fov_deg)
+        acc += wt[..., None] * col
+        total += wt
+    out = np.where(total[..., None] > 0, acc / np.where(total > 0, total, 1.0)[..., None], 0.0)
+    return out, np.minimum(total, 1.0)

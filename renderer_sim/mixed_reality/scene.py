@@ -28,6 +28,8 @@ File format (TOML shown; JSON has the same structure)::
     fov_deg = 70.0
     mix = 0.8               # how much of the environment the camera replaces
     gain = 1.0
+    # or several cameras, blended into one map (camera_rig), [camera] keeping mix and gain:
+    # [[cameras]]  source = "video:left.mp4"  direction = [-1, 0, 1]  up = [0, 1, 0]  fov_deg = 90
 
     [materials.steel]       # albedo linear RGB; reflectivity is Schlick's F0 (0: matte)
     albedo = [0.6, 0.6, 0.65]
@@ -177,6 +179,8 @@ class CameraSpec:
     fov_deg: float = 70.0
     mix: float = 0.8
     gain: float = 1.0
+    #: ``[[cameras]]``: several cameras blended into one map (camera_rig); source is None.
+    rig: tuple[Any, ...] = ()
 
 
 @dataclass(frozen=True, eq=False)
@@ -210,7 +214,7 @@ class MRScene:
 
     @property
     def uses_camera(self) -> bool:
-        return self.reflective and self.camera.source is not None
+        return self.reflective and (self.camera.source is not None or bool(self.camera.rig))
 
     @property
     def has_probe(self) -> bool:
@@ -308,7 +312,8 @@ def normal_map_image(spec: str, base_dir: str = ".", size: int = 256) -> np.ndar
 # -- parsing ----------------------------------------------------------------------------------
 
 _TOP = {"name", "screen_w_m", "tessellation_m", "ambient", "background", "exposure",
-        "tone_map", "environment", "camera", "materials", "objects", "lights", "animation"}
+        "tone_map", "environment", "camera", "cameras", "materials", "objects", "lights",
+        "animation"}
 _ENV = {"probe", "intensity", "skybox", "skybox_mode"}
 _CAM = {"source", "fov_deg", "mix", "gain"}
 _MAT = {"albedo", "specular", "shininess", "reflectivity", "normal_map", "uv_scale",
@@ -364,6 +369,20 @@ class _Ctx:
         if not isinstance(v, str) or not v:
             raise self.err(where, f"must be a non-empty string, got {v!r}")
         return v
+
+
+def _rig(c: _Ctx, d: dict, cam: CameraSpec) -> CameraSpec:
+    """``[[cameras]]`` (:func:`~renderer_sim.mixed_reality.camera_rig.parse_rig`); one camera
+    looking out of the display (+z, up +y) is the display's own camera, drawn as today."""
+    from renderer_sim.mixed_reality.camera_rig import parse_rig
+
+    if isinstance(d.get("camera"), dict) and "source" in d["camera"]:
+        raise c.err("cameras", "give either camera.source or [[cameras]], not both ([camera] "
+                               "keeps mix and gain for the rig)")
+    rig = parse_rig(d["cameras"], c.err, c.vec3, c.number, c.string, c.table)
+    if len(rig) == 1 and rig[0].direction == (0.0, 0.0, 1.0) and rig[0].up == (0.0, 1.0, 0.0):
+        return replace(cam, source=rig[0].source, fov_deg=rig[0].fov_deg)
+    return replace(cam, source=None, rig=rig)
 
 
 def parse_scene(data: dict, *, source: str = "<scene>", base_dir: str = ".") -> MRScene:
@@ -425,6 +444,8 @@ def parse_scene(data: dict, *, source: str = "<scene>", base_dir: str = ".") -> 
         if "gain" in e:
             cam = replace(cam, gain=c.number(e["gain"], "camera.gain", lo=0.0))
         kw["camera"] = cam
+    if "cameras" in d:
+        kw["camera"] = _rig(c, d, kw.get("camera", CameraSpec()))
     materials: dict[str, Material] = {"default": Material()}
     mats = d.get("materials", {})
     if not isinstance(mats, dict):

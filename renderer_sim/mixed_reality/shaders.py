@@ -131,9 +131,13 @@ uniform samplerCube env_tex;
 uniform float env_intensity;
 #endif
 #ifdef CAMERA
+#ifdef CAMERA_RIG
+uniform samplerCube camera_tex;  // several cameras' blend (linear) and, in a, its weight
+#else
 uniform sampler2D camera_tex;
 uniform float cam_tan;
 uniform float cam_aspect;
+#endif
 uniform float cam_mix;
 uniform float cam_gain;
 uniform float cam_on;
@@ -145,10 +149,15 @@ vec3 environment(vec3 r) {
     vec3 e = background;
 #endif
 #ifdef CAMERA
+#ifdef CAMERA_RIG
+    vec4 ce = texture(camera_tex, r);
+    e = mix(e, ce.rgb * cam_gain, ce.a * cam_mix * cam_on);
+#else
     vec3 uvw = camera_uvw(r, cam_tan, cam_aspect);
     // an sRGB texture: GL decodes the texels to linear before it filters them
     vec3 cam = texture(camera_tex, uvw.xy).rgb * cam_gain;
     e = mix(e, cam, uvw.z * cam_mix * cam_on);
+#endif
 #endif
     return e;
 }
@@ -375,8 +384,9 @@ def light_uniforms(lights: Sequence[Light]) -> dict[str, np.ndarray]:
 class Variant(NamedTuple):
     """Which optional parts a program has (each a ``#define``): a pinhole camera instead of
     a module, shadow lookups, Schlick reflections, the light probe and the camera image in
-    them, a tangent frame for a normal map, an albedo (colour) texture, and Cook-Torrance in
-    place of Blinn-Phong (a material's BRDF: never compiled for a Blinn-Phong material)."""
+    them, a tangent frame for a normal map, an albedo (colour) texture, Cook-Torrance in
+    place of Blinn-Phong (a material's BRDF: never compiled for a Blinn-Phong material), and
+    the camera as several cameras' cube map instead of one picture."""
 
     pinhole: bool
     shadows: bool
@@ -386,6 +396,7 @@ class Variant(NamedTuple):
     normal_map: bool
     albedo_map: bool = False
     cook_torrance: bool = False
+    camera_rig: bool = False
 
     @property
     def name(self) -> str:
@@ -422,6 +433,7 @@ class ProgramSources:
                  ("REFLECT", variant.reflect), ("ENVIRONMENT", variant.environment),
                  ("CAMERA", variant.camera), ("NORMAL_MAP", variant.normal_map),
                  ("ALBEDO_MAP", variant.albedo_map), ("COOK_TORRANCE", variant.cook_torrance),
+                 ("CAMERA_RIG", variant.camera and variant.camera_rig),
                  ("REINHARD", self.reinhard)]
         return "\n".join(f"#define {n}" for n, on in names if on)
 
