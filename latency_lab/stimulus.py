@@ -44,6 +44,7 @@ from renderer_sim import HostLoop, LightField, LightFieldGeometry, RendererError
 from renderer_sim.geometry import FixedPoint, eye_coefficients
 from renderer_sim.lightfield import raster_offsets
 from renderer_sim.lightfield2 import LightField2
+from renderer_sim.sequence import LightFieldSequence
 from renderer_sim.timing import MODES, VideoMode, get_mode
 
 __all__ = ["MODE_ALIASES", "Stage", "add_stage_arguments", "check_fits", "file_sha256",
@@ -78,6 +79,8 @@ class Stage:
     geometry: dict[str, Any]
     #: A 2-axis light field (:mod:`latency_lab.stimulus2`; ``lightfield`` is then its row 0).
     lightfield2: LightField2 | None = None
+    #: A light-field sequence (:mod:`latency_lab.stimulus_seq`; ``lightfield`` is its frame 0).
+    sequence: LightFieldSequence | None = None
 
     def renderer_config(self) -> dict[str, Any]:
         """The ``RenderConfig`` fields that the stage sets."""
@@ -230,11 +233,13 @@ def check_fits(lf: LightField, mode: VideoMode, viewing_distance_m: float, *,
 
 def resolve_stage(study: StudyConfig, *, source: str = "the study config",
                   video_mode_name: str | None = None, lightfield: str | None = None,
-                  allow_2axis: bool = False) -> Stage:
+                  allow_2axis: bool = False, allow_sequence: bool = False) -> Stage:
     """The study's stimulus and geometry (with the command-line overrides), checked.
 
     ``source`` names where the config came from (its file), for the messages. A 2-axis
-    light field (:mod:`latency_lab.stimulus2`) is refused unless ``allow_2axis``.
+    light field (:mod:`latency_lab.stimulus2`) is refused unless ``allow_2axis``, a
+    light-field sequence (``stimulus.sequence``, or a sequence folder as ``lightfield``:
+    :mod:`latency_lab.stimulus_seq`) unless ``allow_sequence``.
     """
     stim, geo = study.stimulus, study.geometry
     if video_mode_name is not None:
@@ -247,6 +252,22 @@ def resolve_stage(study: StudyConfig, *, source: str = "the study config",
         host = HostLoop(phase_ns=geo.host_phase_ns)
     except RendererError as e:
         raise CLIError(f"{source}: geometry.host_phase_ns: {e}") from None
+    from latency_lab import stimulus_seq
+
+    seq_path = (stim.sequence_path() if lightfield is None
+                else lightfield if stimulus_seq.is_sequence(lightfield) else None)
+    if seq_path is not None:
+        swhere = "--lightfield" if lightfield is not None else f"stimulus.sequence in {source}"
+        if not allow_sequence:
+            raise CLIError(f"{seq_path}: a light-field sequence ({swhere}) is drawn by "
+                           "latency-lab replay only (replay --config or --lightfield FOLDER); "
+                           "give this command a light field (stimulus.lightfield or "
+                           "--lightfield)")
+        seq, lf0, srec = stimulus_seq.load_sequence(stim, geo, mode, seq_path, swhere)
+        check_fits(lf0, mode, geo.viewing_distance_m, name=seq_path)
+        srec["lightfield_geometry"] = dataclasses.asdict(lf0.geometry)
+        return Stage(lf0, mode, host, geo.viewing_distance_m, srec,
+                     geometry_info(lf0, mode, host, geo.viewing_distance_m), sequence=seq)
     if path is None:
         pitch = _pitch(geo, mode, source)
         g = dataclasses.replace(

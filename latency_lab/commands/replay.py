@@ -51,6 +51,12 @@ from typing import Any, BinaryIO, Literal
 import numpy as np
 
 from labio import write_atomic
+from latency_lab.commands._replay_seq import (
+    SEQ_LINE_COLUMNS,
+    SeqOptions,
+    add_sequence_arguments,
+    seq_options,
+)
 from latency_lab.errors import CLIError, user_path
 from latency_lab.outdir import OutputFolder, add_force_argument, refuse_data_tree
 from latency_lab.pipeline import default_lightfield, drawn, stage_info
@@ -67,6 +73,7 @@ from renderer_sim import (
 from renderer_sim.display import PngSequenceWriter, VideoWriter
 from renderer_sim.lightfield2 import LightField2
 from renderer_sim.persistence import DisplayResponse, parse_response, perceived
+from renderer_sim.seq_render import CONTENT_SUMMARY_COLUMNS
 from renderer_sim.simulator2 import T_SUMMARY_COLUMNS, JITRenderer2
 from tracker import DelayLine, read_trace
 
@@ -118,6 +125,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "BLOCK samples, 2x2x2x2 (t, s, y, x; the default) or 4x4 (a tile in a "
                         "view); the kernel decodes per fetched sample (a 1-axis field is "
                         "drawn as a 2-axis one of one row, blocks 1x2x2x2)")
+    add_sequence_arguments(p)  # --content-policy, --latency-applies
     p.add_argument("--stream", metavar="NAME",
                    help="TRACE is an XDF recording (*.xdf): replay this pose stream "
                         "(default: its only one)")
@@ -152,12 +160,19 @@ def replay(trace: str | os.PathLike[str], latency_ms: float, *, update: str = "s
            config: str | os.PathLike[str] | None = None, video_mode: str | None = None,
            lightfield: str | os.PathLike[str] | None = None,
            stream: str | None = None, display_response: str | None = None,
-           vq: str | None = None) -> dict[str, Any]:
+           vq: str | None = None, content_policy: str | None = None,
+           latency_applies: str | None = None) -> dict[str, Any]:
     """Replay ``trace`` at ``latency_ms`` (see the module notes); returns the summary.
 
     ``vq`` (``"CODES[:BLOCK]"``) draws the light field compressed by vector quantisation
     (:mod:`renderer_sim.vq`); the summary's ``vq`` says how (size, ratio, PSNR of the field
     and of the middle frame against the uncompressed one).
+
+    A light-field sequence (the config's ``stimulus.sequence``, or ``lightfield`` a sequence
+    folder) is drawn by :class:`~renderer_sim.seq_render.SequenceRenderer`, the latency split
+    by ``latency_applies`` (the config's, or this argument): see
+    :mod:`latency_lab.commands._replay_seq`. Its summary adds ``content_err_rms_ms`` and
+    ``content_err_max_ms``, and its ``stimulus`` the content policy and the latency split.
 
     ``trace`` may be an XDF recording (``*.xdf``): its pose stream ``stream`` (default the
     only one) is replayed (:mod:`tracker.xdf`).
@@ -178,13 +193,16 @@ def replay(trace: str | os.PathLike[str], latency_ms: float, *, update: str = "s
             "allow_truncated": allow_truncated, "force": force, "kernel": kernel,
             **({"stream": stream} if stream is not None else {}),
             **({"display_response": display_response} if display_response else {}),
-            **({"vq": vq} if vq else {})}
+            **({"vq": vq} if vq else {}),
+            **({"content_policy": content_policy} if content_policy else {}),
+            **({"latency_applies": latency_applies} if latency_applies else {})}
     vq_spec = None if vq is None else _vq_spec(vq, kernel)
     try:
         response = None if display_response is None else parse_response(display_response)
     except RendererInputError as e:
         raise CLIError(str(e)) from None
     stage = _stage(config, video_mode, lightfield)
+    seq = seq_options(stage, config, content_policy, latency_applies, vq)
     folder = OutputFolder(out_dir, "replay", force=force, arguments=args)
     if video:
         refuse_data_tree(video, "replay", what="--video")
@@ -194,7 +212,7 @@ def replay(trace: str | os.PathLike[str], latency_ms: float, *, update: str = "s
                            video=str(folder.staged(video)) if video else None,
                            per_line=per_line, stereo=stereo, plots=plots,
                            allow_truncated=allow_truncated, kernel=kernel, stage=stage,
-                           stream=stream, response=response, vq=vq_spec)
+                           stream=stream, response=response, vq=vq_spec, seq=seq)
         res["files"] = {k: str(folder.final(v)) for k, v in res["files"].items()}
     return res
 
@@ -207,7 +225,8 @@ def _replay_into(trace: str | os.PathLike[str], latency_ms: float, *, update: st
                  kernel: Literal["numpy", "numba", "gl"] | None = None,
                  stage: Stage | None = None, stream: str | None = None,
                  response: DisplayResponse | None = None,
-                 vq: tuple[int, str | None] | None = None) -> dict[str, Any]:
+                 vq: tuple[int, str | None] | None = None,
+                 seq: SeqOptions | None = None) -> dict[str, Any]:
     """Replay ``trace`` at ``latency_ms`` into ``out_dir`` as it is; returns the summary.
 
     A trace whose last line was cut off is refused unless ``allow_truncated``; what was cut
@@ -240,6 +259,9 @@ def _replay_into(trace: str | os.PathLike[str], latency_ms: float, *, update: st
     if stage is not None:  # the study's video mode and host loop
         cfg = dataclasses.replace(cfg, **stage.renderer_config())
     lat_ns = round(latency_ms * 1e6)
+    inj_ns = lat_ns
+    if seq is not None:  # the delay line delays the poses by the viewpoint part only
+        lat_ns = seq.split_ns(lat_ns)[0]
     dl = DelayLine(6, lat_ns, mode="linear", max_latency_ns=lat_ns + 1)  # the pose of t - L
     dl.push(t, np.hstack([left, right]))
     # The simulated raster starts once the delayed pose exists.
@@ -261,7 +283,10 @@ def _replay_into(trace: str | os.PathLike[str], latency_ms: float, *, update: st
     else:
         r = JITRenderer(stage.lightfield if stage is not None else default_lightfield(),
                         cfg) if two is None else JITRenderer2(two, cfg)
-    extra = T_SUMMARY_COLUMNS if two is not None else ()  # vertical error and swim
+    if seq is not None and stage is not None:  # a light-field sequence
+        r = seq.renderer(stage, cfg, inj_ns)
+    extra = (T_SUMMARY_COLUMNS if two is not None  # vertical error and swim
+             else CONTENT_SUMMARY_COLUMNS if seq is not None else ())
     m = cfg.mode
     n_frames = int(m.ns_to_ticks(int(delayed.t_ns[-1]))) // m.frame_ticks
     if n_frames < 1:
@@ -275,7 +300,8 @@ def _replay_into(trace: str | os.PathLike[str], latency_ms: float, *, update: st
     if video:
         with user_path(video):
             sinks.append(VideoWriter(video, fps=m.refresh_hz))
-    line_cols = LINE_COLUMNS + (("t_err_rms", "swim_v_px") if extra else ())
+    line_cols = LINE_COLUMNS + (("t_err_rms", "swim_v_px") if two is not None else
+                                (SEQ_LINE_COLUMNS if seq is not None else ()))
     lines: dict[str, list[np.ndarray]] = {c: [] for c in line_cols}
     mid = n_frames // 2
     mid_log: LineLog | None = None
@@ -321,7 +347,7 @@ def _replay_into(trace: str | os.PathLike[str], latency_ms: float, *, update: st
                     lines["s_err_max"].append(lg.s_err_max)
                     lines["swim_px"].append(lg.swim_px)
                     lines["flags"].append(lg.flags)
-                    for c in line_cols[len(LINE_COLUMNS):]:  # a 2-axis field's LineLog2
+                    for c in line_cols[len(LINE_COLUMNS):]:  # LineLog2's, SeqLineLog's
                         lines[c].append(getattr(lg, c))
             met = {c: np.asarray(v) for c, v in rows.items()}
         else:
@@ -363,13 +389,15 @@ def _replay_into(trace: str | os.PathLike[str], latency_ms: float, *, update: st
         "s_err_rms": float(np.sqrt(np.mean(np.asarray(met["s_err_rms"]) ** 2))),
         **{c: float(np.sqrt(np.mean(np.asarray(met[c]) ** 2)))
            for c in ("swim_v_rms_px", "t_err_rms") if c in extra},
+        **(seq.summary(met) if seq is not None else {}),
         **({} if response is None else {
             "display_response": str(response), "persist_delay_ms": delay_ms,
             **{c: float(np.sqrt(np.mean(np.asarray(met[c]) ** 2))) for c in PERSIST_COLUMNS}}),
         "files": {k: str(v) for k, v in files.items()},
         "warnings": warnings,
         **({"vq": vq_info} if vq_info is not None else {}),
-        **_stage_summary(r, stage, mid_log, left, right),
+        **_stage_summary(r, stage, mid_log, left, right,
+                         seq.record(inj_ns) if seq is not None else None),
     }
 
 
@@ -437,15 +465,18 @@ def _stage(config: str | os.PathLike[str] | None, video_mode: str | None,
     return resolve_stage(study, source=str(config) if config else "the built-in study design",
                          video_mode_name=video_mode,
                          lightfield=None if lightfield is None else str(lightfield),
-                         allow_2axis=True)
+                         allow_2axis=True, allow_sequence=True)
 
 
 def _stage_summary(r: JITRenderer, stage: Stage | None, mid_log: LineLog | None,
-                   left: np.ndarray, right: np.ndarray) -> dict[str, Any]:
+                   left: np.ndarray, right: np.ndarray,
+                   seq: dict[str, Any] | None = None) -> dict[str, Any]:
     """``stimulus`` and ``geometry`` of the summary: the viewing distance is the trace's
     median eye depth; ``ds_median_lsb``/``ds_p10_lsb`` the median and 10th percentile of
     the per-pixel step |δ| over the middle frame's lines, in fixed-point LSB."""
     info = stage.info() if stage is not None else stage_info(r)
+    if seq is not None:  # a sequence's content policy and latency split
+        info["stimulus"].update(seq)
     geo = info["geometry"]
     geo["viewing_distance_m"] = float(np.median(np.concatenate([left[:, 2], right[:, 2]])))
     geo["viewing_distance_source"] = "the trace's median eye depth"
@@ -481,7 +512,8 @@ def _cmd(args: argparse.Namespace) -> int:
                  per_line=args.per_line, stereo=args.stereo,
                  allow_truncated=args.allow_truncated, force=args.force, kernel=args.kernel,
                  config=args.config, video_mode=args.video_mode, lightfield=args.lightfield,
-                 stream=args.stream, display_response=args.display_response, vq=args.vq)
+                 stream=args.stream, display_response=args.display_response, vq=args.vq,
+                 content_policy=args.content_policy, latency_applies=args.latency_applies)
     for w in res["warnings"]:
         print(f"latency-lab replay: warning: {w}", file=sys.stderr)
     if args.json:
@@ -502,6 +534,14 @@ def _cmd(args: argparse.Namespace) -> int:
               f"MiB ({v['compression_ratio']:.1f}:1); field {v['field_psnr_db']:.2f} dB, "
               f"frame {v['frame']} {v['frame_psnr_db']:.2f} dB against the uncompressed "
               f"(trained in {v['train_s']:.1f} s)")
+    if "content_err_rms_ms" in res:
+        st = res["stimulus"]
+        sp = st["latency_split_ms"]
+        print(f"sequence: {st['frames']} frames at {st['fps']} fps, content policy "
+              f"{st['content_policy']}; latency applied to {st['latency_applies']} "
+              f"(viewpoint {sp['viewpoint']:g} ms, content {sp['content']:g} ms); content-time "
+              f"error RMS {res['content_err_rms_ms']:.3f} ms, max "
+              f"{res['content_err_max_ms']:.3f} ms")
     print(f"lines latched before the first pose (left out of the latency): "
           f"{res['no_pose_lines']}; lines clamped to an edge view: {res['clamped_lines']}")
     st, geo = res["stimulus"], res["geometry"]
