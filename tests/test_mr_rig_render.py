@@ -91,3 +91,14 @@ def test_bad_rigs_in_a_scene_are_one_line_naming_the_key(change, match):
     with pytest.raises(ValueError, match=match) as e:
         parse_scene(_museum(**change), source="rig.toml")
     assert "\n" not in str(e.value) and "rig.toml" in str(e.value)
+
+
+def test_the_bench_row_reports_each_rig(gl):
+    from latency_lab.bench.mr_cameras import bench_cameras
+    from latency_lab.commands.bench import BENCHMARKS
+
+    assert "mixed_reality.cameras" in BENCHMARKS
+    rows = bench_cameras(quick=True, repeat=1)
+    assert [(r["cameras"], r["cube_size"]) for r in rows] == [(1, None), (3, 256)]
+    assert rows[0]["update_s"] is None and rows[1]["update_s"] > 0
+    assert all(r["psnr_db"] > 35 and r["seconds_per_module"] > 0 for r in rows)

@@ -55,7 +55,8 @@ Benchmarks (:data:`BENCHMARKS`; each module documents its rows)
     observer's view against a pinhole eye (:mod:`latency_lab.bench.mr_observer`); ``.brdf``,
     Blinn-Phong against Cook-Torrance (:mod:`latency_lab.bench.mr_brdf`);
     ``.camera_lighting``, K lights from the camera against Monte Carlo
-    (:mod:`latency_lab.bench.mr_camera_lighting`).
+    (:mod:`latency_lab.bench.mr_camera_lighting`); ``.cameras``, several cameras blended into
+    one environment map (:mod:`latency_lab.bench.mr_cameras`).
 ``live.cpu_loaded``
     The numba kernel's real-time factor idle and with one busy core, before and after issue
     13's schedule, in the same run (:mod:`latency_lab.bench.live_cpu`).
@@ -110,6 +111,7 @@ from latency_lab.bench import lsl_out as bench_lsl_out
 from latency_lab.bench import mixed_reality as bench_mr
 from latency_lab.bench import mr_brdf as bench_mr_brdf
 from latency_lab.bench import mr_camera_lighting as bench_mr_camera_lighting
+from latency_lab.bench import mr_cameras as bench_mr_cameras
 from latency_lab.bench import mr_observer as bench_mr_observer
 from latency_lab.bench import persistence as bench_persistence
 from latency_lab.bench import protocols as bench_protocols
@@ -315,6 +317,7 @@ BENCHMARKS: dict[str, Benchmark] = {
     "mixed_reality.skybox": bench_mr.bench_skybox,
     "mixed_reality.brdf": _at_most(3, bench_mr_brdf.bench_brdf),
     "mixed_reality.camera_lighting": _at_most(5, bench_mr_camera_lighting.bench_camera_lighting),
+    "mixed_reality.cameras": _at_most(5, bench_mr_cameras.bench_cameras),
     "mixed_reality.observer_view": bench_mr_observer.bench_observer_view,
     "live.gl_kernel": bench_live_gl.bench_gl_kernel,
     "live.frameslices": bench_live_slices.bench_frameslices,
