@@ -13,6 +13,13 @@ until every frame is written):
   views, and a top-level ``manifest.json`` (``format`` ``latency-lab.mr-animation``): the
   frames and their times, the fps, the camera and how many of its frames the client read,
   the cluster and who rendered what.
+* ``--frames N --lightfield K`` (in one process): a light-field sequence, each
+  ``frame_NNNN/`` also holding that frame's ``lightfield.npy`` + ``lightfield.json`` (the
+  views at its time, ``render --lightfield``'s geometry), and the top-level ``manifest.json``
+  in :class:`renderer_sim.sequence.LightFieldSequence`'s format (``format``
+  ``latency-lab.lightfield-sequence``, ``frames`` the count, ``fps`` exact as ``"num/den"``;
+  the animation's fields beside them, the per-frame list as ``frame_times``): what
+  ``LightFieldSequence.from_folder`` reads and ``latency-lab replay --lightfield`` draws.
 
 On a cluster the client reads each camera frame once and scatters it to the workers.
 """
@@ -31,6 +38,7 @@ from typing import Any
 import numpy as np
 
 from labio import write_atomic
+from latency_lab.commands._render_seq import SequenceOut
 from latency_lab.errors import CLIError, user_path
 from latency_lab.outdir import OutputFolder
 from renderer_sim.images import encode_png
@@ -91,9 +99,15 @@ def check_arguments(args: argparse.Namespace) -> None:
     if args.fps is not None and not (math.isfinite(args.fps) and args.fps > 0):
         raise CLIError(f"render: --fps must be a rate > 0 frames per second, got {args.fps:g}")
     flags = "--frames" if args.frames is not None else "--workers/--scheduler"
-    if args.lightfield:
+    if args.lightfield and args.frames is None:
         raise CLIError(f"render: --lightfield renders one still frame in one process; leave "
                        f"out {flags}")
+    if args.lightfield and (args.workers is not None or args.scheduler is not None):
+        raise CLIError("render: --frames N --lightfield K renders a light-field sequence in "
+                       "one process; leave out --workers/--scheduler")
+    if args.lightfield and args.quilt:
+        raise CLIError("render: --quilt goes with a still --lightfield; leave it out with "
+                       "--frames N")
     if args.reference:
         raise CLIError(f"render: --reference ray-traces one still frame in one process; "
                        f"leave out {flags}")
@@ -124,6 +138,7 @@ def render_frames(args: argparse.Namespace, scene: MRScene, display: HPODisplay,
     animated = args.frames is not None
     fps = float(args.fps or DEFAULT_FPS)
     times = [args.time + i / fps for i in range(args.frames or 1)]
+    lf_out = SequenceOut(args, display, fps, max_bytes) if args.lightfield else None
     # As the single-process renderer decides: it reads the camera only where a material
     # reflects it, or always without the skips.
     needs_camera = bool(scene.features()["camera"] or args.no_skip)
@@ -173,9 +188,13 @@ def render_frames(args: argparse.Namespace, scene: MRScene, display: HPODisplay,
                 with Renderer(scene, display, tessellation_m=args.tessellation, camera=feed,
                               calibration=calibration, skip=not args.no_skip) as r:
                     anim = Animator(r)
+                    if lf_out is not None:  # the GL's largest framebuffer, before any frame
+                        lf_out.check(r)
                     for i, t in enumerate(times):
                         anim.apply(t)
                         write(i, t, np.stack([r.render_module(k, t) for k in modules]), {})
+                        if lf_out is not None:
+                            lf_out.write(r, tmp / f"frame_{i:04d}", t)
                     stats = r.stats.as_dict()
             else:
                 cluster_meta = describe(cl)
@@ -233,6 +252,8 @@ def render_frames(args: argparse.Namespace, scene: MRScene, display: HPODisplay,
                        "rendered_by": ({str(k): w for k, w in sorted(rendered_by.items())}
                                        if rendered_by else None),
                        "frame_overhead": overhead, "stats": stats}
+                if lf_out is not None:  # LightFieldSequence's manifest, the animation's beside
+                    top.update(lf_out.manifest(frames_meta))
                 write_atomic(Path(tmp) / "manifest.json",
                              (json.dumps(top, indent=2, default=_jsonable) + "\n").encode())
             seconds = time.perf_counter() - t0
@@ -248,6 +269,9 @@ def render_frames(args: argparse.Namespace, scene: MRScene, display: HPODisplay,
     if views:
         what += f", {len(views)} observer view{'s' if len(views) != 1 else ''}"
         what += " a frame" if animated else ""
+    if lf_out is not None:
+        what += (f", a {args.lightfield}-view light field a frame (a sequence at "
+                 f"{lf_out.fps} fps)")
     print(f"render: {scene.name} on the {display.name} display{where}: {what} "
           f"({stats.get('modules_skipped', 0)} module renders saw nothing) in {seconds:.2f} s "
           f"-> {args.out}")

@@ -90,7 +90,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "the screen's diffusion profile (blend, the default), or each column "
                         "from the nearest module's ray alone (nearest)")
     p.add_argument("--lightfield", type=int, metavar="N",
-                   help="also write a 1-axis light field of N views for the JIT simulator")
+                   help="also write a 1-axis light field of N views for the JIT simulator; "
+                        "with --frames: one a frame, a light-field sequence that replay draws")
     p.add_argument("--lightfield-size", default="256x192", metavar="WxH",
                    help="view size of --lightfield (default 256x192)")
     p.add_argument("--quilt", metavar="COLSxROWS",
