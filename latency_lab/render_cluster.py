@@ -208,13 +208,17 @@ class RenderCluster:
         pic = None
         targets = [self.assignment[i] for i in (only if only is not None
                                                  else range(len(self.assignment)))]
-        if picture is not None:
-            pic = self.client.scatter(picture, broadcast=True, hash=False,
-                                      workers=[w for w, _ in targets])
-        t1 = time.perf_counter()
-        futs = [self.client.submit(render_modules, self._job, mods, t_s, pic, workers=[w],
-                                   allow_other_workers=False, pure=False)
-                for w, mods in targets]
+        try:
+            if picture is not None:
+                pic = self.client.scatter(picture, broadcast=True, hash=False,
+                                          workers=[w for w, _ in targets])
+            t1 = time.perf_counter()
+            futs = [self.client.submit(render_modules, self._job, mods, t_s, pic, workers=[w],
+                                       allow_other_workers=False, pure=False)
+                    for w, mods in targets]
+        except Exception as e:
+            _raise_if_lost(e, f"t = {t_s:g} s")
+            raise
         return {"t_s": t_s, "futures": futs, "targets": targets, "t0": t0,
                 "scatter_s": t1 - t0, "picture": pic}
 
@@ -230,22 +234,21 @@ class RenderCluster:
                 wait(futs, timeout=POLL_S)
                 break
             except TimeoutError:
-                alive = set(self.client.scheduler_info(n_workers=-1)["workers"])
-                for (w, mods), f in zip(targets, futs, strict=True):
-                    if w not in alive and f.status != "finished":
-                        raise WorkerLost(
-                            f"render: dask worker {w} left while rendering "
-                            f"{what} (modules {_span(mods)})", w
-                        ) from None
+                pass
+            except Exception as e:
+                _raise_if_lost(e, what)
+                raise
+            alive = set(self.client.scheduler_info(n_workers=-1)["workers"])
+            for (w, mods), f in zip(targets, futs, strict=True):
+                if w not in alive and f.status != "finished":
+                    raise WorkerLost(
+                        f"render: dask worker {w} left while rendering "
+                        f"{what} (modules {_span(mods)})", w
+                    ) from None
         try:
             results = self.client.gather(futs)
         except Exception as e:
-            # A worker that died: its task is KilledWorker, or, where the scattered job it
-            # held went with it, the futures are cancelled (FuturesCancelledError).
-            name = type(e).__name__
-            if name in ("KilledWorker", "FuturesCancelledError", "CancelledError"):
-                raise WorkerLost(f"render: a dask worker left while rendering "
-                                 f"{what} ({name})", "?") from None
+            _raise_if_lost(e, what)
             raise
         t2 = time.perf_counter()
         images = np.concatenate([r.pop("images") for r in results])
@@ -255,6 +258,17 @@ class RenderCluster:
         return FrameResult(t_s=sub["t_s"], images=images, tasks=results,
                            scatter_s=sub["scatter_s"], wait_s=t2 - t1, assembly_s=t3 - t2,
                            wall_s=t3 - sub["t0"])
+
+
+def _raise_if_lost(e: BaseException, what: str) -> None:
+    """:class:`WorkerLost` for what dask raises when a worker died: its task is
+    KilledWorker, or, where the scattered job or picture it held went with it, the futures
+    are cancelled (FuturesCancelledError, CancelledError), in gather, in wait or in the next
+    frame's submit, whichever a loaded machine reaches first."""
+    name = type(e).__name__
+    if name in ("KilledWorker", "FuturesCancelledError", "CancelledError"):
+        raise WorkerLost(f"render: a dask worker left while rendering {what} ({name})",
+                         "?") from None
 
 
 def _span(mods: list[int]) -> str:
