@@ -153,3 +153,12 @@ def test_refusals_are_one_line(files, tmp_path, capsys):
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and needle in err[0], err
         assert not out.exists()
+
+
+def test_simulate_draws_no_stimulus_so_a_sequence_study_simulates(tmp_path, capsys):
+    # The model observer answers to the latency level alone: the folder is not even read.
+    cfg = tmp_path / "study.toml"
+    cfg.write_text('[stimulus]\nsequence = "not-there"\nlatency_applies = "content"\n')
+    assert main(["simulate", "--config", str(cfg), "--out", str(tmp_path / "sim"),
+                 "--participants", "1"]) == 0
+    assert list((tmp_path / "sim").glob("sub-*"))
