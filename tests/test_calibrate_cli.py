@@ -27,7 +27,7 @@ def calibrate(out, sensor, *extra, env=None, timeout=60):
 
 
 def test_calibrate_recovers_the_emulated_lag_within_1_ms(xvfb, tmp_path):
-    emu = Emulator("--protocol", "photodiode", "--lag-ms", "20", "--duration", "7")
+    emu = Emulator("--protocol", "photodiode", "--lag-ms", "20", "--duration", "60")
     try:
         out = tmp_path / "photodiode.json"
         r = calibrate(out, emu.path, env=dict(os.environ, DISPLAY=xvfb))
@@ -51,7 +51,8 @@ def test_calibrate_recovers_the_emulated_lag_within_1_ms(xvfb, tmp_path):
 
 def test_a_sensor_that_never_sees_a_flash_aborts_with_nothing_written(xvfb, tmp_path):
     # The sensor watches pixels far from the window's patch.
-    emu = Emulator("--protocol", "photodiode", "--region", "600,600,16,16", "--duration", "5")
+    # long enough for a loaded machine's calibration (the emulator is killed after)
+    emu = Emulator("--protocol", "photodiode", "--region", "600,600,16,16", "--duration", "60")
     try:
         out = tmp_path / "photodiode.json"
         r = calibrate(out, emu.path, env=dict(os.environ, DISPLAY=xvfb))

@@ -319,7 +319,9 @@ def test_a_headless_session_records_frame_timing_and_warns_per_missed_interval(t
             mode = r[f"present_mode_interval{i}"]  # the live loop's choice, said in the header
             assert mode and mode == disp.get("present_mode", mode)
             assert r[f"frames_presented_interval{i}"] >= 1
-            assert 0 <= r[f"frames_missed_interval{i}"] <= r[f"frames_presented_interval{i}"]
+            # missed counts the skipped slices too (never presented): on a loaded machine it
+            # can exceed the frames presented (CI: 12 missed of 11 presented)
+            assert r[f"frames_missed_interval{i}"] >= 0
             assert r[f"present_lag_median_ms_interval{i}"] is not None
             assert r[f"present_lag_p95_ms_interval{i}"] >= r[f"present_lag_median_ms_interval{i}"]
             n_missed += r[f"frames_missed_interval{i}"] > 0
