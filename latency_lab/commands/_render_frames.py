@@ -42,10 +42,10 @@ from latency_lab.commands._render_seq import SequenceOut
 from latency_lab.errors import CLIError, user_path
 from latency_lab.outdir import OutputFolder
 from renderer_sim.images import encode_png
-from renderer_sim.mixed_reality import Renderer
 from renderer_sim.mixed_reality.animation import Animator
 from renderer_sim.mixed_reality.calibration import Calibration
 from renderer_sim.mixed_reality.camera import CameraFeed, open_camera
+from renderer_sim.mixed_reality.camera_lighting import renderer_for
 from renderer_sim.mixed_reality.hpo import HPODisplay
 from renderer_sim.mixed_reality.outputs import observer_view, write_module_images
 from renderer_sim.mixed_reality.scene import MRScene
@@ -185,8 +185,9 @@ def render_frames(args: argparse.Namespace, scene: MRScene, display: HPODisplay,
 
             cluster_meta: dict[str, Any] | None = None
             if cl is None:  # an animation in this process
-                with Renderer(scene, display, tessellation_m=args.tessellation, camera=feed,
-                              calibration=calibration, skip=not args.no_skip) as r:
+                with renderer_for(scene, display, tessellation_m=args.tessellation,
+                                  camera=feed, calibration=calibration,
+                                  skip=not args.no_skip) as r:
                     anim = Animator(r)
                     if lf_out is not None:  # the GL's largest framebuffer, before any frame
                         lf_out.check(r)

@@ -28,10 +28,11 @@ from latency_lab.errors import CLIError, user_path
 from latency_lab.outdir import OutputFolder, add_force_argument, command_arguments
 from renderer_sim.images import encode_png
 from renderer_sim.lightfield import LightFieldGeometry
-from renderer_sim.mixed_reality import ReferenceTracer, Renderer, get_display, load_scene
+from renderer_sim.mixed_reality import ReferenceTracer, get_display, load_scene
 from renderer_sim.mixed_reality import scene_names as builtin_scenes
 from renderer_sim.mixed_reality.calibration import Calibration
 from renderer_sim.mixed_reality.camera import open_camera
+from renderer_sim.mixed_reality.camera_lighting import renderer_for
 from renderer_sim.mixed_reality.colour import psnr
 from renderer_sim.mixed_reality.hpo import HPODisplay
 from renderer_sim.mixed_reality.imagemetrics import edge_error_px
@@ -255,8 +256,8 @@ def _render(args: argparse.Namespace) -> int:
             calibration = Calibration.load(args.calibration)
     t0 = time.perf_counter()
     try:
-        with Renderer(scene, display, tessellation_m=args.tessellation, camera=camera,
-                      calibration=calibration, skip=not args.no_skip) as r:
+        with renderer_for(scene, display, tessellation_m=args.tessellation, camera=camera,
+                          calibration=calibration, skip=not args.no_skip) as r:
             if args.lightfield:
                 with _limit_hint():  # the GL's largest framebuffer, before any module
                     r.check_views(args.lightfield, lf_w, lf_h, max_bytes=None)

@@ -301,3 +301,14 @@ class CameraLitRenderer(Renderer):
             self._light_feed.close()
             self._own_light_feed = False
         super().release()
+
+
+def renderer_for(scene: MRScene, display: HPODisplay, **kw: Any) -> Renderer:
+    """The renderer a scene asks for: :class:`CameraLitRenderer` where its ``[camera]``
+    has ``lights = K`` (with ``light_smoothing`` and ``light_shadows``), else the plain
+    :class:`~.raster.Renderer`; ``kw`` as theirs."""
+    cam = scene.camera
+    if cam.lights:
+        return CameraLitRenderer(scene, display, k=cam.lights, smoothing=cam.light_smoothing,
+                                 shadows=cam.light_shadows, **kw)
+    return Renderer(scene, display, **kw)

@@ -32,8 +32,8 @@ from renderer_sim._errors import RendererInputError
 from renderer_sim.mixed_reality.animation import Animator
 from renderer_sim.mixed_reality.calibration import Calibration
 from renderer_sim.mixed_reality.camera import CameraFeed
+from renderer_sim.mixed_reality.camera_lighting import renderer_for
 from renderer_sim.mixed_reality.hpo import HPODisplay
-from renderer_sim.mixed_reality.raster import Renderer
 from renderer_sim.mixed_reality.scene import MRScene
 
 __all__ = ["GivenFrames", "RenderJob", "assign_modules", "release_cached", "render_modules"]
@@ -84,8 +84,9 @@ def assign_modules(modules: list[int], n_workers: int) -> list[list[int]]:
 class _Entry:
     def __init__(self, job: RenderJob):
         self.feed = GivenFrames(*job.camera) if job.camera is not None else None
-        self.renderer = Renderer(job.scene, job.display, tessellation_m=job.tessellation_m,
-                                 camera=self.feed, calibration=job.calibration, skip=job.skip)
+        self.renderer = renderer_for(job.scene, job.display,
+                                     tessellation_m=job.tessellation_m, camera=self.feed,
+                                     calibration=job.calibration, skip=job.skip)
         self.animator = Animator(self.renderer)
 
     def release(self) -> None:

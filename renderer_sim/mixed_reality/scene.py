@@ -28,6 +28,7 @@ File format (TOML shown; JSON has the same structure)::
     fov_deg = 70.0
     mix = 0.8               # how much of the environment the camera replaces
     gain = 1.0
+    lights = 16             # optional: K directional lights estimated from the camera image
     # or several cameras, blended into one map (camera_rig), [camera] keeping mix and gain:
     # [[cameras]]  source = "video:left.mp4"  direction = [-1, 0, 1]  up = [0, 1, 0]  fov_deg = 90
 
@@ -100,6 +101,7 @@ from renderer_sim.mixed_reality.environment import PROBES
 from renderer_sim.mixed_reality.hpo import HPODisplay
 from renderer_sim.mixed_reality.limits import ResourceLimitError
 from renderer_sim.mixed_reality.mesh import PRIMITIVES, Mesh, load_mesh_file, make_primitive
+from renderer_sim.mixed_reality.scene_camera import parse_camera
 from renderer_sim.mixed_reality.skybox import SKYBOX_MODES
 from renderer_sim.mixed_reality.textures import check_texture_path, read_texture
 
@@ -181,6 +183,10 @@ class CameraSpec:
     gain: float = 1.0
     #: ``[[cameras]]``: several cameras blended into one map (camera_rig); source is None.
     rig: tuple[Any, ...] = ()
+    #: K lights estimated from the camera image (camera_lighting); 0: none.
+    lights: int = 0
+    light_smoothing: float = 0.5
+    light_shadows: int | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -315,7 +321,6 @@ _TOP = {"name", "screen_w_m", "tessellation_m", "ambient", "background", "exposu
         "tone_map", "environment", "camera", "cameras", "materials", "objects", "lights",
         "animation"}
 _ENV = {"probe", "intensity", "skybox", "skybox_mode"}
-_CAM = {"source", "fov_deg", "mix", "gain"}
 _MAT = {"albedo", "specular", "shininess", "reflectivity", "normal_map", "uv_scale",
         "albedo_map", "brdf", "roughness", "metallic"}
 _OBJ = {"name", "mesh", "params", "material", "position", "rotation_deg", "scale",
@@ -371,20 +376,6 @@ class _Ctx:
         return v
 
 
-def _rig(c: _Ctx, d: dict, cam: CameraSpec) -> CameraSpec:
-    """``[[cameras]]`` (:func:`~renderer_sim.mixed_reality.camera_rig.parse_rig`); one camera
-    looking out of the display (+z, up +y) is the display's own camera, drawn as today."""
-    from renderer_sim.mixed_reality.camera_rig import parse_rig
-
-    if isinstance(d.get("camera"), dict) and "source" in d["camera"]:
-        raise c.err("cameras", "give either camera.source or [[cameras]], not both ([camera] "
-                               "keeps mix and gain for the rig)")
-    rig = parse_rig(d["cameras"], c.err, c.vec3, c.number, c.string, c.table)
-    if len(rig) == 1 and rig[0].direction == (0.0, 0.0, 1.0) and rig[0].up == (0.0, 1.0, 0.0):
-        return replace(cam, source=rig[0].source, fov_deg=rig[0].fov_deg)
-    return replace(cam, source=None, rig=rig)
-
-
 def parse_scene(data: dict, *, source: str = "<scene>", base_dir: str = ".") -> MRScene:
     """A scene from its parsed file contents (see the module notes)."""
     c = _Ctx(source)
@@ -431,21 +422,8 @@ def parse_scene(data: dict, *, source: str = "<scene>", base_dir: str = ".") -> 
                             f"must be 'geometry' or 'lookup', got {mode!r}")
             env = replace(env, skybox_mode=mode)
         kw["environment"] = env
-    if "camera" in d:
-        e = c.table(d["camera"], "camera", _CAM)
-        cam = CameraSpec(source="synthetic")
-        if "source" in e:
-            cam = replace(cam, source=c.string(e["source"], "camera.source"))
-        if "fov_deg" in e:
-            cam = replace(cam, fov_deg=c.number(e["fov_deg"], "camera.fov_deg", lo=1.0,
-                                                hi=170.0))
-        if "mix" in e:
-            cam = replace(cam, mix=c.number(e["mix"], "camera.mix", lo=0.0, hi=1.0))
-        if "gain" in e:
-            cam = replace(cam, gain=c.number(e["gain"], "camera.gain", lo=0.0))
-        kw["camera"] = cam
-    if "cameras" in d:
-        kw["camera"] = _rig(c, d, kw.get("camera", CameraSpec()))
+    if "camera" in d or "cameras" in d:
+        kw["camera"] = parse_camera(c, d, CameraSpec)
     materials: dict[str, Material] = {"default": Material()}
     mats = d.get("materials", {})
     if not isinstance(mats, dict):
