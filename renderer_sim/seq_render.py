@@ -42,7 +42,7 @@ from typing import Any
 
 import numpy as np
 
-from renderer_sim import kernels
+from renderer_sim import _linedraw, kernels
 from renderer_sim._errors import RendererInputError
 from renderer_sim.geometry import eye_coefficients
 from renderer_sim.kernels_seq import render_seq_lines_fixed
@@ -54,7 +54,6 @@ from renderer_sim.simulator import (
     JITRenderer,
     LineLog,
     RenderConfig,
-    _never_equal,
     _summary,
 )
 from renderer_sim.timeline import PoseTimeline
@@ -237,36 +236,10 @@ class SequenceRenderer(JITRenderer):
         cfg = self.config
         fx = cfg.fixed
         assert fx is not None  # refused in __init__
-        own = out is None
-        if out is None:
-            if self._buf is None:
-                self._buf = np.zeros(self.shape, dtype=np.uint8)
-            out = self._buf
-        elif out.shape != self.shape or out.dtype != np.uint8:
-            raise RendererInputError(f"out must be uint8 of shape {self.shape}, got {out.dtype} "
-                                     f"{out.shape}")
-        buf3 = out.reshape(out.shape[0], out.shape[1], -1)
-        chan = np.where(eye == EYE_RIGHT, 1, 0).astype(np.int64) if cfg.stereo else \
-            np.zeros(eye.size, dtype=np.int64)
-        key = (d["s0_fx"], d["ds_fx"], chan, c["f0"], c["f1"], c["w"])
-        prev = self._prev if (self._prev is not None and self._prev[0] is out
-                              and len(self._prev) == 7) else None
-        n = self.lines.size
-        todo = np.ones(n, dtype=bool)
-        if cfg.reuse_lines and own and prev is not None:
-            todo = ~np.logical_and.reduce([k == p for k, p in zip(key, prev[1:], strict=True)])
-        if only is not None:
-            todo &= only
-        reused = ~todo
-        if cfg.stereo is not None:
-            if prev is not None:
-                flip = np.flatnonzero(todo & (prev[3] != chan) & (prev[3] >= 0))
-                if flip.size:
-                    buf3[self.lines[flip], :, prev[3][flip]] = 0
-            elif not own:
-                buf3[self.lines[todo], :, :] = 0
-        clamped = np.zeros(n, dtype=np.int64)
-        idx = np.flatnonzero(todo)
+        dr = _linedraw.begin(self, eye, (d["s0_fx"], d["ds_fx"], c["f0"], c["f1"], c["w"]),
+                             out, only)
+        buf3, chan, idx = dr.buf3, dr.chan, dr.idx
+        clamped = np.zeros(self.lines.size, dtype=np.int64)
         ker = kernels.cpu_kernel(cfg.kernel)
         if ker == "numba" and (self._scratch is None or self._scratch.shape != buf3.shape):
             self._scratch = np.zeros(buf3.shape, dtype=np.uint8)
@@ -277,14 +250,8 @@ class SequenceRenderer(JITRenderer):
                 lfs, buf3, self.lines[idx], self.rows[idx], d["s0_fx"][idx], d["ds_fx"][idx],
                 ch, c["f0"][idx], c["f1"][idx], c["w"][idx], self.x_off, self.xa, self.xb,
                 fx.frac_bits, fx.weight_bits, cfg.blend == "nearest", ker, self._scratch)
-        if own:
-            if only is None:
-                self._prev = (out, *(k.copy() for k in key))
-            else:
-                olds = prev[1:] if prev is not None else tuple(_never_equal(k) for k in key)
-                self._prev = (out, *(np.where(todo, k, o) for k, o in zip(key, olds,
-                                                                          strict=True)))
-        return out, clamped, reused
+        _linedraw.end(self, dr, only)
+        return dr.out, clamped, dr.reused
 
     # -- the ideal image ------------------------------------------------------------------
     def ideal_image(self, frame: int, truth: PoseTimeline, *,

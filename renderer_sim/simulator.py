@@ -37,8 +37,8 @@ from typing import Any, Literal
 
 import numpy as np
 
+from renderer_sim import _linedraw, kernels
 from renderer_sim import _linetable as _lt
-from renderer_sim import kernels
 from renderer_sim._errors import MissingDependencyError, RendererInputError
 from renderer_sim.geometry import FixedPoint, eye_coefficients
 from renderer_sim.gl_kernel import release_kernels
@@ -525,38 +525,10 @@ class JITRenderer:
               out: np.ndarray | None, only: np.ndarray | None = None
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         cfg = self.config
-        own = out is None
-        if out is None:
-            if self._buf is None:
-                self._buf = np.zeros(self.shape, dtype=np.uint8)
-            out = self._buf
-        elif out.shape != self.shape or out.dtype != np.uint8:
-            raise RendererInputError(f"out must be uint8 of shape {self.shape}, got {out.dtype} "
-                                     f"{out.shape}")
-        buf3 = out.reshape(out.shape[0], out.shape[1], -1)
-        chan = np.where(eye == EYE_RIGHT, 1, 0).astype(np.int64) if cfg.stereo else \
-            np.zeros(eye.size, dtype=np.int64)
-        n = self.lines.size
-        todo = np.ones(n, dtype=bool)
-        key = (s0_fx, ds_fx, chan) if cfg.fixed is not None else (s0, ds, chan)
-        if (cfg.reuse_lines and own and s_px is None and self._prev is not None
-                and self._prev[0] is out):
-            _, p0, p1, pc = self._prev
-            todo = ~((key[0] == p0) & (key[1] == p1) & (key[2] == pc))
-        if only is not None:
-            todo &= only
-        reused = ~todo
-        if cfg.stereo is not None:
-            # A line shows one eye only. Where its channel changed since this buffer was last
-            # drawn (field stereo flips every frame), clear the channel it showed before.
-            if self._prev is not None and self._prev[0] is out:
-                flip = np.flatnonzero(todo & (self._prev[3] != chan) & (self._prev[3] >= 0))
-                if flip.size:
-                    buf3[self.lines[flip], :, self._prev[3][flip]] = 0
-            elif not own:
-                buf3[self.lines[todo], :, :] = 0  # a caller's buffer: its content is unknown
-        clamped = np.zeros(n, dtype=np.int64)
-        idx = np.flatnonzero(todo)
+        dr = _linedraw.begin(self, eye, (s0_fx, ds_fx) if cfg.fixed is not None else (s0, ds),
+                             out, only, reuse=s_px is None)
+        buf3, chan, idx = dr.buf3, dr.chan, dr.idx
+        clamped = np.zeros(self.lines.size, dtype=np.int64)
         nearest = cfg.blend == "nearest"
         for plane_i, lf in enumerate(self._planes):
             ch = chan[idx] if len(self._planes) == 1 else np.full(idx.size, plane_i, np.int64)
@@ -586,17 +558,8 @@ class JITRenderer:
                 c = kernels.render_lines_float(lf, buf3, self.lines[idx], self.rows[idx], s,
                                                ch, self.x_off, self.xa, self.xb, nearest)
             clamped[idx] += c
-        if own:
-            if only is None:
-                self._prev = (out, key[0].copy(), key[1].copy(), key[2].copy())
-            else:  # undrawn lines hold what they held: their old keys, or none yet
-                if self._prev is not None and self._prev[0] is out:
-                    olds = self._prev[1:]
-                else:
-                    olds = tuple(_never_equal(k) for k in key)
-                self._prev = (out, *(np.where(todo, k, o) for k, o in zip(key, olds,
-                                                                          strict=True)))
-        return out, clamped, reused
+        _linedraw.end(self, dr, only)
+        return dr.out, clamped, dr.reused
 
     def _gl_kernel(self, plane: int) -> Any:
         """The GL kernel of light-field plane ``plane`` (made, and the field uploaded, on
@@ -687,11 +650,7 @@ def intensity_rmse(image: np.ndarray, ideal: np.ndarray, mask: np.ndarray) -> fl
     return float(np.sqrt(np.mean(d**2))) if d.size else 0.0
 
 
-def _never_equal(a: np.ndarray) -> np.ndarray:
-    """Keys that match no line's (a line not drawn yet must be drawn when its turn comes)."""
-    if np.issubdtype(a.dtype, np.floating):
-        return np.full(a.shape, np.nan)
-    return np.full(a.shape, np.iinfo(a.dtype).min, dtype=a.dtype)
+_never_equal = _linedraw.never_equal  # the subclasses' frame-slice keys use it
 
 
 def _screen_x(eye: np.ndarray, cfg: RenderConfig) -> np.ndarray:

@@ -27,8 +27,8 @@ from typing import Any
 
 import numpy as np
 
+from renderer_sim import _linedraw, kernels, kernels2
 from renderer_sim import _linetable as _lt
-from renderer_sim import kernels, kernels2
 from renderer_sim._errors import RendererInputError
 from renderer_sim._linetable2 import TSpec, t_table_numba
 from renderer_sim.geometry import eye_coefficients
@@ -42,7 +42,6 @@ from renderer_sim.simulator import (
     JITRenderer,
     LineLog,
     RenderConfig,
-    _never_equal,
     _summary,
 )
 from renderer_sim.timeline import PoseTimeline
@@ -300,38 +299,12 @@ class JITRenderer2(JITRenderer):
         """:meth:`JITRenderer._draw` with ``t``: the same buffer, line reuse and stereo
         rules, the key of a line being its (s0, ds, t0, dt) registers and channel."""
         cfg = self.config
-        own = out is None
-        if out is None:
-            if self._buf is None:
-                self._buf = np.zeros(self.shape, dtype=np.uint8)
-            out = self._buf
-        elif out.shape != self.shape or out.dtype != np.uint8:
-            raise RendererInputError(f"out must be uint8 of shape {self.shape}, got {out.dtype} "
-                                     f"{out.shape}")
-        buf3 = out.reshape(out.shape[0], out.shape[1], -1)
-        chan = np.where(eye == EYE_RIGHT, 1, 0).astype(np.int64) if cfg.stereo else \
-            np.zeros(eye.size, dtype=np.int64)
-        n = self.lines.size
         names = ("s0_fx", "ds_fx", "t0_fx", "dt_fx") if cfg.fixed is not None else \
             ("s0", "ds", "t0", "dt")
-        key = (*(d[k] for k in names), chan)
-        prev = self._prev if (self._prev is not None and self._prev[0] is out
-                              and len(self._prev) == 6) else None
-        todo = np.ones(n, dtype=bool)
-        if cfg.reuse_lines and own and px is None and prev is not None:
-            todo = ~np.logical_and.reduce([k == p for k, p in zip(key, prev[1:], strict=True)])
-        if only is not None:
-            todo &= only
-        reused = ~todo
-        if cfg.stereo is not None:
-            if prev is not None:
-                flip = np.flatnonzero(todo & (prev[5] != chan) & (prev[5] >= 0))
-                if flip.size:
-                    buf3[self.lines[flip], :, prev[5][flip]] = 0
-            elif not own:
-                buf3[self.lines[todo], :, :] = 0
-        clamped = np.zeros(n, dtype=np.int64)
-        idx = np.flatnonzero(todo)
+        dr = _linedraw.begin(self, eye, tuple(d[k] for k in names), out, only,
+                             reuse=px is None)
+        buf3, chan, idx = dr.buf3, dr.chan, dr.idx
+        clamped = np.zeros(self.lines.size, dtype=np.int64)
         nearest = cfg.blend == "nearest"
         fx = cfg.fixed
         ker = kernels.cpu_kernel(cfg.kernel)
@@ -361,14 +334,8 @@ class JITRenderer2(JITRenderer):
                 c = kernels2.render_lines_float2(lf, *args, s, t, ch, self.x_off, self.xa,
                                                  self.xb, nearest)
             clamped[idx] += c
-        if own:
-            if only is None:
-                self._prev = (out, *(k.copy() for k in key))
-            else:
-                olds = prev[1:] if prev is not None else tuple(_never_equal(k) for k in key)
-                self._prev = (out, *(np.where(todo, k, o) for k, o in zip(key, olds,
-                                                                          strict=True)))
-        return out, clamped, reused
+        _linedraw.end(self, dr, only)
+        return dr.out, clamped, dr.reused
 
     #: What the fixed-point CPU kernels draw from, where not :attr:`_planes` (a subclass's
     #: compressed planes, :class:`renderer_sim.vq.VQRenderer2`), and the kernels themselves.
