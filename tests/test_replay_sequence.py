@@ -162,3 +162,14 @@ def test_simulate_draws_no_stimulus_so_a_sequence_study_simulates(tmp_path, caps
     assert main(["simulate", "--config", str(cfg), "--out", str(tmp_path / "sim"),
                  "--participants", "1"]) == 0
     assert list((tmp_path / "sim").glob("sub-*"))
+
+
+def test_a_gl_replay_of_a_sequence_says_it_drew_on_the_cpu(files, tmp_path):
+    d, tr = files
+    res = replay(tr, 10.0, out_dir=tmp_path / "g", lightfield=d / "seq", plots=False,
+                 kernel="gl", duration_s=0.3)
+    assert any("--kernel gl: a light-field sequence is drawn by the CPU kernel" in w
+               for w in res["warnings"])
+    plain = replay(tr, 10.0, out_dir=tmp_path / "n", lightfield=d / "seq", plots=False,
+                   duration_s=0.3)
+    assert not any("--kernel gl" in w for w in plain["warnings"])

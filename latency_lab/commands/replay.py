@@ -68,6 +68,7 @@ from renderer_sim import (
     PoseTimeline,
     RenderConfig,
     RendererInputError,
+    kernels,
     parse_policy,
 )
 from renderer_sim.display import PngSequenceWriter, VideoWriter
@@ -276,15 +277,20 @@ def _replay_into(trace: str | os.PathLike[str], latency_ms: float, *, update: st
     truth = PoseTimeline(q - t0, d.true_pose[:, :3], d.true_pose[:, 3:])
     two = stage.lightfield2 if stage is not None else None  # a 2-axis light field
     vq_info: dict[str, Any] | None = None
-    if vq is not None:
+    r: JITRenderer
+    if seq is not None and stage is not None:  # a light-field sequence
+        r = seq.renderer(stage, cfg, inj_ns)
+        if cfg.kernel == "gl":
+            warnings.append("--kernel gl: a light-field sequence is drawn by the CPU kernel "
+                            f"({kernels.cpu_kernel('gl')}); the GL kernel draws one light "
+                            "field")
+    elif vq is not None:
         two, r, vq_info = _vq_renderer(two or LightField2.from_lightfield(
             stage.lightfield if stage is not None else default_lightfield()), cfg, vq,
             delayed)
     else:
         r = JITRenderer(stage.lightfield if stage is not None else default_lightfield(),
                         cfg) if two is None else JITRenderer2(two, cfg)
-    if seq is not None and stage is not None:  # a light-field sequence
-        r = seq.renderer(stage, cfg, inj_ns)
     extra = (T_SUMMARY_COLUMNS if two is not None  # vertical error and swim
              else CONTENT_SUMMARY_COLUMNS if seq is not None else ())
     m = cfg.mode
