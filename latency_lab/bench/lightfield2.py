@@ -39,7 +39,7 @@ from renderer_sim import (
 from renderer_sim.lightfield2 import LightField2, LightFieldGeometry2, synthetic_lightfield2
 from renderer_sim.simulator2 import JITRenderer2
 
-__all__ = ["bench_lightfield_2axis", "sway_xy"]
+__all__ = ["bench_lightfield_2axis", "sway_xy", "time_frames"]
 
 IPD_M = 0.063
 
@@ -53,6 +53,20 @@ def sway_xy(seconds: float, *, z_m: float = 0.5, rate_hz: int = 5000) -> PoseTim
                          0.08 * np.sin(2 * np.pi * 0.7 * ts), np.full(n, z_m)])
     half = np.array([IPD_M / 2, 0.0, 0.0])
     return PoseTimeline(t, c - half, c + half)
+
+
+def time_frames(r: Any, timeline: PoseTimeline, n: int, repeat: int) -> float:
+    """Median wall seconds of ``repeat`` runs of frames 100 .. 100 + n of ``r`` (any JIT
+    renderer), after five warm-up frames (compile, allocate, start threads)."""
+    for f in range(95, 100):
+        r.render_frame(timeline, f)
+    times = []
+    for _ in range(max(1, repeat)):
+        t0 = time.perf_counter()
+        for f in range(100, 100 + n):
+            r.render_frame(timeline, f)
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
 
 
 def _middle_row(lf: LightField2) -> LightField2:
@@ -86,22 +100,11 @@ def bench_lightfield_2axis(*, quick: bool = False, repeat: int = 3,
 
     ideal_r = {st: JITRenderer2(lf, RenderConfig(stereo=st)) for st in (None, "line")}
 
-    def timed(r: JITRenderer, n: int) -> float:
-        for f in range(95, 100):  # warm: compile, allocate, start threads
-            r.render_frame(tl, f)
-        times = []
-        for _ in range(repeat):
-            t0 = time.perf_counter()
-            for f in range(100, 100 + n):
-                r.render_frame(tl, f)
-            times.append(time.perf_counter() - t0)
-        return statistics.median(times)
-
     def measure(field: LightField2 | LightField, name: str, cfg: RenderConfig, n: int
                 ) -> dict[str, Any]:
         r = JITRenderer2(field, cfg) if isinstance(field, LightField2) else \
             JITRenderer(field, cfg)
-        wall = timed(r, n)
+        wall = time_frames(r, tl, n, repeat)
         ir = ideal_r[cfg.stereo]
         errs, imgs, summ = [], [], []
         for f in err_frames:

@@ -18,13 +18,12 @@ delays the viewpoint, the content or both.
 
 from __future__ import annotations
 
-import statistics
 import time
 from typing import Any
 
 import numpy as np
 
-from latency_lab.bench.lightfield2 import IPD_M
+from latency_lab.bench.lightfield2 import IPD_M, time_frames
 from latency_lab.pipeline import drawn
 from renderer_sim import JITRenderer, PoseTimeline, RenderConfig, intensity_rmse
 from renderer_sim.lightfield import LightFieldGeometry, PlanesScene
@@ -82,21 +81,10 @@ def bench_sequence(*, quick: bool = False, repeat: int = 3,
     label = f"{nf}x{nv}x{size}x{size}"
     rows: list[dict[str, Any]] = []
 
-    def timed(r: JITRenderer, n: int) -> float:
-        for f in range(95, 100):  # warm: compile, allocate, start threads
-            r.render_frame(tl, f)
-        times = []
-        for _ in range(repeat):
-            t0 = time.perf_counter()
-            for f in range(100, 100 + n):
-                r.render_frame(tl, f)
-            times.append(time.perf_counter() - t0)
-        return statistics.median(times)
-
     ideal = SequenceRenderer(seq, RenderConfig(kernel="numpy"))
 
     def measure(r: JITRenderer, policy: str, kernel: str, n: int) -> dict[str, Any]:
-        wall = timed(r, n)
+        wall = time_frames(r, tl, n, repeat)
         errs, imgs, summ = [], [], []
         for f in err_frames:
             res = r.render_frame(tl, f)

@@ -18,7 +18,6 @@ at least 10× real time.
 
 from __future__ import annotations
 
-import statistics
 import time
 from typing import Any
 
@@ -47,7 +46,7 @@ def _psnr(a: np.ndarray, b: np.ndarray) -> float:
 def bench_vq(*, quick: bool = False, repeat: int = 3,
              shape: tuple[int, int, int, int] | None = None) -> list[dict[str, Any]]:
     """The rows (module notes); ``shape`` (rows, cols, H, W) overrides the field's size."""
-    from latency_lab.bench.lightfield2 import sway_xy
+    from latency_lab.bench.lightfield2 import sway_xy, time_frames
 
     nr, nc, h, w = shape or ((8, 16, 128, 128) if quick else (32, 32, 256, 256))
     g = LightFieldGeometry2(n_rows=nr, n_cols=nc, width_px=w, height_px=h,
@@ -60,21 +59,10 @@ def bench_vq(*, quick: bool = False, repeat: int = 3,
     frame_s = RenderConfig().mode.frame_ns / 1e9
     cfg = RenderConfig(kernel="numba")
 
-    def timed(r: JITRenderer2) -> float:
-        for f in range(95, 100):  # warm: compile, allocate, start threads
-            r.render_frame(tl, f)
-        times = []
-        for _ in range(max(1, repeat)):
-            t0 = time.perf_counter()
-            for f in range(100, 100 + n):
-                r.render_frame(tl, f)
-            times.append(time.perf_counter() - t0)
-        return statistics.median(times)
-
     base = JITRenderer2(lf, cfg)
     mask = base.view_mask()
     truth = [drawn(base.render_frame(tl, f)).copy() for f in err_frames]
-    base_s = timed(base)
+    base_s = time_frames(base, tl, n, repeat)
     label = f"{nr}x{nc}x{h}x{w}"
     rows: list[dict[str, Any]] = [{
         "field": label, "codebook": "none", "megabytes": lf.data.nbytes / 2**20,
@@ -89,7 +77,7 @@ def bench_vq(*, quick: bool = False, repeat: int = 3,
         r = VQRenderer2(lf, cfg, planes=planes)
         frames = [drawn(r.render_frame(tl, f)).copy() for f in err_frames]  # one buffer
         db = _psnr(np.stack([f[mask] for f in frames]), np.stack([f[mask] for f in truth]))
-        sec = timed(r)
+        sec = time_frames(r, tl, n, repeat)
         mib = r.vq_nbytes / 2**20
         rtf = n * frame_s / sec
         rows.append({
